@@ -1,0 +1,101 @@
+"""Linear models of eq. 14 at the operating angles, and their zero-order-hold discretization."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+from scipy.linalg import expm
+
+from .dynamics import f, jacobians
+from .params import PARAMS, Params
+
+__all__ = [
+    "ModelKind",
+    "OPERATING_ANGLES",
+    "LinearModel",
+    "zoh",
+    "linearize",
+    "model_bank",
+]
+
+#: The paper's seven operating angles theta_o [rad] (section 3.2).
+OPERATING_ANGLES = np.array(
+    [-4 * np.pi / 9, -np.pi / 3, -np.pi / 6, 0.0, np.pi / 6, np.pi / 3, 4 * np.pi / 9]
+)  # [rad]
+
+
+class ModelKind(str, Enum):
+    """Which linear model the MPC predicts with.
+
+    ``paper``:  dX/dt = A (X - X_o) + B U, the paper's delta model (eq. 22), which drops the drift
+                f(X_o, 0). At theta_o != 0 the operating point is not an equilibrium, so this
+                model is wrong by that drift away from upright.
+    ``affine``: dX/dt = f(X_o, 0) + A (X - X_o) + B U, the first-order Taylor model, drift kept.
+    At theta_o = 0 the two coincide (f(X_o, 0) = 0).
+    """
+
+    PAPER = "paper"
+    AFFINE = "affine"
+
+
+def zoh(A, B, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold discretization: Ad = e^{A Ts}, Bd = int_0^Ts e^{A s} ds B.
+
+    Computed with the block-matrix exponential expm([[A, B], [0, 0]] Ts) (Van Loan).
+    """
+    if not Ts > 0:
+        raise ValueError(f"sample time Ts must be > 0 [s], got {Ts!r}")
+    A = np.atleast_2d(np.asarray(A, dtype=float))
+    B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
+    n, k = B.shape
+    blk = np.zeros((n + k, n + k))
+    blk[:n, :n] = A
+    blk[:n, n:] = B
+    E = expm(blk * Ts)
+    return E[:n, :n], E[:n, n:]
+
+
+@dataclass(frozen=True)
+class LinearModel:
+    """A discrete affine model X+ = Ad X + Bd U + cd, obtained at the operating angle theta_o.
+
+    ``A, B, c`` are the continuous model dX/dt = A X + B U + c in absolute coordinates, so that
+    c = (f(X_o) if affine else 0) - A X_o. U = [u, f_m, f_M]; the MPC uses the u column.
+    """
+
+    theta_o: float  # [rad]
+    kind: ModelKind
+    Ts: float  # [s]
+    A: np.ndarray
+    B: np.ndarray
+    c: np.ndarray
+    Ad: np.ndarray
+    Bd: np.ndarray
+    cd: np.ndarray
+
+    @property
+    def Bu(self) -> np.ndarray:
+        """Discrete input column for the control force u, shape (4,)."""
+        return self.Bd[:, 0]
+
+
+def linearize(theta_o: float, Ts: float, kind: ModelKind | str = ModelKind.AFFINE,
+              p: Params = PARAMS) -> LinearModel:
+    """Eqs. 22-25 at X_o = [0, 0, theta_o, 0], U_o = 0, discretized by zero-order hold at Ts."""
+    kind = ModelKind(kind)
+    Xo = np.array([0.0, 0.0, float(theta_o), 0.0])
+    Uo = np.zeros(3)
+    A, B = jacobians(Xo, Uo, p)
+    drift = f(Xo, Uo, p) if kind is ModelKind.AFFINE else np.zeros(4)
+    c = drift - A @ Xo
+    # Discretize the affine term with the inputs: augment B with the constant column c.
+    Ad, Bc = zoh(A, np.column_stack([B, c]), Ts)
+    return LinearModel(float(theta_o), kind, float(Ts), A, B, c, Ad, Bc[:, :3], Bc[:, 3])
+
+
+def model_bank(Ts: float, kind: ModelKind | str = ModelKind.AFFINE,
+               angles=OPERATING_ANGLES, p: Params = PARAMS) -> list[LinearModel]:
+    """One LinearModel per operating angle, in the order of ``angles``."""
+    return [linearize(th, Ts, kind, p) for th in angles]

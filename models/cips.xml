@@ -1,0 +1,68 @@
+<!--
+  Cart-inverted pendulum (CIPS) of He et al., Appl. Sci. 2023, 13, 13080, Table 1.
+
+  Interface contract (gsmpc relies on these names):
+    bodies   cart, pole
+    joints   slider (slide along +x, damping = eta), hinge (axis 0 -1 0: theta > 0 leans the pole to -x)
+    actuator force (motor on slider, gear 1, ctrlrange -100 100: ctrl is the force u in newtons)
+  Disturbances enter through data.xfrc_applied at the bodies' centres of mass:
+    pole: (-f_m, 0, 0, 0, 0, 0)    cart: (-f_M, 0, 0, 0, 0, 0)
+
+  The numbers here must equal gsmpc.params.PARAMS; tests/test_params.py reads the compiled model.
+-->
+<mujoco model="cips">
+  <!-- inertiafromgeom="false": every body states its inertial, so the visual geoms carry no mass. -->
+  <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>
+
+  <!-- timestep 1 ms. RK4 because it treats the joint damping (the viscous friction eta) explicitly,
+       as the paper's ODE does; MuJoCo's Euler integrates damping implicitly, which would make
+       the plant differ from eq. 14 by O(timestep) and spoil the ODE cross-check.
+       No contacts: the rail is a drawing, not a constraint. -->
+  <option timestep="0.001" integrator="RK4" gravity="0 0 -9.81">
+    <flag contact="disable"/>
+  </option>
+
+  <visual>
+    <global offwidth="1280" offheight="720"/>
+  </visual>
+
+  <default>
+    <default class="visual">
+      <geom contype="0" conaffinity="0" group="1"/>
+    </default>
+  </default>
+
+  <asset>
+    <material name="rail" rgba="0.45 0.45 0.5 1"/>
+    <material name="cart" rgba="0.2 0.45 0.8 1"/>
+    <material name="pole" rgba="0.85 0.35 0.2 1"/>
+    <material name="bob" rgba="0.9 0.75 0.2 1"/>
+  </asset>
+
+  <worldbody>
+    <light name="sun" pos="0 -10 10" dir="0 1 -1" directional="true"/>
+    <!-- The rail spans x in [-40, 80] m: room for x_d = 40 and for the transients on both sides. -->
+    <geom name="rail" class="visual" type="box" size="60 0.02 0.02" pos="20 0 -0.08" material="rail"/>
+
+    <body name="cart" pos="0 0 0">
+      <joint name="slider" type="slide" axis="1 0 0" damping="10"/>
+      <!-- M = 1 kg at the cart's centre; its rotational inertia never enters (the cart only slides). -->
+      <inertial pos="0 0 0" mass="1" diaginertia="0.01 0.01 0.01"/>
+      <geom name="cart" class="visual" type="box" size="0.2 0.12 0.06" material="cart"/>
+
+      <!-- The pivot is at the cart's centre (SPEC: cart CoM at (x, 0), pole CoM at (x - l sin, l cos)). -->
+      <body name="pole" pos="0 0 0">
+        <joint name="hinge" type="hinge" axis="0 -1 0"/>
+        <!-- Point mass m = 1 kg at l = 0.5 m. The rotational inertia about its own centre must be
+             positive for MuJoCo; 1e-10 kg m^2 changes m l^2 = 0.25 by 4e-10 (relative). -->
+        <inertial pos="0 0 0.5" mass="1" diaginertia="1e-10 1e-10 1e-10"/>
+        <geom name="pole" class="visual" type="capsule" fromto="0 0 0 0 0 1" size="0.02" material="pole"/>
+        <geom name="bob" class="visual" type="sphere" pos="0 0 0.5" size="0.045" material="bob"/>
+      </body>
+    </body>
+  </worldbody>
+
+  <actuator>
+    <motor name="force" joint="slider" gear="1" ctrlrange="-100 100"/>
+  </actuator>
+</mujoco>
