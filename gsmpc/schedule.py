@@ -1,0 +1,92 @@
+"""Gain scheduling (paper eq. 26): apply the MPC whose operating angle is nearest the measured one."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from .linearize import OPERATING_ANGLES, ModelKind, model_bank
+from .mpc import LinearMPC, MPCResult, MPCSettings
+from .params import PARAMS, Params
+
+__all__ = ["nearest_index", "GainSchedule", "build_gsmpc", "build_single"]
+
+
+def nearest_index(theta: float, points) -> int:
+    """Eq. 26: I = argmin_i |theta - theta_i|; a tie goes to the lowest index."""
+    if not np.isfinite(theta):
+        raise ValueError(f"scheduling angle theta must be finite, got {theta!r}")
+    return int(np.argmin(np.abs(theta - np.asarray(points))))  # argmin returns the first minimum
+
+
+@dataclass
+class GainSchedule:
+    """The schedule as data: operating points, the controller bank, and the switching rule.
+
+    points[i] is the angle [rad] at which controllers[i] was designed. The rule is eq. 26
+    (nearest point, ties to the lower index). With ``hysteresis`` > 0 [rad] the active controller
+    is kept until another point is nearer by more than that margin; 0 (the default) is the paper.
+
+    When the active controller changes, the new one is warm-started from the previous one's
+    primal-dual solution, so a bank of identical MPCs behaves exactly like a single MPC.
+    """
+
+    points: np.ndarray
+    controllers: Sequence[LinearMPC]
+    hysteresis: float = 0.0  # [rad]
+    active: int | None = field(default=None, init=False)
+
+    def __post_init__(self) -> None:
+        self.points = np.asarray(self.points, dtype=float)
+        if self.points.ndim != 1 or len(self.points) == 0:
+            raise ValueError("GainSchedule.points must be a non-empty 1-D array of angles [rad]")
+        if len(self.controllers) != len(self.points):
+            raise ValueError(
+                f"GainSchedule needs one controller per point: {len(self.points)} points, "
+                f"{len(self.controllers)} controllers"
+            )
+        if not (np.isfinite(self.hysteresis) and self.hysteresis >= 0):
+            raise ValueError(f"GainSchedule.hysteresis must be >= 0 [rad], got {self.hysteresis!r}")
+
+    def select(self, theta: float) -> int:
+        """Index of the controller to apply at measured angle theta (updates ``active``)."""
+        i = nearest_index(theta, self.points)
+        if self.hysteresis > 0 and self.active is not None and i != self.active:
+            d = np.abs(theta - self.points)
+            if d[self.active] - d[i] <= self.hysteresis:
+                i = self.active
+        return i
+
+    def step(self, X, x_target: float, u_prev: float) -> tuple[int, MPCResult]:
+        """Schedule on theta = X[2], then solve the selected MPC."""
+        i = self.select(X[2])
+        if self.active is not None and i != self.active:
+            self._hand_over(self.controllers[self.active], self.controllers[i])
+        self.active = i
+        return i, self.controllers[i].solve(X, x_target, u_prev)
+
+    @staticmethod
+    def _hand_over(old: LinearMPC, new: LinearMPC) -> None:
+        if old is new or old.last_solution is None:
+            return
+        new.warm_start(*old.last_solution)
+
+    def reset(self) -> None:
+        self.active = None
+        for c in {id(c): c for c in self.controllers}.values():
+            c.reset()
+
+
+def build_gsmpc(settings: MPCSettings = MPCSettings(), kind: ModelKind | str = ModelKind.AFFINE,
+                angles=OPERATING_ANGLES, p: Params = PARAMS, hysteresis: float = 0.0) -> GainSchedule:
+    """The paper's GSMPC: one MPC per operating angle (default: SPEC's seven)."""
+    bank = [LinearMPC(m, settings) for m in model_bank(settings.Ts, kind, angles, p)]
+    return GainSchedule(np.asarray(angles, dtype=float), bank, hysteresis)
+
+
+def build_single(settings: MPCSettings = MPCSettings(), kind: ModelKind | str = ModelKind.AFFINE,
+                 p: Params = PARAMS) -> GainSchedule:
+    """The baseline: a single MPC designed at theta = 0, as a one-point schedule."""
+    return build_gsmpc(settings, kind, angles=[0.0], p=p)
