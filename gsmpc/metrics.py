@@ -1,0 +1,148 @@
+"""Performance figures of one closed-loop run, and the study's pass/fail criteria (issue: the study)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Criteria", "CRITERIA", "case_metrics", "check_case", "in_band"]
+
+
+@dataclass(frozen=True)
+class Criteria:
+    """The acceptance criteria of the 24-case study (all named; units in brackets).
+
+    fall_angle           |theta| must never reach this [rad] (90 deg)
+    min_duration         each run lasts at least this long [s]
+    band_x_frac          "settled": |x - x_d| <= band_x_frac * max(1, x_d) ...
+    band_theta           ... and |theta| <= band_theta [rad]
+    settle_by            case A must settle before this time [s], by x_d
+    recover_within       after each pulse ends, back in the band within this [s]
+    final_x, final_theta, final_x_dot   pulse cases, at the end [m, rad, m/s]
+    rms_window           Gaussian cases: RMS over the last rms_window [s] ...
+    rms_x, rms_theta     ... of x - x_d and of theta must not exceed these [m, rad]
+    """
+
+    fall_angle: float = math.pi / 2
+    min_duration: float = 30.0
+    band_x_frac: float = 0.02
+    band_theta: float = math.radians(2.0)
+    settle_by: tuple[tuple[float, float], ...] = ((1.0, 8.0), (20.0, 8.0), (40.0, 15.0))
+    recover_within: float = 5.0
+    final_x: float = 0.02
+    final_theta: float = math.radians(0.25)
+    final_x_dot: float = 0.02
+    rms_window: float = 10.0
+    rms_x: float = 0.1
+    rms_theta: float = math.radians(1.0)
+
+    def settle_deadline(self, x_d: float) -> float | None:
+        for xd, t in self.settle_by:
+            if abs(xd - x_d) < 1e-9:
+                return t
+        return None
+
+
+CRITERIA = Criteria()
+
+
+def in_band(x, theta, x_d: float, c: Criteria = CRITERIA) -> np.ndarray:
+    return (np.abs(x - x_d) <= c.band_x_frac * max(1.0, abs(x_d))) & (np.abs(theta) <= c.band_theta)
+
+
+def _enter_for_good(t, ok, t0: float, t1: float) -> float:
+    """First time in [t0, t1) from which ``ok`` holds until t1; nan if it never does."""
+    sel = (t >= t0 - 1e-9) & (t < t1 - 1e-9)
+    tt, oo = t[sel], ok[sel]
+    if len(tt) == 0 or not oo[-1]:
+        return math.nan
+    bad = np.flatnonzero(~oo)
+    return float(tt[0] if len(bad) == 0 else tt[bad[-1] + 1])
+
+
+def case_metrics(trace: dict, x_d: float, pulses: list[tuple[float, float]] = (), c: Criteria = CRITERIA
+                 ) -> dict:
+    """Figures of one run from its per-control-step trace (arrays keyed by FIELDS names).
+
+    pulses: (start, end) [s] of each disturbance pulse in the run, in time order.
+    settle_time is the first time from which the state stays in the band until the next pulse
+    starts (or the end): a pulse that arrives before the step has settled does not hide the
+    settling that follows it; recovery_i is the time after pulse i ends until it is back in the band
+    for good (until the next pulse or the end); 0 if the pulse never left the band.
+    """
+    t, x, th, u = (np.asarray(trace[k], dtype=float) for k in ("t", "x", "theta", "u"))
+    xdot = np.asarray(trace["x_dot"], dtype=float)
+    Ts = float(t[1] - t[0]) if len(t) > 1 else 0.0
+    t_end = float(t[-1] + Ts)
+    ok = in_band(x, th, x_d, c)
+    starts = [a for a, _ in pulses]
+    bounds = [0.0] + starts + [t_end]
+    settle = math.nan
+    for a, b in zip(bounds[:-1], bounds[1:]):  # the first stretch between pulses it settles in
+        settle = _enter_for_good(t, ok, a, b)
+        if not math.isnan(settle):
+            break
+    recoveries = []
+    for i, (_, end) in enumerate(pulses):
+        nxt = starts[i + 1] if i + 1 < len(pulses) else t_end
+        back = _enter_for_good(t, ok, end, nxt)
+        recoveries.append(max(0.0, back - end) if not math.isnan(back) else math.nan)
+    e = x - x_d
+    sgn = 1.0 if x_d >= 0 else -1.0
+    last = t >= t_end - c.rms_window - 1e-9
+    ctrl = np.asarray(trace["controller"])
+    fell = bool(np.any(np.abs(th) >= c.fall_angle))
+    return {
+        "duration": t_end,
+        "fell": fell,
+        "settle_time": settle,
+        "recovery": recoveries,
+        "overshoot": float(max(0.0, np.max(sgn * e))),  # [m] beyond x_d
+        "undershoot": float(max(0.0, np.max(-sgn * x))),  # [m] the non-minimum-phase start
+        "peak_theta": float(np.max(np.abs(th))),
+        "peak_u": float(np.max(np.abs(u))),
+        "iae_x": float(np.sum(np.abs(e)) * Ts),
+        "iae_theta": float(np.sum(np.abs(th)) * Ts),
+        "final_x_err": float(abs(e[-1])),
+        "final_theta": float(abs(th[-1])),
+        "final_x_dot": float(abs(xdot[-1])),
+        "rms_x_last": float(np.sqrt(np.mean(e[last] ** 2))),
+        "rms_theta_last": float(np.sqrt(np.mean(th[last] ** 2))),
+        "switches": int(np.count_nonzero(np.diff(ctrl))),
+        "fallbacks": int(np.count_nonzero(np.asarray(trace["fallback"]))),
+        "max_solve_time": float(np.max(trace["solve_time"])),
+    }
+
+
+def check_case(m: dict, family: str, case: str, x_d: float, c: Criteria = CRITERIA) -> list[str]:
+    """The criteria a case fails (empty: it passes)."""
+    fails = []
+    if m["fell"]:
+        fails.append(f"fell: peak |theta| {math.degrees(m['peak_theta']):.1f} deg")
+    if m["peak_u"] > 100.0 + 1e-9:
+        fails.append(f"|u| reached {m['peak_u']:.3f} N")
+    if m["duration"] < c.min_duration - 1e-9:
+        fails.append(f"run {m['duration']:.1f} s < {c.min_duration:g} s")
+    if case == "A":
+        deadline = c.settle_deadline(x_d)
+        if deadline is not None and not (m["settle_time"] < deadline):
+            fails.append(f"case A settled at {m['settle_time']:.2f} s, not before {deadline:g} s")
+    if family == "pulse":
+        for i, r in enumerate(m["recovery"]):
+            if not (r <= c.recover_within):
+                fails.append(f"pulse {i + 1}: back in the band {r:.2f} s after it ended (> {c.recover_within:g} s)")
+        if m["final_x_err"] > c.final_x:
+            fails.append(f"final |x - x_d| {m['final_x_err']:.4f} m > {c.final_x} m")
+        if m["final_theta"] > c.final_theta:
+            fails.append(f"final |theta| {math.degrees(m['final_theta']):.3f} deg > {math.degrees(c.final_theta):g} deg")
+        if m["final_x_dot"] > c.final_x_dot:
+            fails.append(f"final |x_dot| {m['final_x_dot']:.4f} m/s > {c.final_x_dot} m/s")
+    else:
+        if m["rms_x_last"] > c.rms_x:
+            fails.append(f"RMS(x - x_d) over the last {c.rms_window:g} s {m['rms_x_last']:.3f} m > {c.rms_x} m")
+        if m["rms_theta_last"] > c.rms_theta:
+            fails.append(f"RMS theta over the last {c.rms_window:g} s {math.degrees(m['rms_theta_last']):.3f} deg"
+                         f" > {math.degrees(c.rms_theta):g} deg")
+    return fails

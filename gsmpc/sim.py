@@ -1,0 +1,472 @@
+"""The study: closed-loop runs of the paper's scenarios, and the command line `python -m gsmpc.sim`."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Callable, Iterable, Sequence
+
+import numpy as np
+
+from .controller import CONTROLLERS, GOVERNOR_LEAD, Controller, ControllerConfig
+from .disturbances import Disturbance
+from .linearize import ModelKind
+from .metrics import CRITERIA, case_metrics, check_case
+from .plant import PLANTS, Plant, make_plant
+from .records import CSV_COLUMNS, FIELDS, CaseInfo, Recorder
+from .scenarios import CASES, SCENARIOS, Scenario, UnknownScenario, get_scenario
+
+__all__ = ["Trace", "closed_loop", "CaseResult", "run_case", "run_scenario", "main"]
+
+
+class Trace:
+    """Per-control-step records of one run, preallocated; ``n`` rows are filled so far."""
+
+    _dtypes = {"number": float, "integer": np.int64, "boolean": bool, "string": object}
+
+    def __init__(self, capacity: int):
+        self.n = 0
+        self.cols = {f.name: np.zeros(capacity, dtype=self._dtypes[f.kind]) for f in FIELDS}
+
+    def append(self, row: dict) -> None:
+        k = self.n
+        for name, value in row.items():
+            self.cols[name][k] = value
+        self.n = k + 1
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {name: col[: self.n] for name, col in self.cols.items()}
+
+    def row(self, k: int) -> dict:
+        return {name: col[k].item() if hasattr(col[k], "item") else col[k] for name, col in self.cols.items()}
+
+
+def hold_steps(Ts: float, dt: float) -> int:
+    n = round(Ts / dt)
+    if n < 1 or abs(n * dt - Ts) > 1e-9 * Ts:
+        raise ValueError(f"the control period Ts = {Ts} s must be a whole number of physics steps dt = {dt} s")
+    return n
+
+
+def closed_loop(plant: Plant, controller: Controller, x_d: float, f_m: Disturbance, f_M: Disturbance,
+                duration: float, trace: Trace, on_row: Callable[[dict], None] | None = None,
+                on_event: Callable[[float, str], None] | None = None, stop_on_fall: bool = False) -> Trace:
+    """The paper's Figure 6, from X0 = 0: at each control step measure the state, schedule and
+    solve, then hold u over Ts on the physics step, applying the disturbances at every physics step."""
+    dt = plant.dt
+    n_hold = hold_steps(controller.Ts, dt)
+    n_ctrl = round(duration / controller.Ts)
+    t_phys = np.arange(n_ctrl * n_hold) * dt
+    fm, fM = f_m(t_phys), f_M(t_phys)  # [N] at every physics step
+    events = sorted(f_m.events() + f_M.events())
+    plant.reset(np.zeros(4))
+    controller.reset()
+    active = None
+    for k in range(n_ctrl):
+        t, i0 = k * controller.Ts, k * n_hold
+        X = plant.state  # measure
+        d = controller.step(X, x_d)  # govern, schedule, solve
+        for i in range(i0, i0 + n_hold):  # hold u over Ts; disturbances at every physics step
+            plant.step(d.u, fm[i], fM[i])
+
+        row = {
+            "t": t, "x": X[0], "x_dot": X[1], "theta": X[2], "theta_dot": X[3], "u": d.u,
+            "f_m": fm[i0], "f_M": fM[i0], "x_ref": x_d, "controller": d.index, "theta_i": d.theta_i,
+            "x_target": d.x_target, "qp_status": d.result.status, "solve_time": d.result.solve_time,
+            "qp_iter": d.result.iterations, "fallback": d.result.fallback,
+        }
+        trace.append(row)
+        if on_event is not None:
+            while events and events[0][0] <= t + 1e-9:
+                on_event(*events.pop(0))
+            if d.index != active and active is not None:
+                on_event(t, f"controller {active} -> {d.index} (theta_i = {math.degrees(d.theta_i):+.1f} deg, "
+                            f"theta = {math.degrees(X[2]):+.2f} deg)")
+        active = d.index
+        if on_row is not None:
+            on_row(row)
+        if stop_on_fall and abs(X[2]) >= CRITERIA.fall_angle:
+            break
+    return trace
+
+
+@dataclass
+class CaseResult:
+    scenario: str
+    case: str
+    trace: dict[str, np.ndarray]
+    metrics: dict
+    failures: list[str]
+    wall_time: float
+    interrupted: bool = False
+
+    @property
+    def passed(self) -> bool:
+        return not self.failures and not self.interrupted
+
+
+def _pulses(f_m: Disturbance, f_M: Disturbance) -> list[tuple[float, float]]:
+    return sorted((d.t_start, d.t_end) for d in (f_m, f_M) if hasattr(d, "t_start"))
+
+
+def package_versions() -> dict[str, str]:
+    out = {}
+    for pkg in ("gsmpc", "mujoco", "numpy", "scipy", "osqp", "mcap", "rerun-sdk"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def write_csv(path: Path, trace: dict[str, np.ndarray]) -> None:
+    """The CSV contract: one row per control step, columns CSV_COLUMNS. Written atomically."""
+    tmp = path.with_name(path.name + ".part")
+    cols = [trace[c] for c in CSV_COLUMNS]
+    with open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(CSV_COLUMNS)
+        for k in range(len(cols[0])):
+            w.writerow([_fmt(c[k]) for c in cols])
+    tmp.replace(path)
+
+
+def _fmt(v):
+    if isinstance(v, (bool, np.bool_)):
+        return "true" if v else "false"
+    if isinstance(v, (float, np.floating)):
+        return repr(float(v))
+    return v
+
+
+def run_case(scenario: Scenario, case: str, plant: Plant, controller: Controller, duration: float,
+             seed: int | None = None, recorders: Sequence[Recorder] = (), info: CaseInfo | None = None,
+             progress: Callable[[float], None] | None = None, stop_on_fall: bool = False) -> CaseResult:
+    """One case of one scenario. Recorders see every row; on an exception (Ctrl-C included) they are
+    told the case was interrupted and the rows so far are returned on the exception as
+    ``exc.partial_result`` before it propagates."""
+    f_m, f_M = scenario.disturbances(case, seed, duration)
+    trace = Trace(round(duration / controller.Ts) + 1)
+    n_total = max(1, round(duration / controller.Ts))
+
+    def on_row(row):
+        for r in recorders:
+            r.record(row)
+        if progress is not None and trace.n % 25 == 0:
+            progress(trace.n / n_total)
+
+    def on_event(t, text):
+        for r in recorders:
+            r.event(t, text)
+
+    if info is not None:
+        for r in recorders:
+            r.begin_case(info)
+    t0 = time.perf_counter()
+    try:
+        closed_loop(plant, controller, scenario.x_d, f_m, f_M, duration, trace, on_row, on_event, stop_on_fall)
+    except BaseException as exc:
+        arrays = trace.arrays()
+        metrics = case_metrics(arrays, scenario.x_d, _pulses(f_m, f_M)) if trace.n > 1 else {}
+        for r in recorders:
+            r.end_case(metrics, interrupted=True)
+        exc.partial_result = CaseResult(scenario.name, case, arrays, metrics, ["interrupted"],
+                                        time.perf_counter() - t0, interrupted=True)
+        raise
+    wall = time.perf_counter() - t0
+    arrays = trace.arrays()
+    metrics = case_metrics(arrays, scenario.x_d, _pulses(f_m, f_M))
+    failures = check_case(metrics, scenario.family, case, scenario.x_d)
+    for r in recorders:
+        r.end_case(metrics)
+    return CaseResult(scenario.name, case, arrays, metrics, failures, wall)
+
+
+def case_info(scenario: Scenario, case: str, plant: str, config: ControllerConfig, seed: int | None,
+              duration: float) -> CaseInfo:
+    from .linearize import OPERATING_ANGLES
+    from .params import PARAMS
+
+    angles = tuple(float(a) for a in OPERATING_ANGLES) if config.kind == "gsmpc" else (0.0,)
+    return CaseInfo(scenario.name, case, plant, config.kind, scenario.seed if seed is None else seed,
+                    scenario.x_d, duration, config.mpc.Ts, angles, PARAMS.l,
+                    _flatten(config.as_dict()), package_versions())
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+# -- reporting ------------------------------------------------------------------------------------
+
+SUMMARY_COLUMNS = (
+    ("case", "", lambda r: r.case),
+    ("pass", "", lambda r: "yes" if r.passed else "NO"),
+    ("settle", "s", lambda r: _num(r.metrics.get("settle_time"), 2)),
+    ("overshoot", "m", lambda r: _num(r.metrics.get("overshoot"), 3)),
+    ("peak|θ|", "deg", lambda r: _num(math.degrees(r.metrics["peak_theta"]) if r.metrics else None, 1)),
+    ("peak|u|", "N", lambda r: _num(r.metrics.get("peak_u"), 1)),
+    ("IAE x", "m·s", lambda r: _num(r.metrics.get("iae_x"), 2)),
+    ("IAE θ", "rad·s", lambda r: _num(r.metrics.get("iae_theta"), 3)),
+    ("final|x-xd|", "m", lambda r: _num(r.metrics.get("final_x_err"), 4)),
+    ("final|θ|", "deg", lambda r: _num(math.degrees(r.metrics["final_theta"]) if r.metrics else None, 3)),
+    ("switches", "", lambda r: str(r.metrics.get("switches", ""))),
+)
+
+
+def _num(v, digits):
+    if v is None:
+        return "-"
+    return "nan" if (isinstance(v, float) and math.isnan(v)) else f"{v:.{digits}f}"
+
+
+def summary_table(results: Iterable[CaseResult]) -> str:
+    head = [f"{n} [{u}]" if u else n for n, u, _ in SUMMARY_COLUMNS]
+    rows = [[f(r) for _, _, f in SUMMARY_COLUMNS] for r in results]
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)] if rows else [len(h) for h in head]
+    line = lambda cells: "  ".join(c.rjust(w) for c, w in zip(cells, widths))  # noqa: E731
+    return "\n".join([line(head)] + [line(r) for r in rows])
+
+
+def _jsonable(v):
+    if isinstance(v, float) and math.isnan(v):
+        return None
+    if isinstance(v, (np.floating, np.integer, np.bool_)):
+        return _jsonable(v.item())
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, dict):
+        return {k: _jsonable(x) for k, x in v.items()}
+    return v
+
+
+def write_metrics(path: Path, scenario: Scenario, config: ControllerConfig, plant: str, seed, duration,
+                  results: list[CaseResult], interrupted: bool) -> None:
+    doc = {
+        "scenario": scenario.name,
+        "description": scenario.description,
+        "plant": plant,
+        "controller": config.as_dict(),
+        "seed": scenario.seed if seed is None else seed,
+        "duration": duration,
+        "interrupted": interrupted,
+        "versions": package_versions(),
+        "cases": {
+            r.case: {"passed": r.passed, "failures": r.failures, "wall_time": r.wall_time, **r.metrics}
+            for r in results
+        },
+    }
+    tmp = path.with_name(path.name + ".part")
+    tmp.write_text(json.dumps(_jsonable(doc), indent=2, allow_nan=False) + "\n")
+    tmp.replace(path)
+
+
+class Progress:
+    """One status line on stderr: scenario, case and a bar (redrawn in place on a terminal)."""
+
+    def __init__(self, stream=sys.stderr, enabled: bool = True):
+        self.stream, self.enabled = stream, enabled
+        self.tty = hasattr(stream, "isatty") and stream.isatty()
+        self.label = ""
+        self._last = -1
+
+    def start(self, label: str) -> None:
+        self.label, self._last = label, -1
+        self(0.0)
+
+    def __call__(self, frac: float) -> None:
+        if not self.enabled:
+            return
+        pct = int(frac * 100)
+        if self.tty:
+            if pct != self._last:
+                bar = "#" * (pct // 5) + "." * (20 - pct // 5)
+                self.stream.write(f"\r{self.label} [{bar}] {pct:3d}%")
+                self.stream.flush()
+        elif pct // 25 != self._last // 25 if self._last >= 0 else True:
+            self.stream.write(f"{self.label} {pct}%\n")
+        self._last = pct
+
+    def done(self, text: str) -> None:
+        if self.enabled:
+            self.stream.write(("\r" if self.tty else "") + f"{self.label} {text}".ljust(60) + "\n")
+            self.stream.flush()
+
+
+# -- a scenario and the CLI ---------------------------------------------------------------------
+
+@dataclass
+class RunOptions:
+    out: Path = Path("runs")
+    plant: str = "mujoco"
+    config: ControllerConfig = field(default_factory=ControllerConfig)
+    seed: int | None = None
+    duration: float | None = None
+    cases: tuple[str, ...] = tuple(CASES)
+    mcap: bool = True
+    rerun: bool = True
+    rerun_connect: str | None = None
+    figure: bool = True
+    progress: bool = True
+
+
+def make_recorders(scenario: Scenario, out_dir: Path, opts: RunOptions) -> tuple[list, list]:
+    """(per-scenario recorders, per-case recorder factories) for the logs that are switched on."""
+    scenario_recs = []
+    if opts.rerun:
+        from .rerun_log import RerunRecorder
+
+        scenario_recs.append(RerunRecorder(out_dir / f"{scenario.name}.rrd", scenario.name, opts.rerun_connect))
+    case_recs = []
+    if opts.mcap:
+        from .mcap_log import McapRecorder
+
+        case_recs.append(McapRecorder(out_dir))
+    return scenario_recs, case_recs
+
+
+def run_scenario(scenario: Scenario, opts: RunOptions) -> list[CaseResult]:
+    """All requested cases of one scenario, with CSV, metrics.json, the figure and the logs in
+    opts.out/NAME/. Whatever was finished (and the case in progress) is written on Ctrl-C."""
+    out_dir = Path(opts.out) / scenario.name
+    out_dir.mkdir(parents=True, exist_ok=True)
+    duration = opts.duration or scenario.duration
+    plant = make_plant(opts.plant)
+    controller = Controller(opts.config)
+    progress = Progress(enabled=opts.progress)
+    results: list[CaseResult] = []
+    interrupted = False
+    recorders = []
+    try:
+        scenario_recs, case_recs = make_recorders(scenario, out_dir, opts)
+        recorders = scenario_recs + case_recs
+        for case in opts.cases:
+            info = case_info(scenario, case, opts.plant, opts.config, opts.seed, duration)
+            progress.start(f"{scenario.name} {case}")
+            try:
+                res = run_case(scenario, case, plant, controller, duration, opts.seed, recorders, info, progress)
+            except BaseException as exc:
+                partial = getattr(exc, "partial_result", None)
+                if partial is not None:
+                    results.append(partial)
+                    write_csv(out_dir / f"{case}.csv", partial.trace)
+                interrupted = True
+                raise
+            results.append(res)
+            write_csv(out_dir / f"{case}.csv", res.trace)
+            progress.done(f"{'pass' if res.passed else 'FAIL'} ({res.wall_time:.1f} s)"
+                          + ("" if res.passed else ": " + "; ".join(res.failures)))
+    finally:
+        for r in recorders:
+            try:
+                r.close()
+            except Exception as e:  # a log writer must not hide the run's own outcome
+                print(f"warning: closing {type(r).__name__} failed: {e}", file=sys.stderr)
+        if results:
+            write_metrics(out_dir / "metrics.json", scenario, opts.config, opts.plant, opts.seed, duration,
+                          results, interrupted)
+            if opts.figure:
+                from .plotting import plot_scenario
+
+                title = f"{scenario.name} — {opts.config.kind} on {opts.plant}\n{scenario.description}"
+                plot_scenario({r.case: r.trace for r in results}, title, out_dir / f"{scenario.name}.png",
+                              scenario.x_d)
+    return results
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="python -m gsmpc.sim",
+        description="Run the paper's scenarios: gain-scheduled MPC of a cart-inverted pendulum on MuJoCo.",
+    )
+    ap.add_argument("--scenario", help=f"one of: {', '.join(SCENARIOS)}, or 'all'")
+    ap.add_argument("--list", action="store_true", help="list the scenarios and exit")
+    ap.add_argument("--case", choices=list(CASES), help="run one case (default: A, B, C and D)")
+    ap.add_argument("--out", type=Path, default=Path("runs"), help="output directory (default: runs/)")
+    ap.add_argument("--plant", choices=list(PLANTS), default="mujoco", help="simulated plant (default: mujoco)")
+    ap.add_argument("--controller", choices=list(CONTROLLERS), default="gsmpc",
+                    help="gsmpc: the paper's seven scheduled MPCs; single: one MPC at theta = 0")
+    ap.add_argument("--model", choices=[k.value for k in ModelKind], default=ModelKind.AFFINE.value,
+                    help="linear models: affine (drift kept, default) or paper (drift dropped)")
+    ap.add_argument("--governor", default=str(GOVERNOR_LEAD),
+                    help=f"reference-governor lead in m, or 'none' for the plain step (default: {GOVERNOR_LEAD})")
+    ap.add_argument("--seed", type=int, help="noise seed (default: the scenario's, 0)")
+    ap.add_argument("--duration", type=float, help="simulated seconds per case (default: 30)")
+    ap.add_argument("--no-mcap", action="store_true", help="do not write the MCAP logs")
+    ap.add_argument("--no-rerun", action="store_true", help="do not write the Rerun recording")
+    ap.add_argument("--rerun-connect", metavar="URL",
+                    help="also stream to a running Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
+    ap.add_argument("--no-figure", action="store_true", help="do not draw the figure")
+    ap.add_argument("--quiet", action="store_true", help="no progress line")
+    return ap
+
+
+def parse_options(argv: Sequence[str] | None = None) -> tuple[list[Scenario], RunOptions, bool]:
+    ap = build_parser()
+    a = ap.parse_args(argv)
+    if a.list:
+        return [], RunOptions(), True
+    if not a.scenario:
+        ap.error(f"--scenario is required; valid scenarios: {', '.join(SCENARIOS)}, all (or use --list)")
+    try:
+        scenarios = list(SCENARIOS.values()) if a.scenario == "all" else [get_scenario(a.scenario)]
+    except UnknownScenario as e:
+        ap.error(str(e))
+    if a.seed is not None and a.seed < 0:
+        ap.error(f"--seed must be a non-negative integer, got {a.seed}")
+    if a.duration is not None and not (math.isfinite(a.duration) and a.duration > 0):
+        ap.error(f"--duration must be > 0 seconds, got {a.duration}")
+    if a.governor.lower() == "none":
+        governor = None
+    else:
+        try:
+            governor = float(a.governor)
+        except ValueError:
+            ap.error(f"--governor must be a lead in metres (> 0) or 'none', got {a.governor!r}")
+        if not (math.isfinite(governor) and governor > 0):
+            ap.error(f"--governor must be a lead in metres (> 0) or 'none', got {a.governor!r}")
+    config = ControllerConfig(kind=a.controller, model=a.model, governor=governor)
+    opts = RunOptions(out=a.out, plant=a.plant, config=config, seed=a.seed, duration=a.duration,
+                      cases=(a.case,) if a.case else tuple(CASES), mcap=not a.no_mcap, rerun=not a.no_rerun,
+                      rerun_connect=a.rerun_connect, figure=not a.no_figure, progress=not a.quiet)
+    return scenarios, opts, False
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    scenarios, opts, list_only = parse_options(argv)
+    if list_only:
+        for s in SCENARIOS.values():
+            print(f"{s.name:12s} {s.description}")
+        return 0
+    t0 = time.perf_counter()
+    all_results = []
+    try:
+        for sc in scenarios:
+            results = run_scenario(sc, opts)
+            all_results += results
+            print(f"\n{sc.name}: {sc.description}  [{opts.config.kind}, {opts.plant}]")
+            print(summary_table(results))
+            print(f"-> {Path(opts.out) / sc.name}/")
+    except KeyboardInterrupt:
+        print("\ninterrupted: the finished cases and the case in progress were written", file=sys.stderr)
+        return 130
+    n_pass = sum(r.passed for r in all_results)
+    print(f"\n{n_pass}/{len(all_results)} cases pass the study's criteria; wall time {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
