@@ -57,16 +57,18 @@ def hold_steps(Ts: float, dt: float) -> int:
 
 def closed_loop(plant: Plant, controller: Controller, x_d: float, f_m: Disturbance, f_M: Disturbance,
                 duration: float, trace: Trace, on_row: Callable[[dict], None] | None = None,
-                on_event: Callable[[float, str], None] | None = None, stop_on_fall: bool = False) -> Trace:
-    """The paper's Figure 6, from X0 = 0: at each control step measure the state, schedule and
-    solve, then hold u over Ts on the physics step, applying the disturbances at every physics step."""
+                on_event: Callable[[float, str], None] | None = None, stop_on_fall: bool = False,
+                X0=(0.0, 0.0, 0.0, 0.0)) -> Trace:
+    """The paper's Figure 6, from X0 (the paper's is 0): at each control step measure the state,
+    schedule and solve, then hold u over Ts on the physics step, applying the disturbances at
+    every physics step."""
     dt = plant.dt
     n_hold = hold_steps(controller.Ts, dt)
     n_ctrl = round(duration / controller.Ts)
     t_phys = np.arange(n_ctrl * n_hold) * dt
     fm, fM = f_m(t_phys), f_M(t_phys)  # [N] at every physics step
     events = sorted(f_m.events() + f_M.events())
-    plant.reset(np.zeros(4))
+    plant.reset(np.asarray(X0, dtype=float))
     controller.reset()
     active = None
     for k in range(n_ctrl):
