@@ -1,4 +1,4 @@
-"""A linear MPC on one LinearModel: condensed, prestabilized QP solved by OSQP, built once.
+"""A linear MPC on one LinearModel: condensed, prestabilized QP (OSQP by default), built once.
 
 Problem (for one model X+ = Ad X + Bu u + cd and a target x_t with theta_d = 0)::
 
@@ -27,12 +27,11 @@ from dataclasses import dataclass, field, replace
 from enum import Enum
 
 import numpy as np
-import osqp
 import scipy.linalg as sla
-import scipy.sparse as sp
 
 from .linearize import LinearModel
 from .params import PARAMS
+from .qp import QP_SOLVERS, make_qp_solver
 
 __all__ = ["Terminal", "MPCSettings", "MPCResult", "LinearMPC", "MPCSettingsError", "dlqr"]
 
@@ -76,7 +75,8 @@ class MPCSettings:
     prestab_r         0.01        - / -                      R of the LQR gain K used to prestabilize
     eps_abs, eps_rel  1e-8        - / -                      OSQP tolerances
     polish            False       - / -                      OSQP's solution polishing
-    max_iter          4000        - / -                      OSQP iteration cap
+    max_iter          4000        - / -                      QP solver iteration cap
+    solver            "osqp"      - / (MATLAB: KWIK)         QP backend: "osqp" or "daqp" (gsmpc.qp)
     u_max             100 N       100 N                      hard bound |u| <= u_max [N]
     ================  ==========  =========================  =========================================
 
@@ -103,6 +103,7 @@ class MPCSettings:
     eps_rel: float = 1e-8
     polish: bool = False
     max_iter: int = 4000
+    solver: str = "osqp"
     u_max: float = PARAMS.u_max  # [N]
 
     def __post_init__(self) -> None:
@@ -131,6 +132,8 @@ class MPCSettings:
             bad("max_iter", "a positive integer")
         if not (np.isfinite(self.u_max) and self.u_max > 0):
             bad("u_max", "> 0 [N]")
+        if self.solver not in QP_SOLVERS:
+            raise MPCSettingsError(f"MPCSettings.solver must be one of {list(QP_SOLVERS)}, got {self.solver!r}")
         try:
             object.__setattr__(self, "terminal", Terminal(self.terminal))
         except ValueError:
@@ -268,20 +271,9 @@ class LinearMPC:
         s = self.settings
         w0 = np.zeros(_NW)
         w0[_W_ONE] = 1.0
-        self.solver = osqp.OSQP()
-        self.solver.setup(
-            P=sp.triu(sp.csc_matrix(self.H), format="csc"),
-            q=self.F @ w0,
-            A=sp.csc_matrix(self.Acon),
-            l=self._lo - self.G @ w0,
-            u=self._hi - self.G @ w0,
-            eps_abs=s.eps_abs,
-            eps_rel=s.eps_rel,
-            max_iter=s.max_iter,
-            polishing=bool(s.polish),
-            warm_starting=True,
-            verbose=False,
-        )
+        self.qp = make_qp_solver(s.solver, self.H, self.F @ w0, self.Acon, self._lo - self.G @ w0,
+                                 self._hi - self.G @ w0, eps_abs=s.eps_abs, eps_rel=s.eps_rel,
+                                 max_iter=s.max_iter, polish=s.polish)
 
     # -- per step -----------------------------------------------------------------------------
     def qp_vectors(self, X, x_target: float, u_prev: float):
@@ -308,26 +300,25 @@ class LinearMPC:
     def solve(self, X, x_target: float, u_prev: float = 0.0) -> MPCResult:
         """One MPC step at measured state X with target x_t; u_prev enters the Δu cost.
 
-        If OSQP does not report "solved" the result is a *fallback*: the previous plan shifted by
-        the steps since it was made (clipped to ±u_max) while it lasts, then the prestabilizing
-        LQR law -K e clipped. ``fallback`` and ``status`` say so.
+        If the QP solver does not report "solved" the result is a *fallback*: the previous plan
+        shifted by the steps since it was made (clipped to ±u_max) while it lasts, then the
+        prestabilizing LQR law -K e clipped. ``fallback`` and ``status`` say so.
         """
         t0 = time.perf_counter()
-        q, lo, hi, w = self.qp_vectors(X, x_target, u_prev)
-        self.solver.update(q=q, l=lo, u=hi)
-        res = self.solver.solve(raise_error=False)
-        status, iters = res.info.status, int(res.info.iter)
+        w = self._w(X, x_target, u_prev)
+        Gw = self.G @ w
+        sol = self.qp.solve(self.F @ w, self._lo - Gw, self._hi - Gw)
         u_max = self.settings.u_max
-        if res.info.status_val == osqp.SolverStatus.OSQP_SOLVED and np.all(np.isfinite(res.x)):
-            plan = np.clip(self.Uw @ w + self.Uv @ res.x, -u_max, u_max)
+        if sol.ok:
+            plan = self.Uw @ w + self.Uv @ sol.x
+            np.clip(plan, -u_max, u_max, out=plan)  # removes only the solver's residual (< eps)
             self._last_plan, self._plan_age = plan, 0
-            self.last_solution = (res.x, res.y)
-            fallback = False
+            self.last_solution = (sol.x, sol.y)
+            status, fallback = sol.status, False
         else:
             plan = self._fallback_plan(w)
-            status = f"fallback: osqp {status}"
-            fallback = True
-        return MPCResult(float(plan[0]), status, time.perf_counter() - t0, iters, fallback, plan)
+            status, fallback = f"fallback: {self.qp.name} {sol.status}", True
+        return MPCResult(float(plan[0]), status, time.perf_counter() - t0, sol.iterations, fallback, plan)
 
     def _fallback_plan(self, w) -> np.ndarray:
         u_max, p = self.settings.u_max, self.settings.horizon
@@ -340,7 +331,7 @@ class LinearMPC:
 
     def warm_start(self, x, y) -> None:
         """Start the next solve from primal x (the v sequence) and dual y."""
-        self.solver.warm_start(x=x, y=y)
+        self.qp.warm_start(x, y)
 
     def reset(self) -> None:
         """Forget the last plan and the solver's warm start (a new run)."""

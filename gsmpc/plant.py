@@ -27,6 +27,10 @@ class Plant(Protocol):
         """Advance one physics step and return the state X = [x, x_dot, theta, theta_dot]."""
         ...
 
+    def hold(self, u: float, f_m: np.ndarray, f_M: np.ndarray) -> None:
+        """Advance len(f_m) physics steps with u held and the disturbances given per step."""
+        ...
+
     @property
     def state(self) -> np.ndarray: ...
 
@@ -69,6 +73,20 @@ class MujocoPlant:
         mujoco.mj_step(self.model, self.data)
         return self.state
 
+    def hold(self, u: float, f_m: np.ndarray, f_M: np.ndarray) -> None:
+        """len(f_m) physics steps with u held; each run of equal disturbance values is one
+        mj_step(nstep=n) call, so zero or held noise costs no Python per step."""
+        m, d = self.model, self.data
+        d.ctrl[self._act] = u
+        n = len(f_m)
+        change = np.flatnonzero((f_m[1:] != f_m[:-1]) | (f_M[1:] != f_M[:-1])) + 1
+        starts = np.concatenate(([0], change))
+        ends = np.concatenate((change, [n]))
+        for a, b in zip(starts.tolist(), ends.tolist()):
+            d.xfrc_applied[self._pole, 0] = -f_m[a]
+            d.xfrc_applied[self._cart, 0] = -f_M[a]
+            mujoco.mj_step(m, d, b - a)
+
     def accelerations(self, X, U) -> np.ndarray:
         """[x_ddot, theta_ddot] from mj_forward at state X and inputs U = [u, f_m, f_M]."""
         self.set_state(X)
@@ -105,6 +123,10 @@ class OdePlant:
         k4 = f(X + h * k3, U, p)
         self._X = X + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
         return self.state
+
+    def hold(self, u: float, f_m: np.ndarray, f_M: np.ndarray) -> None:
+        for a, b in zip(f_m, f_M):
+            self.step(u, a, b)
 
     @property
     def state(self) -> np.ndarray:

@@ -75,8 +75,7 @@ def closed_loop(plant: Plant, controller: Controller, x_d: float, f_m: Disturban
         t, i0 = k * controller.Ts, k * n_hold
         X = plant.state  # measure
         d = controller.step(X, x_d)  # govern, schedule, solve
-        for i in range(i0, i0 + n_hold):  # hold u over Ts; disturbances at every physics step
-            plant.step(d.u, fm[i], fM[i])
+        plant.hold(d.u, fm[i0:i0 + n_hold], fM[i0:i0 + n_hold])  # u held over Ts; f_m, f_M per physics step
 
         row = {
             "t": t, "x": X[0], "x_dot": X[1], "theta": X[2], "theta_dot": X[3], "u": d.u,

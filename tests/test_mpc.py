@@ -53,6 +53,7 @@ def daqp_bounds(H, g, u_max):
 
 SETTINGS = [
     MPCSettings(horizon=20),
+    MPCSettings(horizon=20, solver="daqp"),
     MPCSettings(horizon=20, control_horizon=4),
     MPCSettings(horizon=15, w_u=1e-3, w_du=0.1, terminal="dare"),
     MPCSettings(horizon=25, terminal="soft", terminal_weight=50.0, Ts=0.05),
@@ -64,7 +65,7 @@ STATES = [
 ]
 
 
-@pytest.mark.parametrize("s", SETTINGS, ids=lambda s: f"p{s.horizon}m{s.m}{s.terminal.value}")
+@pytest.mark.parametrize("s", SETTINGS, ids=lambda s: f"p{s.horizon}m{s.m}{s.terminal.value}-{s.solver}")
 @pytest.mark.parametrize("theta_o, kind", [(0.0, "affine"), (np.pi / 6, "affine"), (np.pi / 3, "paper")])
 def test_formulation_matches_an_independent_condensing(s, theta_o, kind):
     model = linearize(theta_o, s.Ts, kind)
@@ -96,8 +97,10 @@ def closed_loop_qps(mpc, x_d, steps, X0=(0.0, 0.0, 0.0, 0.0), governor=3.0):
             X = plant.step(u)
 
 
-@pytest.mark.parametrize("s", [MPCSettings(), MPCSettings(Ts=0.05, horizon=80)], ids=["default", "p80"])
-def test_osqp_against_kkt_and_daqp(s, rng):
+@pytest.mark.parametrize("s", [MPCSettings(), MPCSettings(Ts=0.05, horizon=80),
+                               MPCSettings(solver="daqp"), MPCSettings(Ts=0.05, horizon=80, solver="daqp")],
+                         ids=["osqp", "osqp-p80", "daqp", "daqp-p80"])
+def test_backend_against_kkt_and_daqp(s, rng):
     """OSQP's u against a dense KKT solve (no bound active) or DAQP (a bound active), on random
     states in the recoverable region and targets up to 12 m away, in one warm-started sequence."""
     mpc = LinearMPC(linearize(0.0, s.Ts), s)
@@ -180,18 +183,19 @@ def test_input_bound_is_hard_even_far_from_the_target():
         assert np.all(np.abs(r.plan) <= s.u_max)
 
 
-def test_failed_solve_falls_back_to_a_defined_answer():
-    s = MPCSettings()
+@pytest.mark.parametrize("solver", ["osqp", "daqp"])
+def test_failed_solve_falls_back_to_a_defined_answer(solver):
+    s = MPCSettings(solver=solver)
     mpc = LinearMPC(linearize(0.0, s.Ts), s)
     X = np.array([0.0, 0.0, 0.05, 0.0])
-    mpc.solver.update_settings(max_iter=1)
+    mpc.qp.set_max_iter(1)
     r = mpc.solve(X, 0.0, 0.0)  # no plan yet: the clipped prestabilizing LQR law
     assert r.fallback and r.status.startswith("fallback")
     assert r.u == pytest.approx(float(np.clip(-mpc.K[0] @ X, -100, 100)))
-    mpc.solver.update_settings(max_iter=s.max_iter)
+    mpc.qp.set_max_iter(s.max_iter)
     good = mpc.solve(X, 0.0, r.u)
     assert not good.fallback
-    mpc.solver.update_settings(max_iter=1)
+    mpc.qp.set_max_iter(1)
     for k in (1, 2, 3):  # the good plan, shifted by the steps since it was made
         r = mpc.solve(X + 0.3, 0.0, 0.0)
         assert r.fallback and r.u == pytest.approx(good.plan[k])
@@ -201,6 +205,7 @@ def test_failed_solve_falls_back_to_a_defined_answer():
 @pytest.mark.parametrize(
     "change, name",
     [
+        ({"solver": "gurobi"}, "solver"),
         ({"horizon": 0}, "horizon"),
         ({"horizon": -3}, "horizon"),
         ({"Ts": 0.0}, "Ts"),

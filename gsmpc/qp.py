@@ -1,0 +1,109 @@
+"""QP backends for the MPC: min 0.5 v'Hv + q'v  s.t.  l <= A v <= u, with H and A fixed at setup.
+
+``osqp`` (the default, a runtime dependency) and ``daqp`` (optional: ``pip install "gsmpc[daqp]"``),
+a dense dual active-set solver made for small MPC QPs. Both keep their workspace between solves
+and warm-start from the previous solution.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+__all__ = ["QPSolution", "QP_SOLVERS", "make_qp_solver", "OsqpQP", "DaqpQP"]
+
+
+@dataclass(frozen=True)
+class QPSolution:
+    x: np.ndarray | None  # primal
+    y: np.ndarray | None  # dual (constraint multipliers)
+    ok: bool  # solved to the requested tolerance
+    status: str
+    iterations: int
+
+
+class OsqpQP:
+    """OSQP, set up once; each solve updates q, l, u and warm-starts from the last solution."""
+
+    name = "osqp"
+
+    def __init__(self, H, q, A, l, u, *, eps_abs: float, eps_rel: float, max_iter: int, polish: bool):
+        import osqp
+
+        self._osqp = osqp
+        self.solver = osqp.OSQP()
+        self.solver.setup(P=sp.triu(sp.csc_matrix(H), format="csc"), q=q, A=sp.csc_matrix(A), l=l, u=u,
+                          eps_abs=eps_abs, eps_rel=eps_rel, max_iter=max_iter, polishing=bool(polish),
+                          warm_starting=True, verbose=False)
+        # The wrapper's update()/solve() rebuild dicts and namespaces on every call (~15 us); the
+        # extension object underneath takes the vectors directly. Fall back if it moves.
+        self._ext = getattr(self.solver, "_solver", None)
+        if not all(hasattr(self._ext, a) for a in ("update_data_vec", "solve", "info", "solution")):
+            self._ext = None
+        self._solved = osqp.SolverStatus.OSQP_SOLVED
+
+    def solve(self, q, l, u) -> QPSolution:
+        if self._ext is not None:
+            self._ext.update_data_vec(q=q, l=l, u=u)
+            self._ext.solve()
+            info, sol = self._ext.info, self._ext.solution
+            x, y = sol.x, sol.y
+        else:  # pragma: no cover - only with a future OSQP wrapper
+            self.solver.update(q=q, l=l, u=u)
+            res = self.solver.solve(raise_error=False)
+            info, x, y = res.info, res.x, res.y
+        ok = info.status_val == self._solved and bool(np.all(np.isfinite(x)))
+        return QPSolution(np.array(x), np.array(y), ok, str(info.status), int(info.iter))
+
+    def warm_start(self, x, y) -> None:
+        self.solver.warm_start(x=x, y=y)
+
+    def set_max_iter(self, n: int) -> None:
+        self.solver.update_settings(max_iter=int(n))
+
+
+class DaqpQP:
+    """DAQP on the same dense QP; its workspace keeps the working set between solves."""
+
+    name = "daqp"
+
+    def __init__(self, H, q, A, l, u, *, eps_abs: float, eps_rel: float, max_iter: int, polish: bool):
+        try:
+            import daqp
+        except ImportError:  # pragma: no cover - depends on the environment
+            raise ImportError("the daqp QP backend needs the daqp package: pip install 'gsmpc[daqp]'") from None
+        self.model = daqp.Model()
+        self._sense = np.zeros(len(l), dtype=np.int32)
+        eq = np.asarray(l) == np.asarray(u)
+        self._sense[eq] = 5  # DAQP's equality constraints
+        flag, _ = self.model.setup(np.ascontiguousarray(H), np.ascontiguousarray(q), np.ascontiguousarray(A),
+                                   np.ascontiguousarray(u), np.ascontiguousarray(l), self._sense)
+        if flag < 0:
+            raise RuntimeError(f"DAQP setup failed (exitflag {flag})")
+        self.model.settings = {"primal_tol": min(1e-6, eps_abs * 100), "iter_limit": int(max_iter)}
+
+    def solve(self, q, l, u) -> QPSolution:
+        self.model.update(f=q, bupper=u, blower=l)
+        x, _, flag, info = self.model.solve()
+        ok = flag >= 1 and bool(np.all(np.isfinite(x)))
+        return QPSolution(np.asarray(x), np.asarray(info["lam"]), ok, "solved" if ok else f"daqp exitflag {flag}",
+                          int(info["iterations"]))
+
+    def warm_start(self, x, y) -> None:
+        pass  # DAQP warm-starts from its own working set
+
+    def set_max_iter(self, n: int) -> None:
+        self.model.settings = {"iter_limit": int(n)}
+
+
+QP_SOLVERS = {"osqp": OsqpQP, "daqp": DaqpQP}
+
+
+def make_qp_solver(name: str, H, q, A, l, u, **settings):
+    try:
+        cls = QP_SOLVERS[name]
+    except KeyError:
+        raise ValueError(f"unknown QP solver {name!r}; valid solvers: {', '.join(QP_SOLVERS)}") from None
+    return cls(H, q, A, l, u, **settings)
