@@ -6,6 +6,7 @@ import argparse
 import csv
 import json
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -107,6 +108,7 @@ class CaseResult:
     failures: list[str]
     wall_time: float
     interrupted: bool = False
+    events: list = field(default_factory=list)  # (t, text) of the case's discrete events
 
     @property
     def passed(self) -> bool:
@@ -322,70 +324,193 @@ class RunOptions:
     rerun_connect: str | None = None
     figure: bool = True
     progress: bool = True
+    jobs: int = 1
 
 
-def make_recorders(scenario: Scenario, out_dir: Path, opts: RunOptions) -> tuple[list, list]:
-    """(per-scenario recorders, per-case recorder factories) for the logs that are switched on."""
-    scenario_recs = []
-    if opts.rerun:
-        from .rerun_log import RerunRecorder
+class EventLog:
+    """A recorder that keeps the events of a case (for the per-scenario Rerun recording)."""
 
-        scenario_recs.append(RerunRecorder(out_dir / f"{scenario.name}.rrd", scenario.name, opts.rerun_connect))
-    case_recs = []
-    if opts.mcap:
-        from .mcap_log import McapRecorder
+    def __init__(self):
+        self.events: list[tuple[float, str]] = []
 
-        case_recs.append(McapRecorder(out_dir))
-    return scenario_recs, case_recs
+    def begin_case(self, info):
+        self.events = []
+
+    def record(self, row):
+        pass
+
+    def event(self, t, text, level="info"):
+        self.events.append((t, text))
+
+    def end_case(self, metrics, interrupted=False):
+        pass
+
+    def close(self):
+        pass
 
 
-def run_scenario(scenario: Scenario, opts: RunOptions) -> list[CaseResult]:
-    """All requested cases of one scenario, with CSV, metrics.json, the figure and the logs in
-    opts.out/NAME/. Whatever was finished (and the case in progress) is written on Ctrl-C."""
+class Stopped(KeyboardInterrupt):
+    """Raised inside a worker's loop when the parent asked the run to stop (Ctrl-C)."""
+
+
+_STOP = None  # a multiprocessing.Event in worker processes
+
+
+def _worker_init(stop_event) -> None:
+    import signal
+
+    global _STOP
+    _STOP = stop_event
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides; workers stop via _STOP
+
+
+def run_unit(scenario: Scenario, case: str, opts: RunOptions, progress: Progress | None = None) -> CaseResult:
+    """One case with its per-case outputs (CSV, MCAP). Never raises on Ctrl-C: returns what was
+    done with ``interrupted`` set, after the MCAP and the CSV are written."""
     out_dir = Path(opts.out) / scenario.name
     out_dir.mkdir(parents=True, exist_ok=True)
     duration = opts.duration or scenario.duration
-    plant = make_plant(opts.plant)
-    controller = Controller(opts.config)
-    progress = Progress(enabled=opts.progress)
-    results: list[CaseResult] = []
-    interrupted = False
-    recorders = []
+    events = EventLog()
+    recorders: list = [events]
+    if opts.mcap:
+        from .mcap_log import McapRecorder
+
+        recorders.append(McapRecorder(out_dir))
+    info = case_info(scenario, case, opts.plant, opts.config, opts.seed, duration)
+
+    def tick(frac):
+        if _STOP is not None and _STOP.is_set():
+            raise Stopped()
+        if progress is not None:
+            progress(frac)
+
     try:
-        scenario_recs, case_recs = make_recorders(scenario, out_dir, opts)
-        recorders = scenario_recs + case_recs
-        for case in opts.cases:
-            info = case_info(scenario, case, opts.plant, opts.config, opts.seed, duration)
-            progress.start(f"{scenario.name} {case}")
-            try:
-                res = run_case(scenario, case, plant, controller, duration, opts.seed, recorders, info, progress)
-            except BaseException as exc:
-                partial = getattr(exc, "partial_result", None)
-                if partial is not None:
-                    results.append(partial)
-                    write_csv(out_dir / f"{case}.csv", partial.trace)
-                interrupted = True
-                raise
-            results.append(res)
-            write_csv(out_dir / f"{case}.csv", res.trace)
-            progress.done(f"{'pass' if res.passed else 'FAIL'} ({res.wall_time:.1f} s)"
-                          + ("" if res.passed else ": " + "; ".join(res.failures)))
+        res = run_case(scenario, case, make_plant(opts.plant), Controller(opts.config), duration, opts.seed,
+                       recorders, info, tick)
+    except KeyboardInterrupt as exc:
+        res = getattr(exc, "partial_result", None)
+        if res is None:  # before the loop started: nothing to write
+            raise
     finally:
         for r in recorders:
             try:
                 r.close()
             except Exception as e:  # a log writer must not hide the run's own outcome
                 print(f"warning: closing {type(r).__name__} failed: {e}", file=sys.stderr)
-        if results:
-            write_metrics(out_dir / "metrics.json", scenario, opts.config, opts.plant, opts.seed, duration,
-                          results, interrupted)
-            if opts.figure:
-                from .plotting import plot_scenario
+    res.events = events.events
+    write_csv(out_dir / f"{case}.csv", res.trace)
+    return res
 
-                title = f"{scenario.name} — {opts.config.kind} on {opts.plant}\n{scenario.description}"
-                plot_scenario({r.case: r.trace for r in results}, title, out_dir / f"{scenario.name}.png",
-                              scenario.x_d)
+
+def finish_scenario(scenario: Scenario, opts: RunOptions, results: list[CaseResult]) -> None:
+    """The per-scenario outputs: metrics.json, the figure and the Rerun recording."""
+    if not results:
+        return
+    out_dir = Path(opts.out) / scenario.name
+    duration = opts.duration or scenario.duration
+    interrupted = any(r.interrupted for r in results)
+    write_metrics(out_dir / "metrics.json", scenario, opts.config, opts.plant, opts.seed, duration, results,
+                  interrupted)
+    if opts.figure:
+        from .plotting import plot_scenario
+
+        title = f"{scenario.name} — {opts.config.kind} on {opts.plant}\n{scenario.description}"
+        plot_scenario({r.case: r.trace for r in results}, title, out_dir / f"{scenario.name}.png", scenario.x_d)
+    if opts.rerun:
+        from .rerun_log import RerunRecorder
+
+        rec = RerunRecorder(out_dir / f"{scenario.name}.rrd", scenario.name, opts.rerun_connect)
+        try:
+            for r in results:
+                replay(rec, r, case_info(scenario, r.case, opts.plant, opts.config, opts.seed, duration))
+        finally:
+            rec.close()
+
+
+def replay(rec: Recorder, res: CaseResult, info: CaseInfo) -> None:
+    """Feed a finished case to a recorder, rows and events in time order."""
+    rec.begin_case(info)
+    events = list(getattr(res, "events", []))
+    tr = res.trace
+    names = list(tr)
+    for k in range(len(tr["t"])):
+        while events and events[0][0] <= tr["t"][k] + 1e-9:
+            rec.event(*events.pop(0))
+        rec.record({n: tr[n][k].item() if hasattr(tr[n][k], "item") else tr[n][k] for n in names})
+    for ev in events:
+        rec.event(*ev)
+    rec.end_case(res.metrics, interrupted=res.interrupted)
+
+
+def run_study(scenarios: Sequence[Scenario], opts: RunOptions) -> list[CaseResult]:
+    """Every requested case of every scenario, ``opts.jobs`` at a time in worker processes.
+    On Ctrl-C the workers stop, and what was done (the cases in progress included) is written."""
+    units = [(sc, c) for sc in scenarios for c in opts.cases]
+    done: dict[tuple[str, str], CaseResult] = {}
+    progress = Progress(enabled=opts.progress)
+    t0 = time.perf_counter()
+
+    def report(res):
+        done[(res.scenario, res.case)] = res
+        if opts.progress:
+            verdict = "interrupted" if res.interrupted else ("pass" if res.passed else "FAIL: " + "; ".join(res.failures))
+            print(f"[{len(done)}/{len(units)}] {res.scenario} {res.case} {verdict} ({res.wall_time:.1f} s)",
+                  file=sys.stderr)
+
+    interrupted = False
+    try:
+        if opts.jobs <= 1 or len(units) <= 1:
+            for sc, c in units:
+                progress.start(f"{sc.name} {c}")
+                res = run_unit(sc, c, opts, progress)
+                progress.done("")
+                report(res)
+                if res.interrupted:
+                    raise KeyboardInterrupt
+        else:
+            _run_parallel(units, opts, report)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        for sc in scenarios:
+            finish_scenario(sc, opts, [done[(sc.name, c)] for c in opts.cases if (sc.name, c) in done])
+    results = [done[(sc.name, c)] for sc, c in units if (sc.name, c) in done]
+    if interrupted:
+        raise KeyboardInterrupt
+    if opts.progress:
+        print(f"{len(units)} cases in {time.perf_counter() - t0:.1f} s with {opts.jobs} job(s)", file=sys.stderr)
     return results
+
+
+def _run_parallel(units, opts: RunOptions, report) -> None:
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")  # no inherited MuJoCo/OSQP state, the same on every OS
+    stop = ctx.Event()
+    quiet = RunOptions(**{**opts.__dict__, "progress": False})
+    with cf.ProcessPoolExecutor(max_workers=opts.jobs, mp_context=ctx, initializer=_worker_init,
+                                initargs=(stop,)) as pool:
+        futures = [pool.submit(run_unit, sc, c, quiet) for sc, c in units]
+        try:
+            for f in cf.as_completed(futures):
+                report(f.result())
+        except KeyboardInterrupt:
+            stop.set()  # running workers finish their files and return partial results
+            for f in futures:
+                f.cancel()
+            for f in futures:
+                if not f.cancelled():
+                    try:
+                        report(f.result())
+                    except Exception as e:  # pragma: no cover
+                        print(f"warning: a worker failed while stopping: {e}", file=sys.stderr)
+            raise
+
+
+def run_scenario(scenario: Scenario, opts: RunOptions) -> list[CaseResult]:
+    """All requested cases of one scenario, outputs in opts.out/NAME/."""
+    return run_study([scenario], opts)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -411,6 +536,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--rerun-connect", metavar="URL",
                     help="also stream to a running Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
     ap.add_argument("--no-figure", action="store_true", help="do not draw the figure")
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                    help="cases run in parallel worker processes (default: the number of CPUs)")
     ap.add_argument("--quiet", action="store_true", help="no progress line")
     return ap
 
@@ -428,6 +555,8 @@ def parse_options(argv: Sequence[str] | None = None) -> tuple[list[Scenario], Ru
         ap.error(str(e))
     if a.seed is not None and a.seed < 0:
         ap.error(f"--seed must be a non-negative integer, got {a.seed}")
+    if a.jobs < 1:
+        ap.error(f"--jobs must be >= 1, got {a.jobs}")
     if a.duration is not None and not (math.isfinite(a.duration) and a.duration > 0):
         ap.error(f"--duration must be > 0 seconds, got {a.duration}")
     if a.governor.lower() == "none":
@@ -442,7 +571,8 @@ def parse_options(argv: Sequence[str] | None = None) -> tuple[list[Scenario], Ru
     config = ControllerConfig(kind=a.controller, model=a.model, governor=governor)
     opts = RunOptions(out=a.out, plant=a.plant, config=config, seed=a.seed, duration=a.duration,
                       cases=(a.case,) if a.case else tuple(CASES), mcap=not a.no_mcap, rerun=not a.no_rerun,
-                      rerun_connect=a.rerun_connect, figure=not a.no_figure, progress=not a.quiet)
+                      rerun_connect=a.rerun_connect, figure=not a.no_figure, progress=not a.quiet,
+                      jobs=a.jobs)
     return scenarios, opts, False
 
 
@@ -453,19 +583,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"{s.name:12s} {s.description}")
         return 0
     t0 = time.perf_counter()
-    all_results = []
     try:
-        for sc in scenarios:
-            results = run_scenario(sc, opts)
-            all_results += results
-            print(f"\n{sc.name}: {sc.description}  [{opts.config.kind}, {opts.plant}]")
-            print(summary_table(results))
-            print(f"-> {Path(opts.out) / sc.name}/")
+        results = run_study(scenarios, opts)
     except KeyboardInterrupt:
-        print("\ninterrupted: the finished cases and the case in progress were written", file=sys.stderr)
+        print("\ninterrupted: the finished cases and the cases in progress were written", file=sys.stderr)
         return 130
-    n_pass = sum(r.passed for r in all_results)
-    print(f"\n{n_pass}/{len(all_results)} cases pass the study's criteria; wall time {time.perf_counter() - t0:.1f} s")
+    for sc in scenarios:
+        print(f"\n{sc.name}: {sc.description}  [{opts.config.kind}, {opts.plant}]")
+        print(summary_table([r for r in results if r.scenario == sc.name]))
+        print(f"-> {Path(opts.out) / sc.name}/")
+    n_pass = sum(r.passed for r in results)
+    print(f"\n{n_pass}/{len(results)} cases pass the study's criteria; wall time {time.perf_counter() - t0:.1f} s")
     return 0
 
 
