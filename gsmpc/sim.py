@@ -325,6 +325,7 @@ class RunOptions:
     figure: bool = True
     progress: bool = True
     jobs: int = 1
+    rerun_ids: dict[str, str] = field(default_factory=dict)  # scenario -> Rerun recording id
 
 
 class EventLog:
@@ -365,8 +366,9 @@ def _worker_init(stop_event) -> None:
 
 
 def run_unit(scenario: Scenario, case: str, opts: RunOptions, progress: Progress | None = None) -> CaseResult:
-    """One case with its per-case outputs (CSV, MCAP). Never raises on Ctrl-C: returns what was
-    done with ``interrupted`` set, after the MCAP and the CSV are written."""
+    """One case with its per-case outputs (CSV, MCAP, and the live Rerun stream if asked for).
+    Never raises on Ctrl-C: returns what was done with ``interrupted`` set, after the MCAP and
+    the CSV are written."""
     out_dir = Path(opts.out) / scenario.name
     out_dir.mkdir(parents=True, exist_ok=True)
     duration = opts.duration or scenario.duration
@@ -376,6 +378,11 @@ def run_unit(scenario: Scenario, case: str, opts: RunOptions, progress: Progress
         from .mcap_log import McapRecorder
 
         recorders.append(McapRecorder(out_dir))
+    if opts.rerun and opts.rerun_connect:  # live: this case streams as it runs; the file comes later
+        from .rerun_log import RerunRecorder
+
+        recorders.append(RerunRecorder(None, scenario.name, opts.rerun_connect,
+                                       recording_id=opts.rerun_ids.get(scenario.name)))
     info = case_info(scenario, case, opts.plant, opts.config, opts.seed, duration)
 
     def tick(frac):
@@ -419,7 +426,8 @@ def finish_scenario(scenario: Scenario, opts: RunOptions, results: list[CaseResu
     if opts.rerun:
         from .rerun_log import RerunRecorder
 
-        rec = RerunRecorder(out_dir / f"{scenario.name}.rrd", scenario.name, opts.rerun_connect)
+        rec = RerunRecorder(out_dir / f"{scenario.name}.rrd", scenario.name,
+                            recording_id=opts.rerun_ids.get(scenario.name))
         try:
             for r in results:
                 replay(rec, r, case_info(scenario, r.case, opts.plant, opts.config, opts.seed, duration))
@@ -446,6 +454,18 @@ def run_study(scenarios: Sequence[Scenario], opts: RunOptions) -> list[CaseResul
     """Every requested case of every scenario, ``opts.jobs`` at a time in worker processes.
     On Ctrl-C the workers stop, and what was done (the cases in progress included) is written."""
     units = [(sc, c) for sc in scenarios for c in opts.cases]
+    if opts.rerun:
+        import uuid
+
+        opts = RunOptions(**{**opts.__dict__, "rerun_ids": {sc.name: str(uuid.uuid4()) for sc in scenarios}})
+        if opts.rerun_connect:
+            from .rerun_log import probe_viewer
+
+            reason = probe_viewer(opts.rerun_connect)
+            if reason is not None:
+                print(f"warning: not streaming to a Rerun viewer at {opts.rerun_connect}: {reason}; "
+                      "writing the .rrd files only (start `rerun` first to watch live)", file=sys.stderr)
+                opts = RunOptions(**{**opts.__dict__, "rerun_connect": None})
     done: dict[tuple[str, str], CaseResult] = {}
     progress = Progress(enabled=opts.progress)
     t0 = time.perf_counter()
@@ -555,6 +575,8 @@ def parse_options(argv: Sequence[str] | None = None) -> tuple[list[Scenario], Ru
         ap.error(str(e))
     if a.seed is not None and a.seed < 0:
         ap.error(f"--seed must be a non-negative integer, got {a.seed}")
+    if a.rerun_connect and a.no_rerun:
+        ap.error("--rerun-connect streams the Rerun log, which --no-rerun switches off: give one of them")
     if a.jobs < 1:
         ap.error(f"--jobs must be >= 1, got {a.jobs}")
     if a.duration is not None and not (math.isfinite(a.duration) and a.duration > 0):

@@ -1,0 +1,428 @@
+"""Rerun log writer: one recording per scenario, the cases side by side.
+
+Entity paths (timeline ``sim_time``, a duration in seconds of simulation time):
+
+* ``cases/<case>/<field>``: ``rr.Scalars`` for every numeric, integer or boolean field of
+  ``gsmpc.records.FIELDS`` (x, theta, u, controller, f_m, ...; booleans as 0/1), each with a static
+  ``rr.SeriesLines`` naming the series after the case and colouring it by case.
+* ``cases/<case>/events``: ``rr.TextLog`` at each event() (controller switch, disturbance start or
+  end) and at the end of the case (its metrics, or that it was interrupted).
+* ``world/<case>``: one 3D scene per case, all in one 3D view, case k (in the order the cases
+  run: A, B, C, D) shifted by k * 1 m along y. Static: ``world/<case>/rail`` (box),
+  ``world/<case>/target`` (a vertical line at x_d), ``world/<case>/cart`` (box),
+  ``world/<case>/cart/pole`` (line from the pivot to the tip) and ``.../pole/bob`` (the point
+  mass). Animated through ``send_columns``: the ``Transform3D`` translation (x, 0, 0) of the cart,
+  the rotation of the pole about (0, -1, 0) by theta (as a quaternion), and the force arrow
+  ``world/<case>/cart/force`` (``Arrows3D``, 1 m per 100 N).
+
+The rows of a case are buffered and sent at end_case as columns (one ``send_columns`` per entity).
+A blueprint (3D view, time series of x, theta, u and controller with the cases overlaid, the
+event log; timeline sim_time) is sent with the recording.
+
+The file is written as ``<path>.part`` and renamed to ``<path>`` by close(); a run killed hard
+leaves only the ``.part``. With ``connect_url`` the same data is streamed to a running viewer as
+well: rows in batches of ``live_every`` as they come. If nothing listens at the URL, one warning
+goes to stderr and the run carries on with the file only; the live stream never delays the file.
+"""
+
+from __future__ import annotations
+
+import socket
+import sys
+import threading
+import uuid
+from pathlib import Path
+from typing import Any
+from urllib.parse import urlsplit
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from .records import FIELDS, CaseInfo
+
+__all__ = ["RerunRecorder", "probe_viewer", "DEFAULT_CONNECT_URL", "TIMELINE", "CASE_SPACING", "FORCE_SCALE",
+           "series_path", "PLOTTED_FIELDS"]
+
+#: The URL a plain ``rerun`` viewer listens at (rerun 0.41).
+DEFAULT_CONNECT_URL = "rerun+http://127.0.0.1:9876/proxy"
+TIMELINE = "sim_time"
+#: Distance between the cases' scenes along y [m].
+CASE_SPACING = 1.0
+#: Length of the force arrow per newton of u [m/N].
+FORCE_SCALE = 0.01
+#: Fields shown in the blueprint's time-series views, with their y-axis titles.
+PLOTTED_FIELDS = (("x", "x [m]"), ("theta", "theta [rad]"), ("u", "u [N]"),
+                  ("controller", "controller index"))
+
+# Geometry of the drawing, from models/cips.xml.
+_CART_HALF_SIZE = (0.2, 0.12, 0.06)  # [m]
+_RAIL_CENTER = (20.0, 0.0, -0.08)  # [m]; the rail spans x in [-40, 80]
+_RAIL_HALF_SIZE = (60.0, 0.02, 0.02)  # [m]
+_ARROW_ORIGIN = (0.0, -0.2, 0.0)  # in front of the cart, in the cart frame [m]
+
+_CASE_COLORS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40),
+                (148, 103, 189), (140, 86, 75), (227, 119, 194), (127, 127, 127))
+_DEFAULT_CASES = ("A", "B", "C", "D")
+_SERIES_FIELDS = tuple(f for f in FIELDS if f.name != "t" and f.kind in ("number", "integer",
+                                                                          "boolean"))
+_STEP_FIELDS = {"controller", "fallback", "qp_iter"}
+_LEVELS = {"debug": rr.TextLogLevel.DEBUG, "info": rr.TextLogLevel.INFO,
+           "warn": rr.TextLogLevel.WARN, "warning": rr.TextLogLevel.WARN,
+           "error": rr.TextLogLevel.ERROR, "fatal": rr.TextLogLevel.CRITICAL,
+           "critical": rr.TextLogLevel.CRITICAL}
+
+
+def series_path(case: str, field: str) -> str:
+    """Entity path of the time series of ``field`` for ``case``."""
+    return f"cases/{case}/{field}"
+
+
+def _warn(text: str) -> None:
+    print(f"gsmpc: warning: {text}", file=sys.stderr, flush=True)
+
+
+def _normalize_url(url: str) -> str:
+    url = url.strip()
+    if url.isdigit():  # a port, as `rerun --connect <port>` accepts
+        return f"rerun+http://127.0.0.1:{url}/proxy"
+    return url
+
+
+def probe_viewer(url: str, timeout: float = 0.5) -> str | None:
+    """None if a viewer may listen at ``url`` (something accepts TCP there), else the reason."""
+    return _probe(_normalize_url(url), timeout)
+
+
+def _probe(url: str, timeout: float) -> str | None:
+    """None if something accepts TCP connections at the URL's host and port, else the reason."""
+    try:
+        parts = urlsplit(url)
+        host = parts.hostname
+        port = parts.port
+    except ValueError as exc:
+        return f"invalid URL ({exc})"
+    if parts.scheme not in ("rerun", "rerun+http", "rerun+https") or not host:
+        return "not a rerun:// / rerun+http:// / rerun+https:// URL"
+    if port is None:
+        port = 80 if parts.scheme == "rerun+http" else 443
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            return None
+    except OSError as exc:
+        return f"nothing accepts connections at {host}:{port} ({exc.strerror or exc})"
+
+
+class _Case:
+    def __init__(self, info: CaseInfo, index: int) -> None:
+        self.info = info
+        self.name = info.case
+        # the y offset of its scene: by letter for A-D, so that cases logged by separate
+        # processes still stand side by side
+        self.index = _DEFAULT_CASES.index(self.name) if self.name in _DEFAULT_CASES else index
+        self.color = _CASE_COLORS[index % len(_CASE_COLORS)]
+        self.cols: dict[str, list[Any]] = {"t": [], **{f.name: [] for f in _SERIES_FIELDS}}
+        self.live_sent = 0  # rows already streamed live
+
+    @property
+    def rows(self) -> int:
+        return len(self.cols["t"])
+
+
+class RerunRecorder:
+    """Writes one Rerun recording per scenario to ``path`` (see the module docstring).
+
+    Implements ``gsmpc.records.Recorder``. ``connect_url`` (e.g. ``DEFAULT_CONNECT_URL``, or just
+    a port) also streams to a running viewer. ``close()`` is idempotent and finishes the file,
+    including a case still in progress.
+    """
+
+    def __init__(self, path: Path | None, scenario: str, connect_url: str | None = None, *,
+                 recording_id: str | None = None, live_every: int = 50, probe_timeout: float = 0.5,
+                 close_timeout: float = 3.0) -> None:
+        # path None: live only (a worker process streaming its case while the parent writes the
+        # file). Recorders given the same recording_id add to one recording in the viewer.
+        self.path = None if path is None else Path(path)
+        self.part_path = None if path is None else self.path.with_name(self.path.name + ".part")
+        self.scenario = scenario
+        self.recording_id = recording_id or str(uuid.uuid4())
+        self.live = False  # True while streaming to a viewer
+        self._live_every = max(1, int(live_every))
+        self._close_timeout = float(close_timeout)
+        self._cases: list[_Case] = []
+        self._case: _Case | None = None
+        self._closed = False
+        self._blueprint_cases: tuple[str, ...] = _DEFAULT_CASES
+
+        self._file: rr.RecordingStream | None = None
+        if self.path is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = self._new_stream()
+            self._file.set_sinks(rr.FileSink(str(self.part_path)))
+        self._live: rr.RecordingStream | None = None
+        if connect_url:
+            self._connect(_normalize_url(connect_url), probe_timeout)
+        self._setup()
+
+    # -- streams -------------------------------------------------------------------------------
+
+    def _new_stream(self) -> rr.RecordingStream:
+        s = rr.RecordingStream(application_id="gsmpc", recording_id=self.recording_id)
+        # Only sim_time: the wall-clock timelines log_time / log_tick would only clutter.
+        s.set_log_time_enabled(False)
+        s.set_log_tick_enabled(False)
+        return s
+
+    def _connect(self, url: str, probe_timeout: float) -> None:
+        reason = _probe(url, probe_timeout)
+        if reason is None:
+            try:
+                live = self._new_stream()
+                live.set_sinks(rr.GrpcSink(url))
+            except Exception as exc:
+                reason = str(exc)
+            else:
+                self._live = live
+                self.live = True
+                return
+        _warn(f"not streaming to a Rerun viewer at {url}: {reason}. "
+              f"Writing {self.path} only (start a viewer with `rerun` first to watch live).")
+
+    def _streams(self) -> list[rr.RecordingStream]:
+        return [s for s in (self._file, self._live) if s is not None]
+
+    # -- static content ------------------------------------------------------------------------
+
+    def _setup(self) -> None:
+        for s in self._streams():
+            s.send_recording_name(self.scenario)
+            s.send_property("scenario", rr.AnyValues(name=self.scenario))
+        self._send_blueprint()
+
+    def blueprint(self) -> rrb.Blueprint:
+        """The layout sent with the recording."""
+        cases = self._blueprint_cases
+        plots = [
+            rrb.TimeSeriesView(
+                name=title,
+                origin="/cases",
+                contents=[f"/{series_path(c, field)}" for c in cases],
+                plot_legend=rrb.PlotLegend(visible=True),
+            )
+            for field, title in PLOTTED_FIELDS
+        ]
+        return rrb.Blueprint(
+            rrb.Horizontal(
+                rrb.Vertical(
+                    rrb.Spatial3DView(name="3D (cases side by side in y)", origin="/world"),
+                    rrb.TextLogView(name="events", origin="/"),
+                    row_shares=[3, 1],
+                ),
+                rrb.Vertical(*plots),
+                column_shares=[1, 1],
+            ),
+            rrb.TimePanel(timeline=TIMELINE),
+            collapse_panels=False,
+        )
+
+    def _send_blueprint(self) -> None:
+        bp = self.blueprint()
+        for s in self._streams():
+            s.send_blueprint(bp, make_active=True, make_default=True)
+
+    def _log_case_statics(self, case: _Case) -> None:
+        info, c, color = case.info, case.name, case.color
+        l = float(info.pole_half_length)
+        x_d = float(info.x_d)
+        y = case.index * CASE_SPACING
+        statics: list[tuple[str, Any]] = [
+            (f"world/{c}", rr.Transform3D(translation=[0.0, y, 0.0])),
+            (f"world/{c}/rail", rr.Boxes3D(centers=[_RAIL_CENTER], half_sizes=[_RAIL_HALF_SIZE],
+                                           colors=[(115, 115, 128)],
+                                           fill_mode=rr.components.FillMode.Solid)),
+            (f"world/{c}/target", rr.LineStrips3D([[[x_d, 0.0, -0.1], [x_d, 0.0, 2 * l + 0.3]]],
+                                                  radii=0.015, colors=[(26, 191, 77)],
+                                                  labels=[f"{c}: x_d = {x_d:g} m"])),
+            (f"world/{c}/cart", rr.Boxes3D(half_sizes=[_CART_HALF_SIZE], colors=[color],
+                                           labels=[c], fill_mode=rr.components.FillMode.Solid)),
+            (f"world/{c}/cart/pole", rr.LineStrips3D([[[0.0, 0.0, 0.0], [0.0, 0.0, 2 * l]]],
+                                                     radii=0.02, colors=[(217, 89, 51)])),
+            (f"world/{c}/cart/pole/bob", rr.Points3D([[0.0, 0.0, l]], radii=0.045,
+                                                     colors=[(230, 191, 51)])),
+        ]
+        for field in _SERIES_FIELDS:
+            interp = (rr.components.InterpolationMode.StepAfter if field.name in _STEP_FIELDS
+                      else rr.components.InterpolationMode.Linear)
+            statics.append((series_path(c, field.name),
+                            rr.SeriesLines(names=[c], colors=[color], widths=[1.5],
+                                           interpolation_mode=interp)))
+        props = {
+            "plant": info.plant, "controller": info.controller, "seed": int(info.seed),
+            "x_d": x_d, "duration": float(info.duration), "Ts": float(info.Ts),
+            "operating_angles": [float(a) for a in info.operating_angles],
+            "pole_half_length": l,
+        }
+        props.update({f"setting_{k}": str(v) for k, v in info.settings.items()})
+        props.update({f"version_{k}": str(v) for k, v in info.versions.items()})
+        for s in self._streams():
+            for path, arch in statics:
+                s.log(path, arch, static=True)
+            s.send_property(f"case_{c}", rr.AnyValues(**props))
+
+    # -- Recorder ------------------------------------------------------------------------------
+
+    def begin_case(self, info: CaseInfo) -> None:
+        if self._closed:
+            raise RuntimeError("RerunRecorder is closed")
+        if self._case is not None:
+            self.end_case({}, interrupted=True)
+        case = _Case(info, len(self._cases))
+        self._cases.append(case)
+        self._case = case
+        if case.name not in self._blueprint_cases:
+            self._blueprint_cases = self._blueprint_cases + (case.name,)
+            self._send_blueprint()
+        self._log_case_statics(case)
+
+    def record(self, row: dict[str, Any]) -> None:
+        case = self._case
+        if case is None:
+            raise RuntimeError("RerunRecorder: no case in progress (call begin_case first)")
+        cols = case.cols
+        try:
+            values = [(name, row[name]) for name in cols]
+        except KeyError as exc:
+            missing = [name for name in cols if name not in row]
+            raise KeyError(f"record(): row lacks the field(s) {missing}") from exc
+        for name, v in values:
+            cols[name].append(v)
+        if self._live is not None and case.rows - case.live_sent >= self._live_every:
+            self._send_rows(case, [self._live], case.live_sent)
+            case.live_sent = case.rows
+
+    def event(self, t: float, text: str, level: str = "info") -> None:
+        path = f"cases/{self._case.name}/events" if self._case is not None else "events"
+        prefix = f"[{self._case.name}] " if self._case is not None else ""
+        lvl = _LEVELS.get(str(level).lower(), rr.TextLogLevel.INFO)
+        for s in self._streams():
+            s.set_time(TIMELINE, duration=float(t))
+            s.log(path, rr.TextLog(prefix + str(text), level=lvl))
+
+    def end_case(self, metrics: dict[str, Any], interrupted: bool = False) -> None:
+        case = self._case
+        if case is None:
+            return
+        self._case = None
+        if self._file is not None:
+            self._send_rows(case, [self._file], 0)
+        if self._live is not None:
+            self._send_rows(case, [self._live], case.live_sent)
+            case.live_sent = case.rows
+        metrics = dict(metrics or {})
+        t_end = float(case.cols["t"][-1]) if case.rows else 0.0
+        summary = ", ".join(f"{k} = {v}" for k, v in metrics.items())
+        if interrupted:
+            text = f"[{case.name}] interrupted after {case.rows} steps" + (
+                f": {summary}" if summary else "")
+            lvl = rr.TextLogLevel.WARN
+        else:
+            text = f"[{case.name}] finished: {summary}" if summary else f"[{case.name}] finished"
+            lvl = rr.TextLogLevel.INFO
+        result = {str(k): (v if isinstance(v, (bool, int, float, str)) else str(v))
+                  for k, v in metrics.items()}
+        result["interrupted"] = bool(interrupted)
+        result["rows"] = case.rows
+        for s in self._streams():
+            s.set_time(TIMELINE, duration=t_end)
+            s.log(f"cases/{case.name}/events", rr.TextLog(text, level=lvl))
+            s.send_property(f"result_{case.name}", rr.AnyValues(**result))
+
+    def _send_rows(self, case: _Case, streams: list[rr.RecordingStream], start: int) -> None:
+        n = case.rows - start
+        if n <= 0 or not streams:
+            return
+        cols = case.cols
+        t = np.asarray(cols["t"][start:], dtype=np.float64)
+        time_col = [rr.TimeColumn(TIMELINE, duration=t)]
+        series = {f.name: np.asarray(cols[f.name][start:], dtype=np.float64)
+                  for f in _SERIES_FIELDS}
+        # The 3D view gets finite numbers only (a diverged run may carry NaN); the plots get all.
+        x, theta, u = (np.nan_to_num(series[k], nan=0.0, posinf=0.0, neginf=0.0)
+                       for k in ("x", "theta", "u"))
+        zeros = np.zeros(n)
+        c = case.name
+        cart = rr.Transform3D.columns(translation=np.column_stack([x, zeros, zeros]))
+        # Rotation about (0, -1, 0) by theta = rotation about +y by -theta; quaternions are xyzw.
+        half = 0.5 * theta
+        pole = rr.Transform3D.columns(
+            quaternion=np.column_stack([zeros, -np.sin(half), zeros, np.cos(half)]))
+        force = rr.Arrows3D.columns(vectors=np.column_stack([u * FORCE_SCALE, zeros, zeros]),
+                                    origins=np.tile(_ARROW_ORIGIN, (n, 1)))
+        for s in streams:
+            for name, values in series.items():
+                s.send_columns(series_path(c, name), indexes=time_col,
+                               columns=rr.Scalars.columns(scalars=values))
+            s.send_columns(f"world/{c}/cart", indexes=time_col, columns=cart)
+            s.send_columns(f"world/{c}/cart/pole", indexes=time_col, columns=pole)
+            s.send_columns(f"world/{c}/cart/force", indexes=time_col, columns=force)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self._case is not None:
+                self.end_case({}, interrupted=True)
+        finally:
+            self._close_file()
+            self._close_live()
+
+    def _close_file(self) -> None:
+        if self._file is None:
+            return
+        try:
+            self._file.flush(timeout_sec=max(self._close_timeout, 1.0))
+        except Exception as exc:
+            _warn(f"flushing {self.part_path} failed: {exc}")
+        try:
+            self._file.disconnect()
+        except Exception as exc:
+            _warn(f"closing {self.part_path} failed: {exc}")
+        if self.part_path.exists():
+            self.part_path.replace(self.path)
+
+    def _close_live(self) -> None:
+        live, self._live = self._live, None
+        if live is None:
+            return
+        self.live = False
+        errors: list[BaseException] = []
+
+        def shutdown() -> None:
+            try:
+                live.flush(timeout_sec=self._close_timeout)
+            except Exception as exc:  # the viewer went away: nothing to do about it
+                errors.append(exc)
+            try:
+                live.disconnect()
+            except Exception as exc:
+                errors.append(exc)
+
+        th = threading.Thread(target=shutdown, name="gsmpc-rerun-live-close", daemon=True)
+        th.start()
+        th.join(self._close_timeout + 1.0)
+        if th.is_alive():
+            # A peer that accepted the TCP connection but does not speak gRPC can block the
+            # disconnect indefinitely, and Rerun's atexit hook would then block the exit of the
+            # process as well. The file is complete already, so give up on the live stream.
+            rr.unregister_shutdown()
+            _warn("the Rerun viewer did not take the live stream; gave up on it "
+                  f"({self.path} is complete)")
+        elif errors:
+            _warn(f"streaming to the Rerun viewer failed: {errors[0]} ({self.path} is complete)")
+
+    def __enter__(self) -> RerunRecorder:
+        return self
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        self.close()

@@ -1,0 +1,408 @@
+"""RerunRecorder: verify the .rrd with the rerun CLI, read it back, stream to a headless server."""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+import warnings
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rerun.chunk as rrc
+
+from gsmpc.records import CaseInfo
+from gsmpc.rerun_log import FORCE_SCALE, PLOTTED_FIELDS, RerunRecorder, series_path
+
+TS = 0.02
+POSIX = os.name == "posix"
+EVENTS = [(1.0, "switch to MPC 1", "info"), (2.0, "disturbance starts", "warning")]
+
+
+def fake_info(case: str = "A", x_d: float = 40.0) -> CaseInfo:
+    return CaseInfo(scenario="fake_xd40", case=case, plant="ode", controller="gsmpc", seed=3,
+                    x_d=x_d, duration=4.0, Ts=TS, operating_angles=(0.0, 0.1),
+                    pole_half_length=0.5, settings={"N": 20}, versions={"rerun-sdk": "0.41.0"})
+
+
+def fake_rows(n: int = 200, phase: float = 0.0) -> list[dict]:
+    rows = []
+    for k in range(n):
+        t = k * TS
+        rows.append({
+            "t": t, "x": 2.0 * math.sin(0.5 * t + phase) + 0.05 * k, "x_dot": math.cos(t),
+            "theta": 0.25 * math.sin(1.1 * t + phase), "theta_dot": 0.275 * math.cos(1.1 * t),
+            "u": 70.0 * math.sin(0.9 * t + phase), "f_m": 0.0, "f_M": 1.0 if k > 150 else 0.0,
+            "x_ref": 40.0, "controller": (k // 50 + int(phase)) % 7, "theta_i": 0.1 * (k // 50),
+            "x_target": 40.0, "qp_status": "solved", "solve_time": 2e-3, "qp_iter": 12,
+            "fallback": k == 77,
+        })
+    return rows
+
+
+def run_cases(rec: RerunRecorder, cases: str = "ABCD", n: int = 200) -> dict[str, list[dict]]:
+    data = {}
+    for i, case in enumerate(cases):
+        rows = fake_rows(n, phase=float(i))
+        rec.begin_case(fake_info(case))
+        events = list(EVENTS)
+        for row in rows:
+            while events and events[0][0] <= row["t"]:
+                rec.event(*events.pop(0))
+            rec.record(row)
+        rec.end_case({"rmse_x": 0.1 * (i + 1)})
+        data[case] = rows
+    return data
+
+
+def rerun_exe() -> str:
+    exe = shutil.which("rerun")
+    if exe is None:
+        cand = Path(sys.executable).with_name("rerun")
+        exe = str(cand) if cand.exists() else None
+    if exe is None:
+        pytest.skip("the rerun CLI (from rerun-sdk) is not installed")
+    return exe
+
+
+def verify(path: Path) -> str:
+    res = subprocess.run([rerun_exe(), "rrd", "verify", str(path)], capture_output=True,
+                         text=True, timeout=60)
+    out = res.stdout + res.stderr
+    assert res.returncode == 0, out
+    # `rrd verify` exits 0 on an empty file too ("0 files verified"): check the text
+    assert "1 file verified without error" in out, out
+    return out
+
+
+def read_rrd(path: Path):
+    """{entity path: (sorted sim_time [ns], {component: values})} of the temporal chunks, and the
+    list of static chunks."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # a stream saved by the server has no footer
+        chunks = rrc.RrdReader(path).stream().to_chunks()
+    parts: dict[str, list] = defaultdict(list)
+    statics = []
+    for ch in chunks:
+        if ch.is_static:
+            statics.append(ch)
+        elif "sim_time" in ch.timeline_names:
+            parts[ch.entity_path].append(ch.to_record_batch())
+    out = {}
+    for ep, batches in parts.items():
+        t = np.concatenate([b.column("sim_time").to_numpy().astype("timedelta64[ns]")
+                            .astype(np.int64) for b in batches])
+        order = np.argsort(t, kind="stable")
+        comps = {}
+        for name in batches[0].schema.names:
+            if name in ("sim_time", "rerun.controls.RowId"):
+                continue
+            vals = []
+            for b in batches:
+                vals.extend(b.column(name).to_pylist())
+            comps[name] = [vals[i] for i in order]
+        out[ep] = (t[order], comps)
+    return out, statics
+
+
+def scalars(series, path: str) -> tuple[np.ndarray, np.ndarray]:
+    t, comps = series["/" + path]
+    values = comps["Scalars:scalars"]
+    assert all(len(v) == 1 for v in values)
+    return t, np.array([v[0] for v in values])
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_rrd_is_valid_and_holds_the_series(tmp_path):
+    path = tmp_path / "fake_xd40" / "fake_xd40.rrd"
+    rec = RerunRecorder(path, "fake_xd40")
+    data = run_cases(rec)
+    assert not path.exists()  # still the .part until close()
+    rec.close()
+    rec.close()  # idempotent
+    assert path.is_file() and not path.with_name(path.name + ".part").exists()
+    verify(path)
+
+    reader = rrc.RrdReader(path)
+    (recording,) = reader.recordings()
+    assert recording.application_id == "gsmpc"
+    assert recording.recording_id == rec.recording_id
+    assert len(reader.blueprints()) == 1
+
+    series, statics = read_rrd(path)
+    for case, rows in data.items():
+        t_rows = np.array([int(round(r["t"] * 1e9)) for r in rows])
+        for field in ("x", "theta", "u", "controller", "x_dot", "f_M", "fallback"):
+            t, v = scalars(series, series_path(case, field))
+            np.testing.assert_array_equal(t, t_rows)
+            np.testing.assert_array_equal(v, [float(r[field]) for r in rows])
+
+        # 3D: the cart moves with x, the pole turns by theta about (0, -1, 0), the arrow is u
+        t, comps = series[f"/world/{case}/cart"]
+        np.testing.assert_array_equal(t, t_rows)
+        tr = np.array(comps["Transform3D:translation"], dtype=float).reshape(-1, 3)
+        np.testing.assert_allclose(tr, [[r["x"], 0, 0] for r in rows], rtol=0, atol=1e-5)
+        _, comps = series[f"/world/{case}/cart/pole"]
+        q = np.array(comps["Transform3D:quaternion"], dtype=float).reshape(-1, 4)
+        th = np.array([r["theta"] for r in rows])
+        np.testing.assert_allclose(q, np.column_stack(
+            [0 * th, -np.sin(th / 2), 0 * th, np.cos(th / 2)]), atol=1e-6)
+        _, comps = series[f"/world/{case}/cart/force"]
+        vec = np.array(comps["Arrows3D:vectors"], dtype=float).reshape(-1, 3)
+        np.testing.assert_allclose(vec[:, 0], [r["u"] * FORCE_SCALE for r in rows], atol=1e-5)
+
+        # the events, then the end-of-case line
+        t, comps = series[f"/cases/{case}/events"]
+        texts = [v[0] for v in comps["TextLog:text"]]
+        assert texts[:2] == [f"[{case}] {text}" for _, text, _ in EVENTS]
+        assert [v[0] for v in comps["TextLog:level"]][:2] == ["INFO", "WARN"]
+        assert list(t[:2]) == [int(round(e[0] * 1e9)) for e in EVENTS]
+        assert texts[2].startswith(f"[{case}] finished")
+
+    # static styling and scene: one SeriesLines per series, named after the case
+    static_paths = {ch.entity_path for ch in statics}
+    for case in data:
+        for field, _ in PLOTTED_FIELDS:
+            assert "/" + series_path(case, field) in static_paths
+        for part in ("rail", "target", "cart", "cart/pole"):
+            assert f"/world/{case}/{part}" in static_paths
+    names = {}
+    for ch in statics:
+        if ch.entity_path.startswith("/cases/") and ch.entity_path.endswith("/x"):
+            names[ch.entity_path] = ch.to_record_batch().column("SeriesLines:names").to_pylist()
+    assert names == {f"/cases/{c}/x": [[c]] for c in data}
+
+
+def test_cases_side_by_side_in_y(tmp_path):
+    path = tmp_path / "s.rrd"
+    rec = RerunRecorder(path, "s")
+    run_cases(rec, n=10)
+    rec.close()
+    _, statics = read_rrd(path)
+    offsets = {}
+    for ch in statics:
+        if ch.entity_path.count("/") == 2 and ch.entity_path.startswith("/world/"):
+            tr = ch.to_record_batch().column("Transform3D:translation").to_pylist()[0]
+            offsets[ch.entity_path] = tuple(np.ravel(tr))
+    assert offsets == {f"/world/{c}": (0.0, float(i), 0.0) for i, c in enumerate("ABCD")}
+
+
+def test_interrupted_run_keeps_the_buffered_rows(tmp_path):
+    path = tmp_path / "int.rrd"
+    rec = RerunRecorder(path, "int")
+    run_cases(rec, cases="A", n=40)
+    rec.begin_case(fake_info("B"))
+    rows_b = fake_rows(25)
+    for row in rows_b:
+        rec.record(row)
+    assert not path.exists()
+    try:
+        raise KeyboardInterrupt
+    except KeyboardInterrupt:
+        pass
+    finally:
+        rec.close()  # without end_case
+    verify(path)
+    series, _ = read_rrd(path)
+    assert len(scalars(series, "cases/A/x")[1]) == 40
+    _, x_b = scalars(series, "cases/B/x")
+    np.testing.assert_array_equal(x_b, [r["x"] for r in rows_b])
+    _, comps = series["/cases/B/events"]
+    assert "interrupted after 25 steps" in comps["TextLog:text"][-1][0]
+
+
+def test_no_viewer_listening_warns_once_and_finishes(tmp_path, capfd):
+    port = free_port()  # closed again: nothing listens there
+    path = tmp_path / "nv.rrd"
+    t0 = time.perf_counter()
+    rec = RerunRecorder(path, "nv", connect_url=f"rerun+http://127.0.0.1:{port}/proxy")
+    assert not rec.live
+    run_cases(rec, cases="AB", n=100)
+    rec.close()
+    elapsed = time.perf_counter() - t0
+    assert elapsed < 10.0, f"took {elapsed:.1f} s"
+    err = capfd.readouterr().err
+    warnings_ = [line for line in err.splitlines() if "warning" in line.lower()]
+    assert len(warnings_) == 1, err
+    assert str(port) in warnings_[0]
+    verify(path)
+    series, _ = read_rrd(path)
+    assert len(scalars(series, "cases/B/u")[1]) == 100
+
+
+def test_stream_to_a_headless_server(tmp_path, capfd):
+    exe = rerun_exe()
+    port = free_port()
+    saved = tmp_path / "received.rrd"
+    # `rerun` from rerun-sdk is a Python wrapper that runs the real binary as a child: start it in
+    # a session of its own, so that the whole group can be stopped at the end.
+    server = subprocess.Popen(
+        [exe, "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port), "--save", str(saved)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=POSIX)
+    try:
+        deadline = time.monotonic() + 10.0
+        while not port_open(port):
+            if time.monotonic() > deadline or server.poll() is not None:
+                pytest.fail("the rerun gRPC server did not start")
+            time.sleep(0.05)
+
+        path = tmp_path / "live.rrd"
+        t0 = time.perf_counter()
+        rec = RerunRecorder(path, "live", connect_url=f"rerun+http://127.0.0.1:{port}/proxy",
+                            live_every=20)
+        assert rec.live
+        data = run_cases(rec, cases="AB", n=120)
+        rec.close()
+        assert time.perf_counter() - t0 < 10.0
+        assert not rec.live
+        assert "warning" not in capfd.readouterr().err.lower()
+        verify(path)  # the file is complete regardless of the stream
+
+        # What the server received (and saved): the same series, sent in batches of 20 rows.
+        deadline = time.monotonic() + 10.0
+        while True:
+            got = None
+            if saved.exists():
+                try:
+                    series, _ = read_rrd(saved)
+                    got = scalars(series, "cases/B/x")[1]
+                except (KeyError, ValueError, OSError):
+                    got = None
+            if got is not None and len(got) == len(data["B"]):
+                break
+            if time.monotonic() > deadline:
+                pytest.fail(f"the server received {0 if got is None else len(got)} of "
+                            f"{len(data['B'])} rows of cases/B/x")
+            time.sleep(0.1)
+        np.testing.assert_array_equal(got, [r["x"] for r in data["B"]])
+        _, x_a = scalars(series, "cases/A/x")
+        np.testing.assert_array_equal(x_a, [r["x"] for r in data["A"]])
+        assert server.poll() is None  # still serving
+    finally:
+        stop_server(server)
+        assert not port_open(port), "the rerun server is still running"
+
+
+def stop_server(server: subprocess.Popen) -> None:
+    def send(sig):
+        try:
+            if POSIX:
+                os.killpg(server.pid, sig)  # the wrapper and the binary it started
+            else:
+                server.send_signal(sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+    send(signal.SIGTERM)
+    try:
+        server.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        send(signal.SIGKILL)
+        server.wait(timeout=5)
+    deadline = time.monotonic() + 5.0
+    while POSIX and time.monotonic() < deadline:  # the binary, not only the wrapper, must be gone
+        try:
+            os.killpg(server.pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.05)
+    else:
+        if POSIX:
+            send(signal.SIGKILL)
+
+
+def port_open(port: int) -> bool:
+    try:
+        socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+        return True
+    except OSError:
+        return False
+
+
+def gsmpc_warnings(err: str) -> list[str]:
+    return [line for line in err.splitlines() if line.startswith("gsmpc: warning")]
+
+
+def test_viewer_that_goes_away_mid_run(tmp_path, capfd):
+    exe = rerun_exe()
+    port = free_port()
+    server = subprocess.Popen([exe, "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              start_new_session=POSIX)
+    try:
+        deadline = time.monotonic() + 10.0
+        while not port_open(port):
+            if time.monotonic() > deadline or server.poll() is not None:
+                pytest.fail("the rerun gRPC server did not start")
+            time.sleep(0.05)
+        path = tmp_path / "gone.rrd"
+        t0 = time.perf_counter()
+        rec = RerunRecorder(path, "gone", connect_url=f"rerun+http://127.0.0.1:{port}/proxy",
+                            close_timeout=2.0)
+        assert rec.live
+        run_cases(rec, cases="A", n=100)
+        stop_server(server)
+        run_cases(rec, cases="B", n=100)
+        rec.close()
+        elapsed = time.perf_counter() - t0
+    finally:
+        stop_server(server)
+    assert elapsed < 10.0, f"took {elapsed:.1f} s"
+    assert len(gsmpc_warnings(capfd.readouterr().err)) <= 1
+    verify(path)
+    series, _ = read_rrd(path)
+    assert len(scalars(series, "cases/B/x")[1]) == 100
+
+
+def test_peer_that_does_not_speak_grpc(tmp_path, capfd):
+    """Something accepts the TCP connection but never answers: the run must not wait for it."""
+    import threading
+
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen(8)
+    port = listener.getsockname()[1]
+    held: list[socket.socket] = []
+    stop = threading.Event()
+
+    def accept():
+        listener.settimeout(0.1)
+        while not stop.is_set():
+            try:
+                held.append(listener.accept()[0])
+            except OSError:
+                pass
+
+    th = threading.Thread(target=accept, daemon=True)
+    th.start()
+    try:
+        path = tmp_path / "mute.rrd"
+        t0 = time.perf_counter()
+        rec = RerunRecorder(path, "mute", connect_url=f"rerun+http://127.0.0.1:{port}/proxy",
+                            close_timeout=1.0)
+        run_cases(rec, cases="AB", n=50)
+        rec.close()
+        elapsed = time.perf_counter() - t0
+    finally:
+        stop.set()
+        th.join(2)
+        for c in held:
+            c.close()
+        listener.close()
+    assert elapsed < 10.0, f"took {elapsed:.1f} s"
+    assert len(gsmpc_warnings(capfd.readouterr().err)) == 1
+    verify(path)
+    series, _ = read_rrd(path)
+    assert len(scalars(series, "cases/B/u")[1]) == 50
