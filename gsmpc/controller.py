@@ -35,7 +35,8 @@ class ControllerConfig:
 
     kind         "gsmpc" (the paper: seven MPCs at SPEC's angles, nearest-angle switching) or
                  "single" (one MPC at theta = 0, the paper's reference [45]), same tuning
-    model        ModelKind: "affine" (drift kept, our default) or "paper" (drift dropped)
+    model        ModelKind: "affine" (drift f(X_o) kept, our default), "paper" (A_i X + B_i U, the
+                 paper's eqs. 27/30) or "delta" (A_i (X - X_o) + B_i U, drift dropped)
     mpc          MPCSettings of every MPC in the bank
     governor     reference-governor lead [m] (None: the MPC sees the plain step)
     hysteresis   switching hysteresis [rad]; 0 is the paper's rule

@@ -27,17 +27,21 @@ OPERATING_ANGLES = np.array(
 
 
 class ModelKind(str, Enum):
-    """Which linear model the MPC predicts with.
+    """Which linear model the MPC predicts with (A, B from eqs. 22-25 at X_o = [0, 0, theta_o, 0]).
 
-    ``paper``:  dX/dt = A (X - X_o) + B U, the paper's delta model (eq. 22), which drops the drift
-                f(X_o, 0). At theta_o != 0 the operating point is not an equilibrium, so this
-                model is wrong by that drift away from upright.
-    ``affine``: dX/dt = f(X_o, 0) + A (X - X_o) + B U, the first-order Taylor model, drift kept.
-    At theta_o = 0 the two coincide (f(X_o, 0) = 0).
+    ``affine``: dX/dt = f(X_o, 0) + A (X - X_o) + B U, the first-order Taylor model: the drift
+                f(X_o, 0) is kept, so the model is right at its own operating point.
+    ``paper``:  dX/dt = A X + B U, the model of the paper's MPC (eqs. 27 and 30 predict
+                X_{k+1} = A X_k + B u_k from X_{k|k} = X_k), which is also what MATLAB's MPC
+                Toolbox gets from ss(A_i, B_i, C, D) with its default zero nominal values.
+    ``delta``:  dX/dt = A (X - X_o) + B U, eq. 21's delta model about X_o with the drift dropped:
+                it takes the operating point for an equilibrium, which it is not at theta_o != 0.
+    At theta_o = 0 the three coincide (X_o = 0 and f(X_o, 0) = 0).
     """
 
-    PAPER = "paper"
     AFFINE = "affine"
+    PAPER = "paper"
+    DELTA = "delta"
 
 
 def zoh(A, B, Ts: float) -> tuple[np.ndarray, np.ndarray]:
@@ -61,8 +65,9 @@ def zoh(A, B, Ts: float) -> tuple[np.ndarray, np.ndarray]:
 class LinearModel:
     """A discrete affine model X+ = Ad X + Bd U + cd, obtained at the operating angle theta_o.
 
-    ``A, B, c`` are the continuous model dX/dt = A X + B U + c in absolute coordinates, so that
-    c = (f(X_o) if affine else 0) - A X_o. U = [u, f_m, f_M]; the MPC uses the u column.
+    ``A, B, c`` are the continuous model dX/dt = A X + B U + c in absolute coordinates:
+    c = f(X_o) - A X_o (affine), 0 (paper), - A X_o (delta). U = [u, f_m, f_M]; the MPC uses the
+    u column.
     """
 
     theta_o: float  # [rad]
@@ -88,8 +93,12 @@ def linearize(theta_o: float, Ts: float, kind: ModelKind | str = ModelKind.AFFIN
     Xo = np.array([0.0, 0.0, float(theta_o), 0.0])
     Uo = np.zeros(3)
     A, B = jacobians(Xo, Uo, p)
-    drift = f(Xo, Uo, p) if kind is ModelKind.AFFINE else np.zeros(4)
-    c = drift - A @ Xo
+    if kind is ModelKind.AFFINE:
+        c = f(Xo, Uo, p) - A @ Xo
+    elif kind is ModelKind.PAPER:
+        c = np.zeros(4)
+    else:
+        c = -A @ Xo
     # Discretize the affine term with the inputs: augment B with the constant column c.
     Ad, Bc = zoh(A, np.column_stack([B, c]), Ts)
     return LinearModel(float(theta_o), kind, float(Ts), A, B, c, Ad, Bc[:, :3], Bc[:, 3])

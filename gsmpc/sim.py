@@ -546,7 +546,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--controller", choices=list(CONTROLLERS), default="gsmpc",
                     help="gsmpc: the paper's seven scheduled MPCs; single: one MPC at theta = 0")
     ap.add_argument("--model", choices=[k.value for k in ModelKind], default=ModelKind.AFFINE.value,
-                    help="linear models: affine (drift kept, default) or paper (drift dropped)")
+                    help="linear models: affine (drift f(X_o) kept, default), paper (A_i X + B_i U, eqs. 27/30) "
+                         "or delta (A_i (X - X_o) + B_i U)")
     ap.add_argument("--governor", default=str(GOVERNOR_LEAD),
                     help=f"reference-governor lead in m, or 'none' for the plain step (default: {GOVERNOR_LEAD})")
     ap.add_argument("--seed", type=int, help="noise seed (default: the scenario's, 0)")

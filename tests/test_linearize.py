@@ -27,9 +27,14 @@ def test_affine_model_keeps_the_drift(theta):
     Xo = np.array([0, 0, theta, 0])
     aff = linearize(theta, 0.02, ModelKind.AFFINE)
     pap = linearize(theta, 0.02, ModelKind.PAPER)
-    # continuous models: the affine one reproduces f at X_o, the paper's is zero there
+    dlt = linearize(theta, 0.02, ModelKind.DELTA)
+    # continuous models: the affine one reproduces f at X_o, the delta model is zero there, and
+    # the paper's (eqs. 27, 30) is A X in absolute coordinates
     np.testing.assert_allclose(aff.A @ Xo + aff.c, f(Xo, np.zeros(3)), atol=1e-12)
-    np.testing.assert_allclose(pap.A @ Xo + pap.c, 0, atol=1e-12)
+    np.testing.assert_allclose(dlt.A @ Xo + dlt.c, 0, atol=1e-12)
+    np.testing.assert_array_equal(pap.c, 0)
+    np.testing.assert_array_equal(pap.A, aff.A)
+    np.testing.assert_array_equal(pap.cd, 0)
     # discrete affine model against a fine simulation of its own continuous ODE
     X = Xo + np.array([0.1, 0.2, 0.01, -0.1])
     u = 3.0
@@ -41,9 +46,12 @@ def test_affine_model_keeps_the_drift(theta):
 
 
 def test_models_coincide_upright():
-    a, p = linearize(0.0, 0.02, "affine"), linearize(0.0, 0.02, "paper")
+    a, p, d = (linearize(0.0, 0.02, k) for k in ("affine", "paper", "delta"))
     np.testing.assert_array_equal(a.Ad, p.Ad)
-    np.testing.assert_allclose(a.cd, p.cd, atol=0)
+    np.testing.assert_array_equal(a.Ad, d.Ad)
+    np.testing.assert_allclose(a.cd, 0, atol=0)
+    np.testing.assert_allclose(p.cd, 0, atol=0)
+    np.testing.assert_allclose(d.cd, 0, atol=0)
 
 
 def test_affine_model_predicts_the_nonlinear_step_better_off_upright():
@@ -54,8 +62,8 @@ def test_affine_model_predicts_the_nonlinear_step_better_off_upright():
     for _ in range(200):  # 0.02 s of eq. 14 with u = 0
         truth = truth + h * f(truth, np.zeros(3))
     err = {k: np.abs(linearize(theta, 0.02, k).Ad @ X + linearize(theta, 0.02, k).cd - truth).max()
-           for k in ("affine", "paper")}
-    assert err["affine"] < 1e-3 < err["paper"]
+           for k in ("affine", "paper", "delta")}
+    assert err["affine"] < 1e-3 < err["paper"] < err["delta"]
 
 
 def test_bank_and_bad_input():
