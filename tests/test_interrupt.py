@@ -1,21 +1,15 @@
 """Ctrl-C: SIGINT to a running sim leaves every file readable, nothing half-written under a final name."""
 
 import json
-import os
-import shutil
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
 
-
-def rerun_cli():
-    exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
-    return exe if Path(exe).exists() else None
+from rerun_util import verify
 
 
 def wait_for(pred, timeout):
@@ -61,7 +55,4 @@ def test_sigint_leaves_readable_files(tmp_path, jobs):
     assert m["interrupted"] is True and set(m["cases"]) == {f.stem for f in mcaps}
     rrd = d / "gauss_xd20.rrd"
     assert rrd.is_file()
-    exe = rerun_cli()
-    if exe:
-        r = subprocess.run([exe, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=60)
-        assert r.returncode == 0 and "1 file verified" in (r.stdout + r.stderr), r.stdout + r.stderr
+    verify(rrd)

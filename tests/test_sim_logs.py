@@ -7,12 +7,9 @@ import sys
 import time
 
 import numpy as np
-import pytest
 from mcap.reader import make_reader
 
-from test_rerun_log import free_port, port_open, read_rrd, rerun_exe, scalars, stop_server, verify
-
-POSIX = sys.platform != "win32"
+from rerun_util import free_port, read_rrd, rerun_server, scalars, verify
 
 
 def sim(tmp_path, *args, timeout=120):
@@ -58,16 +55,8 @@ def test_no_viewer_listening_warns_once_and_finishes(tmp_path):
 
 
 def test_stream_a_run_live_to_a_headless_viewer(tmp_path):
-    exe = rerun_exe()
-    port = free_port()
     saved = tmp_path / "received.rrd"
-    server = subprocess.Popen([exe, "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port), "--save", str(saved)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=POSIX)
-    try:
-        deadline = time.monotonic() + 10.0
-        while not port_open(port):
-            assert time.monotonic() < deadline and server.poll() is None, "the rerun server did not start"
-            time.sleep(0.05)
+    with rerun_server(save=saved) as (port, _):
         r, elapsed = sim(tmp_path / "runs", "--scenario", "gauss_xd1", "--duration", "2", "--jobs", "2",
                          "--rerun-connect", f"rerun+http://127.0.0.1:{port}/proxy", timeout=60)
         assert r.returncode == 0, r.stderr
@@ -88,8 +77,6 @@ def test_stream_a_run_live_to_a_headless_viewer(tmp_path):
             assert time.monotonic() < deadline, {c: len(v) for c, v in got.items()}
             time.sleep(0.1)
         np.testing.assert_allclose(got["C"], x_c, rtol=0, atol=0)
-    finally:
-        stop_server(server)
 
 
 def test_rerun_connect_and_no_rerun_conflict(tmp_path):
