@@ -87,6 +87,9 @@ class MPCSettings:
     OSQP 1.1 prints an unguarded line on every solve it skips polishing for (osqp/osqp#785) and
     its acceptance test can take a worse point (osqp/osqp#790); the tight eps makes it unneeded.
     prestab_r only conditions the QP: with control_horizon = p it leaves the optimum unchanged.
+    The costs are sums over steps, so their meaning moves with Ts: the same w_du penalises the
+    rate du/dt = Δu/Ts by w_du·Ts². If Ts changes, rescale w_du ∝ 1/Ts² (the tuning study found
+    w_du = 0.01·(0.02/Ts)² reproduces the default's settling at Ts = 0.01 and 0.05).
     """
 
     Ts: float = 0.02  # [s]
