@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -26,7 +27,7 @@ def governed_target(x: float, x_d: float, lead: float | None) -> float:
     """The target the MPC sees: x_d, moved to within ``lead`` [m] of the cart position x."""
     if lead is None:
         return float(x_d)
-    return float(x + np.clip(x_d - x, -lead, lead))
+    return float(x + max(-lead, min(lead, x_d - x)))
 
 
 @dataclass(frozen=True)
@@ -65,8 +66,7 @@ class ControllerConfig:
         return d
 
 
-@dataclass(frozen=True)
-class Decision:
+class Decision(NamedTuple):
     """One controller step: the input and why."""
 
     u: float  # [N]
@@ -88,6 +88,7 @@ class Controller:
             self.schedule = build_single(config.mpc, config.model, p)
         self.Ts = config.mpc.Ts
         self.u_prev = 0.0
+        self._points = self.schedule.points.tolist()
 
     def reset(self) -> None:
         self.schedule.reset()
@@ -97,4 +98,4 @@ class Controller:
         x_target = governed_target(X[0], x_d, self.config.governor)
         i, res = self.schedule.step(X, x_target, self.u_prev)
         self.u_prev = res.u
-        return Decision(res.u, i, float(self.schedule.points[i]), x_target, res)
+        return Decision(res.u, i, self._points[i], x_target, res)

@@ -22,8 +22,9 @@ update, a warm-started solve.
 
 from __future__ import annotations
 
+import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from enum import Enum
 
 import numpy as np
@@ -32,6 +33,8 @@ import scipy.linalg as sla
 from .linearize import LinearModel
 from .params import PARAMS
 from .qp import QP_SOLVERS, make_qp_solver
+
+_perf_counter = time.perf_counter
 
 __all__ = ["Terminal", "MPCSettings", "MPCResult", "LinearMPC", "MPCSettingsError", "dlqr"]
 
@@ -154,24 +157,33 @@ class MPCSettings:
         return replace(self, **changes)
 
 
-@dataclass(frozen=True)
 class MPCResult:
     """What one MPC step returns.
 
     u           the input to apply [N], always within |u| <= u_max
-    status      OSQP's status string ("solved", ...), or "fallback: <reason>"
+    status      the QP solver's status string ("solved", ...), or "fallback: <reason>"
     solve_time  wall time of the whole step [s]
-    iterations  OSQP iterations
+    iterations  QP solver iterations
     fallback    True when u is not this step's QP solution (see LinearMPC.solve)
-    plan        the planned inputs u_0..u_{p-1} [N]
+    plan        the planned inputs u_0..u_{p-1} [N] (computed on first access)
     """
 
-    u: float
-    status: str
-    solve_time: float
-    iterations: int
-    fallback: bool
-    plan: np.ndarray = field(repr=False)
+    __slots__ = ("u", "status", "solve_time", "iterations", "fallback", "_plan", "_make_plan")
+
+    def __init__(self, u, status, solve_time, iterations, fallback, plan=None, make_plan=None):
+        self.u, self.status, self.solve_time = u, status, solve_time
+        self.iterations, self.fallback = iterations, fallback
+        self._plan, self._make_plan = plan, make_plan
+
+    @property
+    def plan(self) -> np.ndarray:
+        if self._plan is None:
+            self._plan = self._make_plan()
+        return self._plan
+
+    def __repr__(self) -> str:
+        return (f"MPCResult(u={self.u!r}, status={self.status!r}, solve_time={self.solve_time!r}, "
+                f"iterations={self.iterations!r}, fallback={self.fallback!r})")
 
 
 def dlqr(A, B, Q, R):
@@ -206,7 +218,8 @@ class LinearMPC:
         self.theta_o = model.theta_o
         self._build()
         self._setup_solver()
-        self._last_plan: np.ndarray | None = None
+        self._last_plan: np.ndarray | None = None  # the last good plan, built when a fallback needs it
+        self._last: tuple[np.ndarray, np.ndarray] | None = None  # its (w, v)
         self._plan_age = 0
         self.last_solution: tuple[np.ndarray, np.ndarray] | None = None  # OSQP (x, y)
 
@@ -269,6 +282,14 @@ class LinearMPC:
         self._lo = np.concatenate([-s.u_max * np.ones(p), np.zeros(p - m)])
         self._hi = np.concatenate([s.u_max * np.ones(p), np.zeros(p - m)])
         self.Uw, self.Uv = Uw, Uv
+        # The step's three QP vectors in one mat-vec: [q; l; u] = M w, with lo and hi folded
+        # into the column of the constant 1.
+        Ml, Mu = -self.G.copy(), -self.G.copy()
+        Ml[:, _W_ONE] += self._lo
+        Mu[:, _W_ONE] += self._hi
+        self._M = np.ascontiguousarray(np.vstack([self.F, Ml, Mu]))
+        self._nq, self._nc = p, len(self._lo)
+        self._Uw0 = np.ascontiguousarray(Uw[0])  # u_0 = Uw_0 w + v_0 (Uv_0 = e_0)
 
     def _setup_solver(self) -> None:
         s = self.settings
@@ -307,24 +328,34 @@ class LinearMPC:
         shifted by the steps since it was made (clipped to ±u_max) while it lasts, then the
         prestabilizing LQR law -K e clipped. ``fallback`` and ``status`` say so.
         """
-        t0 = time.perf_counter()
-        w = self._w(X, x_target, u_prev)
-        Gw = self.G @ w
-        sol = self.qp.solve(self.F @ w, self._lo - Gw, self._hi - Gw)
+        t0 = _perf_counter()
+        x, xd, th, thd = X[0], X[1], X[2], X[3]
+        if not math.isfinite(x + xd + th + thd + x_target + u_prev):  # NaN and inf propagate
+            self._w(X, x_target, u_prev)  # raises, naming the bad input
+        w = np.array((x - x_target, xd, th, thd, u_prev, x_target, 1.0))
+        r = self._M @ w
+        nq, nc = self._nq, self._nc
+        v, y, ok, status, iters = self.qp.solve(r[:nq], r[nq:nq + nc], r[nq + nc:])
         u_max = self.settings.u_max
-        if sol.ok:
-            plan = self.Uw @ w + self.Uv @ sol.x
-            np.clip(plan, -u_max, u_max, out=plan)  # removes only the solver's residual (< eps)
-            self._last_plan, self._plan_age = plan, 0
-            self.last_solution = (sol.x, sol.y)
-            status, fallback = sol.status, False
-        else:
-            plan = self._fallback_plan(w)
-            status, fallback = f"fallback: {self.qp.name} {sol.status}", True
-        return MPCResult(float(plan[0]), status, time.perf_counter() - t0, sol.iterations, fallback, plan)
+        if ok:
+            u = float(self._Uw0 @ w) + float(v[0])
+            u = u_max if u > u_max else (-u_max if u < -u_max else u)  # only the solver's residual
+            self._last, self._plan_age, self._last_plan = (w, v), 0, None
+            self.last_solution = (v, y)
+            return MPCResult(u, status, _perf_counter() - t0, iters, False,
+                             make_plan=lambda: self._plan_of(w, v))
+        plan = self._fallback_plan(w)
+        return MPCResult(float(plan[0]), f"fallback: {self.qp.name} {status}", _perf_counter() - t0, iters,
+                         True, plan)
+
+    def _plan_of(self, w, v) -> np.ndarray:
+        plan = self.Uw @ w + self.Uv @ v
+        return np.clip(plan, -self.settings.u_max, self.settings.u_max, out=plan)
 
     def _fallback_plan(self, w) -> np.ndarray:
         u_max, p = self.settings.u_max, self.settings.horizon
+        if self._last_plan is None and self._last is not None:
+            self._last_plan = self._plan_of(*self._last)
         if self._last_plan is not None and self._plan_age + 1 < p:
             self._plan_age += 1
             plan = np.concatenate([self._last_plan[self._plan_age:], np.zeros(self._plan_age)])
@@ -338,6 +369,6 @@ class LinearMPC:
 
     def reset(self) -> None:
         """Forget the last plan and the solver's warm start (a new run)."""
-        self._last_plan, self._plan_age = None, 0
+        self._last_plan, self._last, self._plan_age = None, None, 0
         self.last_solution = None
         self._setup_solver()

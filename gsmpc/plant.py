@@ -10,7 +10,7 @@ import numpy as np
 from .dynamics import f
 from .params import PARAMS, Params, model_path
 
-__all__ = ["Plant", "MujocoPlant", "OdePlant", "make_plant", "PLANTS", "PHYSICS_DT"]
+__all__ = ["Plant", "MujocoPlant", "OdePlant", "make_plant", "constant_runs", "PLANTS", "PHYSICS_DT"]
 
 #: Physics step [s]: the MJCF's timestep; the ODE plant uses the same value by default.
 PHYSICS_DT = 0.001
@@ -27,8 +27,9 @@ class Plant(Protocol):
         """Advance one physics step and return the state X = [x, x_dot, theta, theta_dot]."""
         ...
 
-    def hold(self, u: float, f_m: np.ndarray, f_M: np.ndarray) -> None:
-        """Advance len(f_m) physics steps with u held and the disturbances given per step."""
+    def hold(self, u: float, runs: list[tuple[int, float, float]]) -> None:
+        """Advance with u held over ``runs``: (n physics steps, f_m, f_M) with the disturbances
+        constant over each run (see ``constant_runs``)."""
         ...
 
     @property
@@ -73,19 +74,15 @@ class MujocoPlant:
         mujoco.mj_step(self.model, self.data)
         return self.state
 
-    def hold(self, u: float, f_m: np.ndarray, f_M: np.ndarray) -> None:
-        """len(f_m) physics steps with u held; each run of equal disturbance values is one
-        mj_step(nstep=n) call, so zero or held noise costs no Python per step."""
-        m, d = self.model, self.data
+    def hold(self, u: float, runs: list[tuple[int, float, float]]) -> None:
+        """u held over the runs; each run of constant disturbances is one mj_step(nstep=n) call,
+        so a zero or held disturbance costs no Python per physics step."""
+        m, d, xfrc, pole, cart = self.model, self.data, self.data.xfrc_applied, self._pole, self._cart
         d.ctrl[self._act] = u
-        n = len(f_m)
-        change = np.flatnonzero((f_m[1:] != f_m[:-1]) | (f_M[1:] != f_M[:-1])) + 1
-        starts = np.concatenate(([0], change))
-        ends = np.concatenate((change, [n]))
-        for a, b in zip(starts.tolist(), ends.tolist()):
-            d.xfrc_applied[self._pole, 0] = -f_m[a]
-            d.xfrc_applied[self._cart, 0] = -f_M[a]
-            mujoco.mj_step(m, d, b - a)
+        for n, f_m, f_M in runs:
+            xfrc[pole, 0] = -f_m
+            xfrc[cart, 0] = -f_M
+            mujoco.mj_step(m, d, n)
 
     def accelerations(self, X, U) -> np.ndarray:
         """[x_ddot, theta_ddot] from mj_forward at state X and inputs U = [u, f_m, f_M]."""
@@ -124,13 +121,29 @@ class OdePlant:
         self._X = X + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
         return self.state
 
-    def hold(self, u: float, f_m: np.ndarray, f_M: np.ndarray) -> None:
-        for a, b in zip(f_m, f_M):
-            self.step(u, a, b)
+    def hold(self, u: float, runs: list[tuple[int, float, float]]) -> None:
+        for n, f_m, f_M in runs:
+            for _ in range(n):
+                self.step(u, f_m, f_M)
 
     @property
     def state(self) -> np.ndarray:
         return self._X.copy()
+
+
+def constant_runs(f_m: np.ndarray, f_M: np.ndarray, n_hold: int) -> list[list[tuple[int, float, float]]]:
+    """Split per-physics-step disturbances into, for each control period of n_hold steps, the
+    runs over which both are constant: [[(n, f_m, f_M), ...] per period]. Done once per run,
+    vectorised, so that the loop hands each period to ``Plant.hold`` as it is."""
+    N = len(f_m)
+    if len(f_M) != N or N % n_hold:
+        raise ValueError(f"disturbances must cover whole control periods of {n_hold} steps")
+    change = np.flatnonzero((f_m[1:] != f_m[:-1]) | (f_M[1:] != f_M[:-1])) + 1
+    starts = np.union1d(np.arange(0, N, n_hold), change)
+    lengths = np.diff(np.append(starts, N))
+    runs = list(zip(lengths.tolist(), f_m[starts].tolist(), f_M[starts].tolist()))
+    bounds = np.searchsorted(starts, np.arange(0, N + 1, n_hold)).tolist()
+    return [runs[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
 
 
 PLANTS = {"mujoco": MujocoPlant, "ode": OdePlant}

@@ -7,21 +7,23 @@ and warm-start from the previous solution.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import signal
 
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["QPSolution", "QP_SOLVERS", "make_qp_solver", "OsqpQP", "DaqpQP"]
+__all__ = ["QP_SOLVERS", "make_qp_solver", "OsqpQP", "DaqpQP"]
+
+# solve(q, l, u) returns a plain tuple (x, y, ok, status, iterations): primal, dual (constraint
+# multipliers), solved to the requested tolerance, the solver's status text, its iterations.
+# (A tuple, not an object: this is the innermost call of the closed loop.)
 
 
-@dataclass(frozen=True)
-class QPSolution:
-    x: np.ndarray | None  # primal
-    y: np.ndarray | None  # dual (constraint multipliers)
-    ok: bool  # solved to the requested tolerance
-    status: str
-    iterations: int
+#: OSQP checks its termination criteria every this many iterations (its default: 25). Warm-started
+#: MPC solves converge in 10-50 iterations, so checking every 25 overshoots by up to 24; every 10
+#: cut the solve at p = 40 from 50 to 30 iterations (140 -> 101 us, tools/bench.py) with u the
+#: same to 1e-6 N. Every iteration (1) was seen to stop too early at p = 80.
+CHECK_TERMINATION = 10
 
 
 class OsqpQP:
@@ -36,26 +38,31 @@ class OsqpQP:
         self.solver = osqp.OSQP()
         self.solver.setup(P=sp.triu(sp.csc_matrix(H), format="csc"), q=q, A=sp.csc_matrix(A), l=l, u=u,
                           eps_abs=eps_abs, eps_rel=eps_rel, max_iter=max_iter, polishing=bool(polish),
-                          warm_starting=True, verbose=False)
+                          warm_starting=True, verbose=False, check_termination=CHECK_TERMINATION)
         # The wrapper's update()/solve() rebuild dicts and namespaces on every call (~15 us); the
         # extension object underneath takes the vectors directly. Fall back if it moves.
         self._ext = getattr(self.solver, "_solver", None)
         if not all(hasattr(self._ext, a) for a in ("update_data_vec", "solve", "info", "solution")):
             self._ext = None
         self._solved = osqp.SolverStatus.OSQP_SOLVED
+        self._sigint = osqp.SolverStatus.OSQP_SIGINT
 
-    def solve(self, q, l, u) -> QPSolution:
+    def solve(self, q, l, u):
         if self._ext is not None:
             self._ext.update_data_vec(q=q, l=l, u=u)
             self._ext.solve()
             info, sol = self._ext.info, self._ext.solution
-            x, y = sol.x, sol.y
+            x, y = sol.x, sol.y  # fresh arrays on each access (osqp 1.x)
         else:  # pragma: no cover - only with a future OSQP wrapper
             self.solver.update(q=q, l=l, u=u)
             res = self.solver.solve(raise_error=False)
             info, x, y = res.info, res.x, res.y
-        ok = info.status_val == self._solved and bool(np.all(np.isfinite(x)))
-        return QPSolution(np.array(x), np.array(y), ok, str(info.status), int(info.iter))
+        if info.status_val == self._sigint:
+            # OSQP listens for Ctrl-C during a solve and stops: hand the signal on to whatever
+            # handler the program has (the sim stops at the next control step).
+            signal.raise_signal(signal.SIGINT)
+        ok = info.status_val == self._solved and bool(np.isfinite(x).all())
+        return x, y, ok, info.status, info.iter
 
     def warm_start(self, x, y) -> None:
         self.solver.warm_start(x=x, y=y)
@@ -84,12 +91,11 @@ class DaqpQP:
             raise RuntimeError(f"DAQP setup failed (exitflag {flag})")
         self.model.settings = {"primal_tol": min(1e-6, eps_abs * 100), "iter_limit": int(max_iter)}
 
-    def solve(self, q, l, u) -> QPSolution:
+    def solve(self, q, l, u):
         self.model.update(f=q, bupper=u, blower=l)
         x, _, flag, info = self.model.solve()
-        ok = flag >= 1 and bool(np.all(np.isfinite(x)))
-        return QPSolution(np.asarray(x), np.asarray(info["lam"]), ok, "solved" if ok else f"daqp exitflag {flag}",
-                          int(info["iterations"]))
+        ok = flag >= 1 and bool(np.isfinite(x).all())
+        return x, info["lam"], ok, ("solved" if ok else f"exitflag {flag}"), info["iterations"]
 
     def warm_start(self, x, y) -> None:
         pass  # DAQP warm-starts from its own working set

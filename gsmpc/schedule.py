@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import bisect
+import math
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -40,6 +42,9 @@ class GainSchedule:
 
     def __post_init__(self) -> None:
         self.points = np.asarray(self.points, dtype=float)
+        self._pts = self.points.tolist()
+        self._sorted = bool(np.all(np.diff(self.points) > 0))
+        self._mids = ((self.points[1:] + self.points[:-1]) / 2).tolist()
         if self.points.ndim != 1 or len(self.points) == 0:
             raise ValueError("GainSchedule.points must be a non-empty 1-D array of angles [rad]")
         if len(self.controllers) != len(self.points):
@@ -50,9 +55,22 @@ class GainSchedule:
         if not (np.isfinite(self.hysteresis) and self.hysteresis >= 0):
             raise ValueError(f"GainSchedule.hysteresis must be >= 0 [rad], got {self.hysteresis!r}")
 
+    def nearest(self, theta: float) -> int:
+        """Eq. 26 (as ``nearest_index``) in O(log n): bisect on the midpoints, then the exact
+        distance test against the neighbours, so ties still go to the lower index."""
+        if not self._sorted or not math.isfinite(theta):
+            return nearest_index(theta, self.points)
+        p = self._pts
+        i = bisect.bisect_left(self._mids, theta)
+        if i > 0 and abs(theta - p[i - 1]) <= abs(theta - p[i]):
+            i -= 1
+        elif i + 1 < len(p) and abs(theta - p[i + 1]) < abs(theta - p[i]):
+            i += 1
+        return i
+
     def select(self, theta: float) -> int:
-        """Index of the controller to apply at measured angle theta (updates ``active``)."""
-        i = nearest_index(theta, self.points)
+        """Index of the controller to apply at measured angle theta."""
+        i = self.nearest(theta)
         if self.hysteresis > 0 and self.active is not None and i != self.active:
             d = np.abs(theta - self.points)
             if d[self.active] - d[i] <= self.hysteresis:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import math
@@ -20,7 +21,7 @@ from .controller import CONTROLLERS, GOVERNOR_LEAD, Controller, ControllerConfig
 from .disturbances import Disturbance
 from .linearize import ModelKind
 from .metrics import CRITERIA, case_metrics, check_case
-from .plant import PLANTS, Plant, make_plant
+from .plant import PLANTS, Plant, constant_runs, make_plant
 from .records import CSV_COLUMNS, FIELDS, CaseInfo, Recorder
 from .scenarios import CASES, SCENARIOS, Scenario, UnknownScenario, get_scenario
 
@@ -68,6 +69,7 @@ def closed_loop(plant: Plant, controller: Controller, x_d: float, f_m: Disturban
     n_ctrl = round(duration / controller.Ts)
     t_phys = np.arange(n_ctrl * n_hold) * dt
     fm, fM = f_m(t_phys), f_M(t_phys)  # [N] at every physics step
+    runs = constant_runs(fm, fM, n_hold)  # ... grouped per control period into constant runs
     events = sorted(f_m.events() + f_M.events())
     plant.reset(np.asarray(X0, dtype=float))
     controller.reset()
@@ -76,7 +78,7 @@ def closed_loop(plant: Plant, controller: Controller, x_d: float, f_m: Disturban
         t, i0 = k * controller.Ts, k * n_hold
         X = plant.state  # measure
         d = controller.step(X, x_d)  # govern, schedule, solve
-        plant.hold(d.u, fm[i0:i0 + n_hold], fM[i0:i0 + n_hold])  # u held over Ts; f_m, f_M per physics step
+        plant.hold(d.u, runs[k])  # u held over Ts; f_m, f_M applied at every physics step
 
         row = {
             "t": t, "x": X[0], "x_dot": X[1], "theta": X[2], "theta_dot": X[3], "u": d.u,
@@ -354,7 +356,28 @@ class Stopped(KeyboardInterrupt):
     """Raised inside a worker's loop when the parent asked the run to stop (Ctrl-C)."""
 
 
-_STOP = None  # a multiprocessing.Event in worker processes
+_STOP = None  # the stop flag: a threading.Event here, a multiprocessing.Event in worker processes
+
+
+@contextlib.contextmanager
+def _stop_on_sigint():
+    """In this process, Ctrl-C sets the stop flag instead of raising wherever it lands: the loop
+    then stops at a control-step boundary, so the CSV and every log hold the same rows."""
+    import signal
+    import threading
+
+    global _STOP
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    stop = threading.Event()
+    previous, _STOP = _STOP, stop
+    old = signal.signal(signal.SIGINT, lambda *_: stop.set())
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+        _STOP = previous
 
 
 def _worker_init(stop_event) -> None:
@@ -480,13 +503,14 @@ def run_study(scenarios: Sequence[Scenario], opts: RunOptions) -> list[CaseResul
     interrupted = False
     try:
         if opts.jobs <= 1 or len(units) <= 1:
-            for sc, c in units:
-                progress.start(f"{sc.name} {c}")
-                res = run_unit(sc, c, opts, progress)
-                progress.done("")
-                report(res)
-                if res.interrupted:
-                    raise KeyboardInterrupt
+            with _stop_on_sigint():
+                for sc, c in units:
+                    progress.start(f"{sc.name} {c}")
+                    res = run_unit(sc, c, opts, progress)
+                    progress.done("")
+                    report(res)
+                    if res.interrupted:
+                        raise KeyboardInterrupt
         else:
             _run_parallel(units, opts, report)
     except KeyboardInterrupt:

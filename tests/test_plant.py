@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from gsmpc.plant import PLANTS, MujocoPlant, OdePlant, make_plant
+from gsmpc.plant import PLANTS, MujocoPlant, OdePlant, constant_runs, make_plant
 
 
 @pytest.mark.parametrize("cls", [MujocoPlant, OdePlant])
@@ -14,10 +14,24 @@ def test_hold_equals_repeated_steps(cls, rng):
     X0 = [0.1, -0.2, 0.05, 0.3]
     a.reset(X0)
     b.reset(X0)
-    a.hold(7.0, f_m, f_M)
+    for period in constant_runs(f_m, f_M, 10):
+        a.hold(7.0, period)
     for fm, fM in zip(f_m, f_M):
         b.step(7.0, fm, fM)
     assert np.array_equal(a.state, b.state)
+
+
+def test_constant_runs_cover_every_step_with_its_values(rng):
+    f_m = np.concatenate([np.zeros(25), np.repeat(rng.normal(size=5), 3), np.linspace(0, 1, 15)])
+    f_M = np.concatenate([np.zeros(30), np.ones(25)])
+    periods = constant_runs(f_m, f_M, 5)
+    assert len(periods) == 11 and all(sum(n for n, _, _ in p) == 5 for p in periods)
+    flat_m = np.concatenate([np.full(n, a) for p in periods for n, a, _ in p])
+    flat_M = np.concatenate([np.full(n, b) for p in periods for n, _, b in p])
+    assert np.array_equal(flat_m, f_m) and np.array_equal(flat_M, f_M)
+    assert periods[0] == [(5, 0.0, 0.0)]  # a zero stretch is one run per period
+    with pytest.raises(ValueError, match="whole control periods"):
+        constant_runs(f_m[:-1], f_M[:-1], 5)
 
 
 @pytest.mark.parametrize("name", list(PLANTS))

@@ -99,3 +99,12 @@ def test_bad_schedules():
     with pytest.raises(ValueError, match="theta"):
         nearest_index(float("nan"), OPERATING_ANGLES)
     assert len(build_single().controllers) == 1
+
+
+def test_fast_selection_equals_the_rule(rng):
+    sched = build_gsmpc(MPCSettings(horizon=5))
+    a, b = OPERATING_ANGLES[:-1], OPERATING_ANGLES[1:]
+    thetas = np.concatenate([rng.uniform(-4, 4, 5000), OPERATING_ANGLES, (a + b) / 2,
+                             np.nextafter((a + b) / 2, np.inf), np.nextafter((a + b) / 2, -np.inf)])
+    for th in thetas:
+        assert sched.nearest(th) == nearest_index(th, OPERATING_ANGLES), th
