@@ -388,6 +388,18 @@ def _worker_init(stop_event) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides; workers stop via _STOP
 
 
+_BUILT: dict = {}  # (plant name, ControllerConfig) -> (plant, controller), per process
+
+
+def _plant_and_controller(plant: str, config: ControllerConfig):
+    """Built once per process and reused: closed_loop resets both at the start of every case,
+    and a worker runs many cases (building seven MPCs costs 15-150 ms)."""
+    key = (plant, config)
+    if key not in _BUILT:
+        _BUILT[key] = (make_plant(plant), Controller(config))
+    return _BUILT[key]
+
+
 def run_unit(scenario: Scenario, case: str, opts: RunOptions, progress: Progress | None = None) -> CaseResult:
     """One case with its per-case outputs (CSV, MCAP, and the live Rerun stream if asked for).
     Never raises on Ctrl-C: returns what was done with ``interrupted`` set, after the MCAP and
@@ -415,8 +427,8 @@ def run_unit(scenario: Scenario, case: str, opts: RunOptions, progress: Progress
             progress(frac)
 
     try:
-        res = run_case(scenario, case, make_plant(opts.plant), Controller(opts.config), duration, opts.seed,
-                       recorders, info, tick)
+        plant, controller = _plant_and_controller(opts.plant, opts.config)
+        res = run_case(scenario, case, plant, controller, duration, opts.seed, recorders, info, tick)
     except KeyboardInterrupt as exc:
         res = getattr(exc, "partial_result", None)
         if res is None:  # before the loop started: nothing to write
@@ -530,7 +542,17 @@ def _run_parallel(units, opts: RunOptions, report) -> None:
     import concurrent.futures as cf
     import multiprocessing as mp
 
-    ctx = mp.get_context("spawn")  # no inherited MuJoCo/OSQP state, the same on every OS
+    # Workers start from a fork server that has imported the study once (no inherited MuJoCo or
+    # OSQP state, and no interpreter start-up per worker); spawn where there is no fork server.
+    if "forkserver" in mp.get_all_start_methods():
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(["gsmpc.controller", "gsmpc.plant", "gsmpc.metrics", "gsmpc.mcap_log"])
+    else:  # pragma: no cover - not POSIX
+        ctx = mp.get_context("spawn")
+    # One BLAS thread per worker: the workers already fill the cores, and the BLAS pools of two
+    # workers contending for them made building a controller 10x slower (tools/bench.py).
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
     stop = ctx.Event()
     quiet = RunOptions(**{**opts.__dict__, "progress": False})
     with cf.ProcessPoolExecutor(max_workers=opts.jobs, mp_context=ctx, initializer=_worker_init,

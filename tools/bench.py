@@ -202,7 +202,7 @@ def closed_loop(settings: MPCSettings, duration: float, solver: str = "osqp") ->
     plant = MujocoPlant()
     n_hold = round(s.Ts / plant.dt)
     n = round(duration / s.Ts)
-    zeros = np.zeros(n_hold)
+    hold_run = [(n_hold, 0.0, 0.0)]  # no disturbance: one run per control period
     amp = square_amplitude(s.Ts)
     u_max = s.u_max
     out = None
@@ -218,7 +218,7 @@ def closed_loop(settings: MPCSettings, duration: float, solver: str = "osqp") ->
             t0 = ns()
             d = ctrl.step(X, xd)
             lat[k] = ns() - t0
-            plant.hold(d.u, zeros, zeros)
+            plant.hold(d.u, hold_run)
             X_[k], xd_[k], up_[k], idx_[k], u_[k] = X, xd, up, d.index, d.u
             pa_[k] = np.max(np.abs(d.result.plan)) >= u_max - 1e-6
             it_[k] = d.result.iterations
@@ -589,13 +589,11 @@ def step_breakdown(rec: Recorded, passes: int) -> dict | None:
     try:
         from gsmpc.controller import Decision
         from gsmpc.mpc import MPCResult
-        from gsmpc.qp import QPSolution
 
         ctrl = Controller(config_of(rec.settings))
         sched = ctrl.schedule
-        parts = {k: [] for k in ("governor", "schedule", "qp vectors", "OSQP update", "OSQP solve",
-                                 "wrap QPSolution", "plan + MPCResult + Decision")}
-        solved = osqp.SolverStatus.OSQP_SOLVED
+        parts = {k: [] for k in ("governor", "schedule", "qp vectors (one mat-vec)", "QP update + solve",
+                                 "u0 + MPCResult + Decision")}
         for _ in range(passes):
             ctrl.reset()
             for k in range(len(rec.u)):
@@ -609,29 +607,19 @@ def step_breakdown(rec: Recorded, passes: int) -> dict | None:
                 sched.active = i
                 t2 = ns()
                 mpc = sched.controllers[i]
-                w = mpc._w(X, xt, ctrl.u_prev)
-                Gw = mpc.G @ w
-                q, lo, hi = mpc.F @ w, mpc._lo - Gw, mpc._hi - Gw
+                w = np.array((X[0] - xt, X[1], X[2], X[3], ctrl.u_prev, xt, 1.0))
+                r = mpc._M @ w
+                nq, nc = mpc._nq, mpc._nc
                 t3 = ns()
-                ext = mpc.qp._ext
-                ext.update_data_vec(q=q, l=lo, u=hi)
+                v, y, ok, status, iters = mpc.qp.solve(r[:nq], r[nq:nq + nc], r[nq + nc:])
                 t4 = ns()
-                ext.solve()
-                t5 = ns()
-                info, sol = ext.info, ext.solution
-                x, y = sol.x, sol.y
-                ok = info.status_val == solved and bool(np.all(np.isfinite(x)))
-                qs = QPSolution(np.array(x), np.array(y), ok, str(info.status), int(info.iter))
-                t6 = ns()
-                plan = mpc.Uw @ w + mpc.Uv @ qs.x
-                np.clip(plan, -mpc.settings.u_max, mpc.settings.u_max, out=plan)
-                mpc._last_plan, mpc._plan_age = plan, 0
-                mpc.last_solution = (qs.x, qs.y)
-                res = MPCResult(float(plan[0]), qs.status, 0.0, qs.iterations, False, plan)
+                u = min(mpc.settings.u_max, max(-mpc.settings.u_max, float(mpc._Uw0 @ w) + float(v[0])))
+                mpc.last_solution = (v, y)
+                res = MPCResult(u, status, 0.0, iters, False)
                 ctrl.u_prev = res.u
-                Decision(res.u, i, float(sched.points[i]), xt, res)
-                t7 = ns()
-                for name, a, b in zip(parts, (t0, t1, t2, t3, t4, t5, t6), (t1, t2, t3, t4, t5, t6, t7)):
+                Decision(res.u, i, ctrl._points[i], xt, res)
+                t5 = ns()
+                for name, a, b in zip(parts, (t0, t1, t2, t3, t4), (t1, t2, t3, t4, t5)):
                     parts[name].append(b - a)
         out = {name: float(np.median(v) / 1e3) for name, v in parts.items()}
         out["sum of medians"] = float(sum(out.values()))
