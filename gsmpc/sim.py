@@ -596,6 +596,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "or delta (A_i (X - X_o) + B_i U)")
     ap.add_argument("--governor", default=str(GOVERNOR_LEAD),
                     help=f"reference-governor lead in m, or 'none' for the plain step (default: {GOVERNOR_LEAD})")
+    ap.add_argument("--qp-solver", choices=["osqp", "daqp"], default="osqp",
+                    help="QP backend of every MPC (default: osqp; daqp needs pip install 'gsmpc[daqp]')")
     ap.add_argument("--seed", type=int, help="noise seed (default: the scenario's, 0)")
     ap.add_argument("--duration", type=float, help="simulated seconds per case (default: 30)")
     ap.add_argument("--no-mcap", action="store_true", help="do not write the MCAP logs")
@@ -637,7 +639,15 @@ def parse_options(argv: Sequence[str] | None = None) -> tuple[list[Scenario], Ru
             ap.error(f"--governor must be a lead in metres (> 0) or 'none', got {a.governor!r}")
         if not (math.isfinite(governor) and governor > 0):
             ap.error(f"--governor must be a lead in metres (> 0) or 'none', got {a.governor!r}")
-    config = ControllerConfig(kind=a.controller, model=a.model, governor=governor)
+    if a.qp_solver == "daqp":
+        try:
+            import daqp  # noqa: F401
+        except ImportError:
+            ap.error("--qp-solver daqp needs the daqp package: pip install 'gsmpc[daqp]'")
+    from .mpc import MPCSettings
+
+    config = ControllerConfig(kind=a.controller, model=a.model, governor=governor,
+                              mpc=MPCSettings(solver=a.qp_solver))
     opts = RunOptions(out=a.out, plant=a.plant, config=config, seed=a.seed, duration=a.duration,
                       cases=(a.case,) if a.case else tuple(CASES), mcap=not a.no_mcap, rerun=not a.no_rerun,
                       rerun_connect=a.rerun_connect, figure=not a.no_figure, progress=not a.quiet,

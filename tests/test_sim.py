@@ -62,3 +62,10 @@ def test_the_figure_has_the_four_cases(tmp_path):
     m = json.loads((tmp_path / "gauss_xd1" / "metrics.json").read_text())
     assert set(m["cases"]) == set("ABCD")
     assert all(math.isfinite(m["cases"][c]["peak_theta"]) for c in "ABCD")
+
+
+def test_daqp_backend_from_the_cli(tmp_path):
+    pytest.importorskip("daqp")
+    assert run_cli(tmp_path, "--scenario", "pulse_xd1", "--case", "A", "--duration", "3", "--qp-solver", "daqp") == 0
+    m = json.loads((tmp_path / "pulse_xd1" / "metrics.json").read_text())
+    assert m["controller"]["mpc"]["solver"] == "daqp" and m["cases"]["A"]["fallbacks"] == 0
