@@ -46,9 +46,6 @@ class Trace:
     def arrays(self) -> dict[str, np.ndarray]:
         return {name: col[: self.n] for name, col in self.cols.items()}
 
-    def row(self, k: int) -> dict:
-        return {name: col[k].item() if hasattr(col[k], "item") else col[k] for name, col in self.cols.items()}
-
 
 def hold_steps(Ts: float, dt: float) -> int:
     n = round(Ts / dt)
