@@ -18,6 +18,7 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from gsmpc.mcap_log import FORCE_SCALE, McapRecorder, state_json_schema
 from gsmpc.records import FIELDS, CaseInfo
+from fake_case import feed
 
 TS = 0.02
 PROTO_TOPICS = {"/tf": "foxglove.FrameTransforms", "/scene": "foxglove.SceneUpdate",
@@ -54,11 +55,7 @@ def write_case(out: Path, case: str = "A", rows: list[dict] | None = None,
     rows = fake_rows() if rows is None else rows
     rec = McapRecorder(out)
     rec.begin_case(fake_info(case))
-    events = list(EVENTS)
-    for row in rows:
-        while events and events[0][0] <= row["t"]:
-            rec.event(*events.pop(0))
-        rec.record(row)
+    feed(rec, rows, EVENTS)
     rec.end_case(metrics if metrics is not None else {"rmse_x": 0.25, "settled": True})
     rec.close()
     return rows

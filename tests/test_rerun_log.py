@@ -12,6 +12,7 @@ import rerun.chunk as rrc
 
 from gsmpc.records import CaseInfo
 from gsmpc.rerun_log import FORCE_SCALE, PLOTTED_FIELDS, RerunRecorder, series_path
+from fake_case import feed
 from rerun_util import free_port, port_open, read_rrd, rerun_server, scalars, stop_server, verify
 
 TS = 0.02
@@ -44,11 +45,7 @@ def run_cases(rec: RerunRecorder, cases: str = "ABCD", n: int = 200) -> dict[str
     for i, case in enumerate(cases):
         rows = fake_rows(n, phase=float(i))
         rec.begin_case(fake_info(case))
-        events = list(EVENTS)
-        for row in rows:
-            while events and events[0][0] <= row["t"]:
-                rec.event(*events.pop(0))
-            rec.record(row)
+        feed(rec, rows, EVENTS)
         rec.end_case({"rmse_x": 0.1 * (i + 1)})
         data[case] = rows
     return data
