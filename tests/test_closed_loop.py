@@ -5,17 +5,17 @@ import math
 import numpy as np
 import pytest
 
-from gsmpc.controller import Controller, ControllerConfig
-from gsmpc.disturbances import Zero
+from gsmpc.control import Controller, ControllerConfig
+from gsmpc.study.disturbances import Zero
 from gsmpc.plant import MujocoPlant, OdePlant
-from gsmpc.scenarios import get_scenario
-from gsmpc.sim import Trace, closed_loop, run_case
+from gsmpc.study.scenarios import get_scenario
+from gsmpc.study.loop import closed_loop, run_case
 
 
 def test_single_mpc_returns_upright_from_5_degrees():
     ctrl = Controller(ControllerConfig(kind="single"))
     duration = 6.0
-    tr = closed_loop(OdePlant(), ctrl, 0.0, Zero(), Zero(), duration, Trace(400),
+    tr = closed_loop(OdePlant(), ctrl, 0.0, Zero(), Zero(), duration,
                      X0=(0.0, 0.0, math.radians(5.0), 0.0)).arrays()
     assert np.all(np.abs(tr["u"]) <= 100.0)
     assert abs(tr["u"]).max() > 1.0  # it did act

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from gsmpc.disturbances import GAUSS_HOLD, PULSE_F_CART, PULSE_F_M, HeldGaussian, TriangularPulse, Zero
-from gsmpc.scenarios import get_scenario
+from gsmpc.study.disturbances import GAUSS_HOLD, PULSE_F_CART, PULSE_F_M, HeldGaussian, TriangularPulse, Zero
+from gsmpc.study.scenarios import get_scenario
 
 
 @pytest.mark.parametrize(

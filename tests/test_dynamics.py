@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from gsmpc.dynamics import f, jacobians
+from gsmpc.model.dynamics import f, jacobians
 
 LO = np.array([-50.0, -15.0, -np.pi, -20.0])
 HI = -LO

@@ -1,6 +1,8 @@
-"""Ctrl-C: SIGINT to a running sim leaves every file readable, nothing half-written under a final name."""
+"""Signals: SIGINT, SIGTERM and SIGHUP to a running sim are a clean stop (every file readable under
+its final name, no .part left, exit 128 + signal), and workers never outlive a killed parent."""
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -21,26 +23,37 @@ def wait_for(pred, timeout):
     return False
 
 
-@pytest.mark.parametrize("jobs", [1, 2])
-def test_sigint_leaves_readable_files(tmp_path, jobs):
-    out = tmp_path / "runs"
-    d = out / "gauss_xd20"
+def start(out, jobs, *extra):
     # long cases, so that the signal surely lands in the middle of the run
     cmd = [sys.executable, "-m", "gsmpc.sim", "--scenario", "gauss_xd20", "--out", str(out), "--duration", "300",
-           "--jobs", str(jobs), "--quiet", "--no-figure"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+           "--jobs", str(jobs), "--quiet", "--no-figure", *extra]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+
+
+def case_in_progress(out):
+    """A case is running once its MCAP exists under a temporary name in the staging folder."""
+    return any(out.glob(".gauss_xd20.*.tmp/*.mcap.part"))
+
+
+@pytest.mark.parametrize("sig, jobs", [(signal.SIGINT, 1), (signal.SIGINT, 2), (signal.SIGTERM, 1),
+                                       (signal.SIGTERM, 2), (signal.SIGHUP, 2)])
+def test_a_signal_leaves_every_file_readable(tmp_path, sig, jobs):
+    out = tmp_path / "runs"
+    d = out / "gauss_xd20"
+    proc = start(out, jobs)
     try:
-        # a case is in progress once its MCAP exists under its temporary name
-        assert wait_for(lambda: d.is_dir() and any(d.glob("*.mcap.part")), 60), "no case started"
-        time.sleep(1.0)
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
+        # generous: under load (two suites at once) the start-up alone can take seconds
+        assert wait_for(lambda: case_in_progress(out), 120), "no case started"
+        time.sleep(0.5)
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 130, err
-    assert "interrupted" in err
-    assert not list(d.glob("*.part")), list(d.iterdir())
+    assert proc.returncode == 128 + sig, err
+    assert "interrupted" in err and "Traceback" not in err, err
+    assert not list(out.rglob("*.part")) and not list(out.glob(".*.tmp")), list(out.rglob("*"))
     mcaps = sorted(d.glob("*.mcap"))
     assert mcaps, list(d.iterdir())
     for f in mcaps:
@@ -53,6 +66,57 @@ def test_sigint_leaves_readable_files(tmp_path, jobs):
         assert csv.is_file() and len(csv.read_text().splitlines()) == n + 1  # the CSV has the same rows
     m = json.loads((d / "metrics.json").read_text())
     assert m["interrupted"] is True and set(m["cases"]) == {f.stem for f in mcaps}
-    rrd = d / "gauss_xd20.rrd"
-    assert rrd.is_file()
-    verify(rrd)
+    verify(d / "gauss_xd20.rrd")
+
+
+def _children(pid):
+    """PIDs whose parent chain leads to ``pid`` (the fork server and its workers)."""
+    kids, frontier = set(), {pid}
+    procs = {}
+    for p in os.listdir("/proc"):
+        if p.isdigit():
+            try:
+                with open(f"/proc/{p}/stat") as fh:
+                    procs[int(p)] = int(fh.read().rsplit(")", 1)[1].split()[1])
+            except OSError:
+                pass
+    while frontier:
+        nxt = {c for c, parent in procs.items() if parent in frontier}
+        kids |= nxt
+        frontier = nxt
+    return kids
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_workers_stop_soon_after_the_parent_is_killed(tmp_path):
+    out = tmp_path / "runs"
+    proc = start(out, 2)
+    try:
+        assert wait_for(lambda: case_in_progress(out), 120), "no case started"
+        workers = _children(proc.pid)
+        assert workers, "no worker processes"
+        proc.kill()  # SIGKILL: no handler runs in the parent
+        proc.wait(timeout=10)
+
+        def gone():
+            return not any(os.path.exists(f"/proc/{w}") and "zombie" not in _state(w) for w in workers)
+
+        assert wait_for(gone, 20), [(w, _state(w)) for w in workers if os.path.exists(f"/proc/{w}")]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except OSError:
+            pass
+
+
+def _state(pid):
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            for line in fh:
+                if line.startswith("State:"):
+                    return line.split(None, 1)[1].strip().lower()
+    except OSError:
+        return "gone"
+    return ""

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy.signal import cont2discrete
 
-from gsmpc.dynamics import f, jacobians
-from gsmpc.linearize import OPERATING_ANGLES, ModelKind, linearize, model_bank, zoh
+from gsmpc.model.dynamics import f, jacobians
+from gsmpc.model.linearize import OPERATING_ANGLES, ModelKind, linearize, model_bank, zoh
 
 
 def test_operating_angles_are_the_papers():

@@ -16,38 +16,12 @@ import pytest
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from gsmpc.mcap_log import FORCE_SCALE, McapRecorder, state_json_schema
-from gsmpc.records import FIELDS, CaseInfo
-from fake_case import feed
+from gsmpc.logs.mcap_sink import McapRecorder, state_json_schema
+from gsmpc.logs.scene import FORCE_SCALE
+from fakes import EVENTS, FIELDS, TS, fake_info, fake_rows, feed
 
-TS = 0.02
 PROTO_TOPICS = {"/tf": "foxglove.FrameTransforms", "/scene": "foxglove.SceneUpdate",
                 "/log": "foxglove.Log"}
-EVENTS = [(1.0, "switch to MPC 1 (theta_i = 0.1 rad)", "info"),
-          (2.0, "disturbance f_m = 5 N starts", "warning"),
-          (2.5, "disturbance f_m ends", "error")]
-
-
-def fake_info(case: str = "A") -> CaseInfo:
-    return CaseInfo(scenario="fake_xd40", case=case, plant="mujoco", controller="gsmpc", seed=7,
-                    x_d=40.0, duration=4.0, Ts=TS, operating_angles=(0.0, 0.1, 0.2),
-                    pole_half_length=0.5, settings={"N": 20, "rho": 0.5, "Q": [10.0, 1.0]},
-                    versions={"mujoco": "3.2.0", "osqp": "1.0.0"})
-
-
-def fake_rows(n: int = 200) -> list[dict]:
-    rows = []
-    for k in range(n):
-        t = k * TS
-        rows.append({
-            "t": t, "x": 3.0 * math.sin(0.4 * t) + 0.1 * k, "x_dot": 1.2 * math.cos(0.4 * t) + 5.0,
-            "theta": 0.3 * math.sin(1.3 * t), "theta_dot": 0.39 * math.cos(1.3 * t),
-            "u": 90.0 * math.sin(0.8 * t), "f_m": 5.0 if 2.0 <= t < 2.5 else 0.0, "f_M": 0.0,
-            "x_ref": 40.0, "controller": k // 60, "theta_i": 0.1 * (k // 60),
-            "x_target": min(40.0, 0.5 * k), "qp_status": "solved" if k % 37 else "max iter",
-            "solve_time": 1e-3 + 1e-6 * k, "qp_iter": 10 + k % 7, "fallback": k % 37 == 0,
-        })
-    return rows
 
 
 def write_case(out: Path, case: str = "A", rows: list[dict] | None = None,
@@ -118,11 +92,11 @@ def test_channels_and_schemas(case_a):
     schema = summary.schemas[st.schema_id]
     assert st.message_encoding == "json"
     assert schema.encoding == "jsonschema"
-    assert json.loads(schema.data) == state_json_schema()
+    assert json.loads(schema.data) == state_json_schema(FIELDS)
 
 
 def test_state_schema_is_built_from_fields():
-    schema = state_json_schema()
+    schema = state_json_schema(FIELDS)
     jsonschema.validators.validator_for(schema).check_schema(schema)
     assert list(schema["properties"]) == [f.name for f in FIELDS]
     assert schema["required"] == [f.name for f in FIELDS]
@@ -320,7 +294,7 @@ def test_close_without_end_case_finishes_the_open_case(tmp_path):
     finally:
         rec.close()
     rec.close()
-    assert not (tmp_path / "B.mcap.part").exists()
+    assert not list(tmp_path.glob("*.part"))
     summary, _, _, meta = read_all(tmp_path / "B.mcap")
     assert summary is not None and summary.statistics.message_count == 60
     assert meta["result"]["interrupted"] == "true"
@@ -331,12 +305,12 @@ def test_unfinished_case_exists_only_as_part(tmp_path):
     rec.begin_case(fake_info("C"))
     for row in fake_rows(20):
         rec.record(row)
-    assert (tmp_path / "C.mcap.part").exists()
+    assert [p.name.split(".")[0] for p in tmp_path.glob("C.*.mcap.part")] == ["C"]
     assert not (tmp_path / "C.mcap").exists()
     del rec  # abandoned, as by a process killed hard: nothing may appear under the final name
     gc.collect()
     assert not (tmp_path / "C.mcap").exists()
-    assert (tmp_path / "C.mcap.part").exists()
+    assert len(list(tmp_path.glob("C.*.mcap.part"))) == 1
 
 
 def test_numpy_values_and_non_finite_numbers(tmp_path):

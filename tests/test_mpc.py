@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from gsmpc.linearize import linearize
-from gsmpc.mpc import LinearMPC, MPCSettings, MPCSettingsError, Terminal
-from gsmpc.plant import OdePlant
+from gsmpc.model.linearize import linearize
+from gsmpc.control.mpc import LinearMPC, MPCSettings, MPCSettingsError, Terminal
+from gsmpc.plant.ode import OdePlant
 
 C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
 

@@ -7,7 +7,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from gsmpc.params import PARAMS, Params, model_path
+from gsmpc.model.params import PARAMS, Params, model_path
 
 
 @pytest.fixture(scope="module")

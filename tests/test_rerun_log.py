@@ -10,34 +10,12 @@ import numpy as np
 import pytest
 import rerun.chunk as rrc
 
-from gsmpc.records import CaseInfo
-from gsmpc.rerun_log import FORCE_SCALE, PLOTTED_FIELDS, RerunRecorder, series_path
-from fake_case import feed
+from gsmpc.logs.rerun_sink import PLOTTED_FIELDS, RerunRecorder, series_path
+from gsmpc.logs.scene import FORCE_SCALE
+from fakes import TS, fake_info, fake_rows, feed
 from rerun_util import free_port, port_open, read_rrd, rerun_server, scalars, stop_server, verify
 
-TS = 0.02
 EVENTS = [(1.0, "switch to MPC 1", "info"), (2.0, "disturbance starts", "warning")]
-
-
-def fake_info(case: str = "A", x_d: float = 40.0) -> CaseInfo:
-    return CaseInfo(scenario="fake_xd40", case=case, plant="ode", controller="gsmpc", seed=3,
-                    x_d=x_d, duration=4.0, Ts=TS, operating_angles=(0.0, 0.1),
-                    pole_half_length=0.5, settings={"N": 20}, versions={"rerun-sdk": "0.41.0"})
-
-
-def fake_rows(n: int = 200, phase: float = 0.0) -> list[dict]:
-    rows = []
-    for k in range(n):
-        t = k * TS
-        rows.append({
-            "t": t, "x": 2.0 * math.sin(0.5 * t + phase) + 0.05 * k, "x_dot": math.cos(t),
-            "theta": 0.25 * math.sin(1.1 * t + phase), "theta_dot": 0.275 * math.cos(1.1 * t),
-            "u": 70.0 * math.sin(0.9 * t + phase), "f_m": 0.0, "f_M": 1.0 if k > 150 else 0.0,
-            "x_ref": 40.0, "controller": (k // 50 + int(phase)) % 7, "theta_i": 0.1 * (k // 50),
-            "x_target": 40.0, "qp_status": "solved", "solve_time": 2e-3, "qp_iter": 12,
-            "fallback": k == 77,
-        })
-    return rows
 
 
 def run_cases(rec: RerunRecorder, cases: str = "ABCD", n: int = 200) -> dict[str, list[dict]]:
@@ -68,7 +46,7 @@ def test_rrd_is_valid_and_holds_the_series(tmp_path):
     assert not path.exists()  # still the .part until close()
     rec.close()
     rec.close()  # idempotent
-    assert path.is_file() and not path.with_name(path.name + ".part").exists()
+    assert path.is_file() and not list(path.parent.glob("*.part"))
     verify(path)
 
     reader = rrc.RrdReader(path)

@@ -6,8 +6,8 @@ import sys
 
 import pytest
 
-from gsmpc.scenarios import CASES, SCENARIOS, UnknownScenario, get_scenario
-from gsmpc.sim import main
+from gsmpc.study.scenarios import CASES, SCENARIOS, UnknownScenario, get_scenario
+from gsmpc.cli import main
 
 NAMES = ["pulse_xd1", "pulse_xd20", "pulse_xd40", "gauss_xd1", "gauss_xd20", "gauss_xd40"]
 
@@ -18,7 +18,7 @@ def test_registry_holds_the_six_scenarios():
     for name in NAMES:
         s = get_scenario(name)
         assert s.name == name and s.x_d == float(name.rsplit("xd", 1)[1]) and s.duration >= 30.0
-        assert s.family == name.split("_")[0]
+        assert s.noisy == name.startswith("gauss")
 
 
 def test_scenarios_are_frozen():
@@ -46,8 +46,8 @@ def test_list_prints_one_line_each(capsys):
         (["--scenario", "gauss_xd1", "--case", "E"], "invalid choice: 'E'"),
         (["--scenario", "gauss_xd1", "--plant", "bullet"], "invalid choice: 'bullet'"),
         (["--scenario", "gauss_xd1", "--controller", "lqr"], "invalid choice: 'lqr'"),
-        (["--scenario", "gauss_xd1", "--duration", "-1"], "--duration must be > 0"),
-        (["--scenario", "gauss_xd1", "--seed", "-3"], "--seed must be a non-negative"),
+        (["--scenario", "gauss_xd1", "--duration", "-1"], "--duration must be at least one control period"),
+        (["--scenario", "gauss_xd1", "--seed", "-3"], "--seed must be an integer in 0 .. 2**63-1"),
         (["--scenario", "gauss_xd1", "--governor", "far"], "--governor must be"),
     ],
 )

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from gsmpc.linearize import OPERATING_ANGLES, linearize
-from gsmpc.mpc import LinearMPC, MPCSettings
-from gsmpc.plant import OdePlant
-from gsmpc.schedule import GainSchedule, build_gsmpc, build_single, nearest_index
+from gsmpc.model.linearize import OPERATING_ANGLES, linearize
+from gsmpc.control.mpc import LinearMPC, MPCSettings
+from gsmpc.plant.ode import OdePlant
+from gsmpc.control.schedule import GainSchedule, build_gsmpc, build_single, nearest_index
 
 
 @pytest.mark.parametrize("i", range(7))

@@ -7,9 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from gsmpc.records import CSV_COLUMNS
-from gsmpc.scenarios import get_scenario
-from gsmpc.sim import main
+from gsmpc.control.gsmpc import SCHEDULE_FIELDS
+from gsmpc.logs.records import csv_columns, record_fields
+from gsmpc.study.scenarios import get_scenario
+from gsmpc.cli import main
 
 CONTRACT = ["t", "x", "x_dot", "theta", "theta_dot", "u", "f_m", "f_M", "x_ref", "controller"]
 
@@ -27,7 +28,7 @@ def test_short_run_of_each_family(tmp_path, name, duration, capsys):
     with open(d / "D.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert list(rows[0].keys())[: len(CONTRACT)] == CONTRACT
-    assert tuple(rows[0].keys()) == CSV_COLUMNS
+    assert tuple(rows[0].keys()) == csv_columns(record_fields(SCHEDULE_FIELDS))
     Ts = float(rows[1]["t"]) - float(rows[0]["t"])
     assert len(rows) == round(duration / Ts)
     t = np.array([float(r["t"]) for r in rows])

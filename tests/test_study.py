@@ -2,10 +2,10 @@
 
 import pytest
 
-from gsmpc.controller import Controller
-from gsmpc.plant import MujocoPlant
-from gsmpc.scenarios import CASES, SCENARIOS
-from gsmpc.sim import run_case
+from gsmpc.control import Controller
+from gsmpc.plant.mujoco import MujocoPlant
+from gsmpc.study.scenarios import CASES, SCENARIOS
+from gsmpc.study.loop import run_case
 
 
 @pytest.mark.slow

@@ -9,9 +9,9 @@ from typing import Sequence
 
 import numpy as np
 
-from .linearize import OPERATING_ANGLES, ModelKind, model_bank
+from ..model.linearize import OPERATING_ANGLES, ModelKind, model_bank
+from ..model.params import PARAMS, Params
 from .mpc import LinearMPC, MPCResult, MPCSettings
-from .params import PARAMS, Params
 
 __all__ = ["nearest_index", "GainSchedule", "build_gsmpc", "build_single"]
 

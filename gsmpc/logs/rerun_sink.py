@@ -39,33 +39,34 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from .records import FIELDS, CaseInfo
+from .files import WriteError, commit, discard, temp_path
+from .records import CaseInfo
+from .scene import ARROW_OFFSET, CASE_COLORS, COLORS, FORCE_SCALE, GEOMETRY
 
-__all__ = ["RerunRecorder", "probe_viewer", "DEFAULT_CONNECT_URL", "TIMELINE", "CASE_SPACING", "FORCE_SCALE",
-           "series_path", "PLOTTED_FIELDS"]
+__all__ = ["RerunRecorder", "RerunFileSink", "RerunLiveSink", "probe_viewer", "verify_rrd", "replay",
+           "DEFAULT_CONNECT_URL", "TIMELINE", "CASE_SPACING", "series_path", "PLOTTED_FIELDS"]
 
 #: The URL a plain ``rerun`` viewer listens at (rerun 0.41).
 DEFAULT_CONNECT_URL = "rerun+http://127.0.0.1:9876/proxy"
 TIMELINE = "sim_time"
 #: Distance between the cases' scenes along y [m].
 CASE_SPACING = 1.0
-#: Length of the force arrow per newton of u [m/N].
-FORCE_SCALE = 0.01
 #: Fields shown in the blueprint's time-series views, with their y-axis titles.
 PLOTTED_FIELDS = (("x", "x [m]"), ("theta", "theta [rad]"), ("u", "u [N]"),
                   ("controller", "controller index"))
 
-# Geometry of the drawing, from models/cips.xml.
-_CART_HALF_SIZE = (0.2, 0.12, 0.06)  # [m]
-_RAIL_CENTER = (20.0, 0.0, -0.08)  # [m]; the rail spans x in [-40, 80]
-_RAIL_HALF_SIZE = (60.0, 0.02, 0.02)  # [m]
-_ARROW_ORIGIN = (0.0, -0.2, 0.0)  # in front of the cart, in the cart frame [m]
-
-_CASE_COLORS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40),
-                (148, 103, 189), (140, 86, 75), (227, 119, 194), (127, 127, 127))
+_CASE_COLORS = CASE_COLORS
 _DEFAULT_CASES = ("A", "B", "C", "D")
-_SERIES_FIELDS = tuple(f for f in FIELDS if f.name != "t" and f.kind in ("number", "integer",
-                                                                          "boolean"))
+
+
+def _series_fields(info: CaseInfo):
+    """The fields drawn as time series: every logged numeric, integer or boolean one but t."""
+    return tuple(f for f in info.logged_fields if f.name != "t" and f.kind in ("number", "integer", "boolean"))
+
+
+def _rgb(name: str) -> tuple[int, int, int]:
+    return tuple(int(round(255 * c)) for c in COLORS[name])
+
 _STEP_FIELDS = {"controller", "fallback", "qp_iter"}
 _LEVELS = {"debug": rr.TextLogLevel.DEBUG, "info": rr.TextLogLevel.INFO,
            "warn": rr.TextLogLevel.WARN, "warning": rr.TextLogLevel.WARN,
@@ -121,7 +122,8 @@ class _Case:
         # processes still stand side by side
         self.index = _DEFAULT_CASES.index(self.name) if self.name in _DEFAULT_CASES else index
         self.color = _CASE_COLORS[index % len(_CASE_COLORS)]
-        self.cols: dict[str, list[Any]] = {"t": [], **{f.name: [] for f in _SERIES_FIELDS}}
+        self.series = _series_fields(info)
+        self.cols: dict[str, list[Any]] = {"t": [], **{f.name: [] for f in self.series}}
         self.live_sent = 0  # rows already streamed live
 
     @property
@@ -143,7 +145,7 @@ class RerunRecorder:
         # path None: live only (a worker process streaming its case while the parent writes the
         # file). Recorders given the same recording_id add to one recording in the viewer.
         self.path = None if path is None else Path(path)
-        self.part_path = None if path is None else self.path.with_name(self.path.name + ".part")
+        self.part_path = None if path is None else temp_path(self.path)
         self.scenario = scenario
         self.recording_id = recording_id or str(uuid.uuid4())
         self.live = False  # True while streaming to a viewer
@@ -237,20 +239,20 @@ class RerunRecorder:
         y = case.index * CASE_SPACING
         statics: list[tuple[str, Any]] = [
             (f"world/{c}", rr.Transform3D(translation=[0.0, y, 0.0])),
-            (f"world/{c}/rail", rr.Boxes3D(centers=[_RAIL_CENTER], half_sizes=[_RAIL_HALF_SIZE],
-                                           colors=[(115, 115, 128)],
+            (f"world/{c}/rail", rr.Boxes3D(centers=[GEOMETRY.rail_center], half_sizes=[GEOMETRY.rail_half_size],
+                                           colors=[_rgb("rail")],
                                            fill_mode=rr.components.FillMode.Solid)),
             (f"world/{c}/target", rr.LineStrips3D([[[x_d, 0.0, -0.1], [x_d, 0.0, 2 * l + 0.3]]],
-                                                  radii=0.015, colors=[(26, 191, 77)],
+                                                  radii=0.015, colors=[_rgb("target")],
                                                   labels=[f"{c}: x_d = {x_d:g} m"])),
-            (f"world/{c}/cart", rr.Boxes3D(half_sizes=[_CART_HALF_SIZE], colors=[color],
+            (f"world/{c}/cart", rr.Boxes3D(half_sizes=[GEOMETRY.cart_half_size], colors=[color],
                                            labels=[c], fill_mode=rr.components.FillMode.Solid)),
             (f"world/{c}/cart/pole", rr.LineStrips3D([[[0.0, 0.0, 0.0], [0.0, 0.0, 2 * l]]],
-                                                     radii=0.02, colors=[(217, 89, 51)])),
-            (f"world/{c}/cart/pole/bob", rr.Points3D([[0.0, 0.0, l]], radii=0.045,
-                                                     colors=[(230, 191, 51)])),
+                                                     radii=GEOMETRY.pole_radius, colors=[_rgb("pole")])),
+            (f"world/{c}/cart/pole/bob", rr.Points3D([[0.0, 0.0, l]], radii=GEOMETRY.bob_radius,
+                                                     colors=[_rgb("bob")])),
         ]
-        for field in _SERIES_FIELDS:
+        for field in case.series:
             interp = (rr.components.InterpolationMode.StepAfter if field.name in _STEP_FIELDS
                       else rr.components.InterpolationMode.Linear)
             statics.append((series_path(c, field.name),
@@ -259,8 +261,9 @@ class RerunRecorder:
         props = {
             "plant": info.plant, "controller": info.controller, "seed": int(info.seed),
             "x_d": x_d, "duration": float(info.duration), "Ts": float(info.Ts),
-            "operating_angles": [float(a) for a in info.operating_angles],
+            **info.controller_info,
             "pole_half_length": l,
+            "start_time_ns": int(info.start_time_ns),
         }
         props.update({f"setting_{k}": str(v) for k, v in info.settings.items()})
         props.update({f"version_{k}": str(v) for k, v in info.versions.items()})
@@ -345,7 +348,7 @@ class RerunRecorder:
         t = np.asarray(cols["t"][start:], dtype=np.float64)
         time_col = [rr.TimeColumn(TIMELINE, duration=t)]
         series = {f.name: np.asarray(cols[f.name][start:], dtype=np.float64)
-                  for f in _SERIES_FIELDS}
+                  for f in case.series}
         # The 3D view gets finite numbers only (a diverged run may carry NaN); the plots get all.
         x, theta, u = (np.nan_to_num(series[k], nan=0.0, posinf=0.0, neginf=0.0)
                        for k in ("x", "theta", "u"))
@@ -357,7 +360,7 @@ class RerunRecorder:
         pole = rr.Transform3D.columns(
             quaternion=np.column_stack([zeros, -np.sin(half), zeros, np.cos(half)]))
         force = rr.Arrows3D.columns(vectors=np.column_stack([u * FORCE_SCALE, zeros, zeros]),
-                                    origins=np.tile(_ARROW_ORIGIN, (n, 1)))
+                                    origins=np.tile(ARROW_OFFSET, (n, 1)))
         for s in streams:
             for name, values in series.items():
                 s.send_columns(series_path(c, name), indexes=time_col,
@@ -374,22 +377,36 @@ class RerunRecorder:
             if self._case is not None:
                 self.end_case({}, interrupted=True)
         finally:
-            self._close_file()
-            self._close_live()
+            try:
+                self._close_file()
+            finally:
+                self._close_live()
 
     def _close_file(self) -> None:
+        """Flush and close the file stream, verify the file, then give it its final name; on
+        any failure (a full disk included) the temporary file is removed and WriteError raised."""
         if self._file is None:
             return
+        stream, self._file = self._file, None
         try:
-            self._file.flush(timeout_sec=max(self._close_timeout, 1.0))
+            stream.flush(timeout_sec=max(self._close_timeout, 1.0))
+            stream.disconnect()
         except Exception as exc:
-            _warn(f"flushing {self.part_path} failed: {exc}")
-        try:
-            self._file.disconnect()
-        except Exception as exc:
-            _warn(f"closing {self.part_path} failed: {exc}")
-        if self.part_path.exists():
-            self.part_path.replace(self.path)
+            discard(self.part_path)
+            raise WriteError(f"could not write {self.path}: {exc}") from exc
+        commit(self.part_path, self.path, verify_rrd)
+
+    def abandon(self) -> None:
+        """Close without finishing: the temporary file is removed."""
+        self._closed = True
+        stream, self._file = self._file, None
+        if stream is not None:
+            try:
+                stream.disconnect()
+            except Exception:
+                pass
+            discard(self.part_path)
+        self._close_live()
 
     def _close_live(self) -> None:
         live, self._live = self._live, None
@@ -426,3 +443,90 @@ class RerunRecorder:
 
     def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
         self.close()
+
+
+def verify_rrd(path: Path) -> None:
+    """Raise unless ``path`` is a complete Rerun recording: every chunk decodes and the file
+    ends with its footer (a file cut short, e.g. by a full disk, does not)."""
+    import warnings
+
+    import rerun.chunk as rrc
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        try:
+            chunks = rrc.RrdReader(Path(path)).stream().to_chunks()
+        except Exception as exc:  # a warning raised as an error names what is wrong
+            raise WriteError(f"{path}: not a complete Rerun recording ({exc})") from exc
+    if not chunks:
+        raise WriteError(f"{path}: the Rerun recording holds no data")
+
+
+def replay(rec: RerunRecorder, res: Any) -> None:
+    """Feed a finished case (a CaseResult with ``info``, ``trace``, ``events``) to a recorder,
+    rows and events in time order."""
+    rec.begin_case(res.info)
+    events = list(res.events)
+    tr = res.trace
+    names = list(tr)
+    cols = [tr[n].tolist() for n in names]
+    for k, t in enumerate(tr["t"].tolist()):
+        while events and events[0][0] <= t + 1e-9:
+            rec.event(*events.pop(0))
+        rec.record({n: c[k] for n, c in zip(names, cols)})
+    for ev in events:
+        rec.event(*ev)
+    rec.end_case(res.metrics, interrupted=res.interrupted)
+
+
+class RerunFileSink:
+    """The scenario's Rerun recording, ``<out_dir>/<scenario>.rrd``: the finished cases replayed
+    side by side (written by the parent process, whatever ran the cases)."""
+
+    @classmethod
+    def for_run(cls, ctx) -> "RerunFileSink":
+        return cls(ctx.out_dir, ctx.recording_id)
+
+    def __init__(self, out_dir: Path, recording_id: str | None = None) -> None:
+        self.out_dir = Path(out_dir)
+        self.recording_id = recording_id
+
+    def write(self, run: Any) -> list[Path]:
+        path = self.out_dir / f"{run.scenario.name}.rrd"
+        rec = RerunRecorder(path, run.scenario.name, recording_id=self.recording_id)
+        try:
+            for res in run.results:
+                replay(rec, res)
+        except BaseException:
+            rec.abandon()
+            raise
+        rec.close()
+        return [path]
+
+
+class RerunLiveSink:
+    """The live stream of one case to a running viewer (``--rerun-connect``), as it runs."""
+
+    @classmethod
+    def for_run(cls, ctx) -> "RerunLiveSink":
+        return cls(ctx.scenario, ctx.connect_url, ctx.recording_id)
+
+    def __init__(self, scenario: str, url: str, recording_id: str | None = None) -> None:
+        self._rec = RerunRecorder(None, scenario, url, recording_id=recording_id)
+
+    def begin(self, info: CaseInfo) -> None:
+        self._rec.begin_case(info)
+
+    def record(self, row: dict[str, Any]) -> None:
+        self._rec.record(row)
+
+    def event(self, t: float, text: str, level: str = "info") -> None:
+        self._rec.event(t, text, level)
+
+    def finish(self, result: Any) -> list[Path]:
+        self._rec.end_case(result.metrics, interrupted=result.interrupted)
+        self._rec.close()
+        return []
+
+    def abort(self) -> None:
+        self._rec.abandon()

@@ -6,7 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_scenario"]
+from .files import atomic_write
+
+__all__ = ["plot_scenario", "FigureSink"]
 
 CASE_STYLE = {"A": ("tab:blue", "-"), "B": ("tab:orange", "--"), "C": ("tab:green", "-."), "D": ("tab:red", ":")}
 PANELS = (
@@ -39,8 +41,26 @@ def plot_scenario(traces: dict[str, dict], title: str, path: Path, x_d: float | 
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(title)
     path = Path(path)
-    tmp = path.with_name(path.name + ".part.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
+    try:
+        with atomic_write(path, "wb") as fh:
+            fig.savefig(fh, dpi=110, format="png")
+    finally:
+        plt.close(fig)
     return path
+
+
+class FigureSink:
+    """The scenario's figure, ``<out_dir>/<scenario>.png``."""
+
+    @classmethod
+    def for_run(cls, ctx) -> "FigureSink":
+        return cls(ctx.out_dir)
+
+    def __init__(self, out_dir: Path) -> None:
+        self.out_dir = Path(out_dir)
+
+    def write(self, run) -> list[Path]:
+        sc = run.scenario
+        title = f"{sc.name} — {run.controller_name} on {run.plant}\n{sc.description}"
+        path = self.out_dir / f"{sc.name}.png"
+        return [plot_scenario({r.case: r.trace for r in run.results}, title, path, sc.x_d)]

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+import numbers
+from dataclasses import dataclass, fields, replace
 from importlib import resources
 from pathlib import Path
 
@@ -36,14 +38,25 @@ class Params:
     u_max: float = 100.0  # [N]
 
     def __post_init__(self) -> None:
-        for name in ("M", "m", "l", "u_max"):
+        for name in ("M", "m", "l", "eta", "g", "u_max"):
             value = getattr(self, name)
-            if not value > 0:
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                raise ValueError(f"Params.{name} must be a number, got {value!r}")
+            if not math.isfinite(value):
+                raise ValueError(f"Params.{name} must be finite, got {value!r}")
+            if name in ("eta", "g"):
+                if not value >= 0:
+                    raise ValueError(f"Params.{name} must be >= 0, got {value!r}")
+            elif not value > 0:
                 raise ValueError(f"Params.{name} must be > 0, got {value!r}")
-        for name in ("eta", "g"):
-            value = getattr(self, name)
-            if not value >= 0:
-                raise ValueError(f"Params.{name} must be >= 0, got {value!r}")
+            object.__setattr__(self, name, float(value))
+
+    def replace(self, **changes) -> "Params":
+        """A copy with some parameters changed (validated again); unknown names raise."""
+        unknown = sorted(set(changes) - {f.name for f in fields(self)})
+        if unknown:
+            raise ValueError(f"unknown plant parameter(s) {unknown}; valid: M, m, l, eta, g, u_max")
+        return replace(self, **changes)
 
 
 PARAMS = Params()
@@ -58,7 +71,7 @@ def model_path() -> Path:
     packaged = resources.files("gsmpc").joinpath("models").joinpath("cips.xml")
     if packaged.is_file():
         return Path(str(packaged))
-    checkout = Path(__file__).resolve().parent.parent / "models" / "cips.xml"
+    checkout = Path(__file__).resolve().parents[2] / "models" / "cips.xml"
     if checkout.is_file():
         return checkout
     raise FileNotFoundError(

@@ -30,8 +30,8 @@ from enum import Enum
 import numpy as np
 import scipy.linalg as sla
 
-from .linearize import LinearModel
-from .params import PARAMS
+from ..model.linearize import LinearModel
+from ..model.params import PARAMS
 from .qp import QP_SOLVERS, make_qp_solver
 
 _perf_counter = time.perf_counter

@@ -12,7 +12,7 @@ topic      schema                      content
                                        pole and bob (frame pole), force arrow for u (frame cart,
                                        1 m per 100 N); every entity in every message
 /log       foxglove.Log                one line per event() (controller switch, disturbance ...)
-/state     JSON (jsonschema)           every field of ``gsmpc.records.FIELDS``, one per step
+/state     JSON (jsonschema)           every logged field of the run's row, one per step
 =========  ==========================  =========================================================
 
 The /scene messages repeat all entities at the control rate: Foxglove restores only the latest
@@ -44,27 +44,18 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
 
-from . import __version__ as gsmpc_version
-from .records import FIELDS, CaseInfo
+from .. import __version__ as gsmpc_version
+from .files import WriteError, commit, discard, temp_path
+from .records import CaseInfo
+from .scene import ARROW_OFFSET, COLORS, FORCE_SCALE, GEOMETRY
 
-__all__ = ["McapRecorder", "state_json_schema", "TOPIC_TF", "TOPIC_SCENE", "TOPIC_LOG",
-           "TOPIC_STATE", "FORCE_SCALE"]
+__all__ = ["McapRecorder", "McapSink", "state_json_schema", "verify_mcap", "TOPIC_TF", "TOPIC_SCENE",
+           "TOPIC_LOG", "TOPIC_STATE"]
 
 TOPIC_TF = "/tf"
 TOPIC_SCENE = "/scene"
 TOPIC_LOG = "/log"
 TOPIC_STATE = "/state"
-
-#: Length of the force arrow per newton of u [m/N]: 1 m per 100 N.
-FORCE_SCALE = 0.01
-
-#: Geometry of the drawing, from models/cips.xml (see gsmpc/params.py for l).
-CART_HALF_SIZE = (0.2, 0.12, 0.06)  # [m]
-RAIL_CENTER = (20.0, 0.0, -0.08)  # [m]; the rail spans x in [-40, 80]
-RAIL_HALF_SIZE = (60.0, 0.02, 0.02)  # [m]
-POLE_RADIUS = 0.02  # [m]
-BOB_RADIUS = 0.045  # [m]
-ARROW_OFFSET = (0.0, -0.2, 0.0)  # force arrow origin in the cart frame: in front of the cart [m]
 
 _LEVELS = {
     "debug": Log.DEBUG,
@@ -79,15 +70,15 @@ _LEVELS = {
 _JSON_TYPES = {"number", "integer", "string", "boolean"}
 
 
-def state_json_schema() -> dict[str, Any]:
-    """JSON Schema of a /state message, built from ``FIELDS``.
+def state_json_schema(fields) -> dict[str, Any]:
+    """JSON Schema of a /state message, built from a run's record ``fields``.
 
     Each property has a single ``type`` (Foxglove's JSON-Schema reader accepts no type lists), a
     ``description`` ending in the unit, and the unit again in a ``unit`` keyword ("" when the field
     has none). NaN and infinities, which JSON cannot represent, are written as ``null``.
     """
     properties: dict[str, Any] = {}
-    for f in FIELDS:
+    for f in fields:
         if f.kind not in _JSON_TYPES:
             raise ValueError(f"field {f.name!r}: unsupported kind {f.kind!r}")
         description = f"{f.description} [{f.unit}]" if f.unit else f.description
@@ -97,10 +88,10 @@ def state_json_schema() -> dict[str, Any]:
         "$id": "gsmpc.State",
         "title": "gsmpc.State",
         "description": "State, input and controller status of the cart-inverted pendulum at one "
-        "control step (gsmpc.records.FIELDS)",
+        "control step (gsmpc.logs.records)",
         "type": "object",
         "properties": properties,
-        "required": [f.name for f in FIELDS],
+        "required": [f.name for f in fields],
         "additionalProperties": False,
     }
 
@@ -148,21 +139,6 @@ def _stringify(value: Any) -> str:
     return str(value)
 
 
-def _fsync_dir(path: Path) -> None:
-    if os.name != "posix":
-        return
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
 class _CaseFile:
     """The MCAP file of one case, open for writing under its ``.part`` name."""
 
@@ -170,9 +146,10 @@ class _CaseFile:
                  chunk_size: int) -> None:
         self.info = info
         self.final_path = out_dir / f"{info.case}.mcap"
-        self.part_path = out_dir / f"{info.case}.mcap.part"
+        self.part_path = temp_path(self.final_path)
         self.rows = 0
-        self._coerce = [(f.name, _COERCE[f.kind]) for f in FIELDS]
+        self._fields = info.logged_fields
+        self._coerce = [(f.name, _COERCE[f.kind]) for f in self._fields]
         self._file: IO[bytes] = open(self.part_path, "wb")
         try:
             self._writer = Writer(self._file, chunk_size=chunk_size, compression=compression)
@@ -200,7 +177,7 @@ class _CaseFile:
         self._ch_log = proto_channel(TOPIC_LOG, Log)
         state_schema = w.register_schema(
             name="gsmpc.State", encoding=SchemaEncoding.JSONSchema,
-            data=json.dumps(state_json_schema(), indent=None).encode(),
+            data=json.dumps(state_json_schema(self._fields), indent=None).encode(),
         )
         self._ch_state = w.register_channel(topic=TOPIC_STATE,
                                             message_encoding=MessageEncoding.JSON,
@@ -219,9 +196,10 @@ class _CaseFile:
             "x_d": repr(float(i.x_d)),
             "duration": repr(float(i.duration)),
             "Ts": repr(float(i.Ts)),
-            "operating_angles": json.dumps([float(a) for a in i.operating_angles]),
+            **{str(k): json.dumps(v) if not isinstance(v, str) else v for k, v in i.controller_info.items()},
             "pole_half_length": repr(float(i.pole_half_length)),
-            "units": "x_d, l: m; duration, Ts: s; operating_angles: rad",
+            "start_time_ns": str(int(i.start_time_ns)),
+            "units": "x_d, l: m; duration, Ts: s; angles: rad; start_time_ns: ns since the Unix epoch",
         })
         self._writer.add_metadata("settings", {str(k): _stringify(v)
                                                for k, v in i.settings.items()})
@@ -252,10 +230,10 @@ class _CaseFile:
 
         rail = entity("rail", "world")
         c = rail.cubes.add()
-        c.pose.position.x, c.pose.position.y, c.pose.position.z = RAIL_CENTER
+        c.pose.position.x, c.pose.position.y, c.pose.position.z = GEOMETRY.rail_center
         c.pose.orientation.w = 1.0
-        c.size.x, c.size.y, c.size.z = (2 * h for h in RAIL_HALF_SIZE)
-        color(c, 0.45, 0.45, 0.5)
+        c.size.x, c.size.y, c.size.z = (2 * h for h in GEOMETRY.rail_half_size)
+        color(c, *COLORS["rail"])
 
         target = entity("target", "world")
         cyl = target.cylinders.add()
@@ -263,18 +241,18 @@ class _CaseFile:
         cyl.pose.orientation.w = 1.0
         cyl.size.x, cyl.size.y, cyl.size.z = 0.03, 0.03, 2 * l + 0.4
         cyl.bottom_scale = cyl.top_scale = 1.0
-        color(cyl, 0.1, 0.75, 0.3, 0.6)
+        color(cyl, *COLORS["target"], 0.6)
         txt = target.texts.add(billboard=True, font_size=14.0, scale_invariant=True,
                                text=f"x_d = {x_d:g} m")
         txt.pose.position.x, txt.pose.position.z = x_d, 2 * l + 0.45
         txt.pose.orientation.w = 1.0
-        color(txt, 0.1, 0.75, 0.3)
+        color(txt, *COLORS["target"])
 
         cart = entity("cart", "cart")
         c = cart.cubes.add()
         c.pose.orientation.w = 1.0
-        c.size.x, c.size.y, c.size.z = (2 * h for h in CART_HALF_SIZE)
-        color(c, 0.2, 0.45, 0.8)
+        c.size.x, c.size.y, c.size.z = (2 * h for h in GEOMETRY.cart_half_size)
+        color(c, *COLORS["cart"])
         txt = cart.texts.add(billboard=True, font_size=14.0, scale_invariant=True,
                              text=f"case {self.info.case}")
         txt.pose.position.z = -0.25
@@ -285,15 +263,15 @@ class _CaseFile:
         cyl = pole.cylinders.add()
         cyl.pose.position.z = l  # the pole runs from the pivot (0, 0, 0) to (0, 0, 2 l)
         cyl.pose.orientation.w = 1.0
-        cyl.size.x = cyl.size.y = 2 * POLE_RADIUS
+        cyl.size.x = cyl.size.y = 2 * GEOMETRY.pole_radius
         cyl.size.z = 2 * l
         cyl.bottom_scale = cyl.top_scale = 1.0
-        color(cyl, 0.85, 0.35, 0.2)
+        color(cyl, *COLORS["pole"])
         sph = pole.spheres.add()
         sph.pose.position.z = l  # the point mass
         sph.pose.orientation.w = 1.0
-        sph.size.x = sph.size.y = sph.size.z = 2 * BOB_RADIUS
-        color(sph, 0.9, 0.75, 0.2)
+        sph.size.x = sph.size.y = sph.size.z = 2 * GEOMETRY.bob_radius
+        color(sph, *COLORS["bob"])
 
         self._force = entity("force", "cart")
         self._arrow_proto = {
@@ -325,7 +303,7 @@ class _CaseFile:
         if not arrows:
             a = arrows.add(**self._arrow_proto)
             a.pose.position.x, a.pose.position.y, a.pose.position.z = ARROW_OFFSET
-            a.color.r, a.color.g, a.color.b, a.color.a = 0.95, 0.2, 0.6, 1.0
+            a.color.r, a.color.g, a.color.b, a.color.a = *COLORS["force"], 1.0
         a = arrows[0]
         head = min(0.08, 0.4 * length)
         a.head_length = head
@@ -340,7 +318,7 @@ class _CaseFile:
         try:
             state = {name: conv(row[name]) for name, conv in self._coerce}
         except KeyError as exc:
-            missing = [f.name for f in FIELDS if f.name not in row]
+            missing = [f.name for f in self._fields if f.name not in row]
             raise KeyError(f"record(): row lacks the field(s) {missing}") from exc
         ns = _to_ns(row["t"])
         x = float(row["x"])
@@ -385,18 +363,65 @@ class _CaseFile:
             self._writer.finish()
             self._file.flush()
             os.fsync(self._file.fileno())
-        finally:
             self._file.close()
-        os.replace(self.part_path, self.final_path)
-        _fsync_dir(self.final_path.parent)
-        return self.final_path
+        except BaseException as e:
+            self.abandon()
+            if isinstance(e, (KeyboardInterrupt, SystemExit)):
+                raise
+            raise WriteError(f"could not write {self.final_path}: {getattr(e, 'strerror', None) or e}") from e
+        return commit(self.part_path, self.final_path, verify_mcap)
 
     def abandon(self) -> None:
-        """Close the file without finishing it (it stays a ``.part``)."""
+        """Close the file without finishing it, and remove it."""
         try:
             self._file.close()
         except OSError:
             pass
+        discard(self.part_path)
+
+
+def verify_mcap(path: Path) -> None:
+    """Raise unless ``path`` is a complete MCAP file: it has its summary, and every message in it
+    can be read back."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as fh:
+        reader = make_reader(fh)
+        summary = reader.get_summary()
+        if summary is None or summary.statistics is None:
+            raise WriteError(f"{path}: no MCAP summary (the file was cut short)")
+        n = sum(1 for _ in reader.iter_messages())
+    if n != summary.statistics.message_count:
+        raise WriteError(f"{path}: {n} messages readable, the summary counts {summary.statistics.message_count}")
+
+
+class McapSink:
+    """The MCAP log as a per-case sink: ``<out_dir>/<case>.mcap`` (see the module docstring)."""
+
+    @classmethod
+    def for_run(cls, ctx) -> "McapSink":
+        return cls(ctx.out_dir)
+
+    def __init__(self, out_dir: Path, **kw) -> None:
+        self._rec = McapRecorder(out_dir, **kw)
+
+    def begin(self, info: CaseInfo) -> None:
+        self._rec.begin_case(info)
+
+    def record(self, row: dict[str, Any]) -> None:
+        self._rec.record(row)
+
+    def event(self, t: float, text: str, level: str = "info") -> None:
+        self._rec.event(t, text, level)
+
+    def finish(self, result: Any) -> list[Path]:
+        n = len(self._rec.paths)
+        self._rec.end_case(result.metrics, interrupted=result.interrupted)
+        self._rec.close()
+        return self._rec.paths[n:]
+
+    def abort(self) -> None:
+        self._rec.abandon()
 
 
 class McapRecorder:
@@ -445,6 +470,13 @@ class McapRecorder:
             return
         self._case = None
         self.paths.append(case.finish(dict(metrics or {}), bool(interrupted)))
+
+    def abandon(self) -> None:
+        """Drop the case in progress (its temporary file is removed) and close."""
+        case, self._case = self._case, None
+        if case is not None:
+            case.abandon()
+        self._closed = True
 
     def close(self) -> None:
         if self._closed:

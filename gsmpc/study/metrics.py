@@ -1,4 +1,4 @@
-"""Performance figures of one closed-loop run, and the study's pass/fail criteria (issue: the study)."""
+"""Performance figures of one closed-loop run, and the study's pass/fail criteria."""
 
 from __future__ import annotations
 
@@ -7,7 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Criteria", "CRITERIA", "case_metrics", "check_case", "in_band"]
+from ..model.params import PARAMS
+
+__all__ = ["Criteria", "CRITERIA", "case_metrics", "check_case", "in_band", "settle_deadline"]
 
 
 @dataclass(frozen=True)
@@ -18,7 +20,9 @@ class Criteria:
     min_duration         each run lasts at least this long [s]
     band_x_frac          "settled": |x - x_d| <= band_x_frac * max(1, x_d) ...
     band_theta           ... and |theta| <= band_theta [rad]
-    settle_by            case A must settle before this time [s], by x_d
+    settle_base          case A must settle before max(settle_base, settle_pace * |x_d - x_0|) [s]
+    settle_pace          ... (a scenario may give its own settle_by) [s/m]
+    u_max                |u| must stay within this [N] (Table 1's bound)
     recover_within       after each pulse ends, back in the band within this [s]
     final_x, final_theta, final_x_dot   pulse cases, at the end [m, rad, m/s]
     rms_window           Gaussian cases: RMS over the last rms_window [s] ...
@@ -29,7 +33,13 @@ class Criteria:
     min_duration: float = 30.0
     band_x_frac: float = 0.02
     band_theta: float = math.radians(2.0)
-    settle_by: tuple[tuple[float, float], ...] = ((1.0, 8.0), (20.0, 8.0), (40.0, 15.0))
+    # 8 s leaves a short step four times what a good controller needs (~2 s at x_d = 1) and ends
+    # as the paper's first pulse starts; 0.375 s/m is an average 2.7 m/s over a long move, below
+    # the 3.5-4.5 m/s the governed controllers cruise at. Together they give the study's deadlines
+    # 8 / 8 / 15 s at x_d = 1 / 20 / 40 m.
+    settle_base: float = 8.0
+    settle_pace: float = 0.375
+    u_max: float = PARAMS.u_max
     recover_within: float = 5.0
     final_x: float = 0.02
     final_theta: float = math.radians(0.25)
@@ -38,14 +48,20 @@ class Criteria:
     rms_x: float = 0.1
     rms_theta: float = math.radians(1.0)
 
-    def settle_deadline(self, x_d: float) -> float | None:
-        for xd, t in self.settle_by:
-            if abs(xd - x_d) < 1e-9:
-                return t
-        return None
+    def settle_deadline(self, distance: float) -> float:
+        """Case A's deadline [s] for a move of ``distance`` [m]."""
+        return max(self.settle_base, self.settle_pace * abs(distance))
 
 
 CRITERIA = Criteria()
+
+
+def settle_deadline(scenario, c: Criteria = CRITERIA) -> float:
+    """Case A's settle deadline [s] for a scenario: its own ``settle_by``, else derived from the
+    length of its move (Criteria.settle_deadline)."""
+    if scenario.settle_by is not None:
+        return float(scenario.settle_by)
+    return c.settle_deadline(scenario.x_d - scenario.initial[0])
 
 
 def in_band(x, theta, x_d: float, c: Criteria = CRITERIA) -> np.ndarray:
@@ -62,8 +78,8 @@ def _enter_for_good(t, ok, t0: float, t1: float) -> float:
     return float(tt[0] if len(bad) == 0 else tt[bad[-1] + 1])
 
 
-def case_metrics(trace: dict, x_d: float, pulses: list[tuple[float, float]] = (), c: Criteria = CRITERIA
-                 ) -> dict:
+def case_metrics(trace: dict, x_d: float, pulses: list[tuple[float, float]] = (), c: Criteria = CRITERIA,
+                 step_time=None) -> dict:
     """Figures of one run from its per-control-step trace (arrays keyed by FIELDS names).
 
     pulses: (start, end) [s] of each disturbance pulse in the run, in time order.
@@ -94,7 +110,7 @@ def case_metrics(trace: dict, x_d: float, pulses: list[tuple[float, float]] = ()
     last = t >= t_end - c.rms_window - 1e-9
     ctrl = np.asarray(trace["controller"])
     fell = bool(np.any(np.abs(th) >= c.fall_angle))
-    return {
+    out = {
         "duration": t_end,
         "fell": fell,
         "settle_time": settle,
@@ -111,25 +127,34 @@ def case_metrics(trace: dict, x_d: float, pulses: list[tuple[float, float]] = ()
         "rms_x_last": float(np.sqrt(np.mean(e[last] ** 2))),
         "rms_theta_last": float(np.sqrt(np.mean(th[last] ** 2))),
         "switches": int(np.count_nonzero(np.diff(ctrl))),
-        "fallbacks": int(np.count_nonzero(np.asarray(trace["fallback"]))),
-        "max_solve_time": float(np.max(trace["solve_time"])),
     }
+    if "fallback" in trace:
+        out["fallbacks"] = int(np.count_nonzero(np.asarray(trace["fallback"])))
+    if step_time is not None and len(step_time):  # wall clock [s]: the controller's step
+        st = np.asarray(step_time, dtype=float)
+        out["step_time_median"] = float(np.median(st))
+        out["step_time_p95"] = float(np.percentile(st, 95))
+        out["step_time_max"] = float(np.max(st))
+    return out
 
 
-def check_case(m: dict, family: str, case: str, x_d: float, c: Criteria = CRITERIA) -> list[str]:
-    """The criteria a case fails (empty: it passes)."""
+def check_case(m: dict, case: str, noisy: bool, settle_by: float | None, c: Criteria = CRITERIA) -> list[str]:
+    """The criteria a case fails (empty: it passes).
+
+    noisy: the scenario's disturbances are noise, judged by RMS over the last ``rms_window``;
+    otherwise the state at the end is judged, and each pulse's recovery. settle_by: case A's
+    deadline [s] (``settle_deadline``), None for no settle check.
+    """
     fails = []
     if m["fell"]:
         fails.append(f"fell: peak |theta| {math.degrees(m['peak_theta']):.1f} deg")
-    if m["peak_u"] > 100.0 + 1e-9:
+    if m["peak_u"] > c.u_max + 1e-9:
         fails.append(f"|u| reached {m['peak_u']:.3f} N")
     if m["duration"] < c.min_duration - 1e-9:
         fails.append(f"run {m['duration']:.1f} s < {c.min_duration:g} s")
-    if case == "A":
-        deadline = c.settle_deadline(x_d)
-        if deadline is not None and not (m["settle_time"] < deadline):
-            fails.append(f"case A settled at {m['settle_time']:.2f} s, not before {deadline:g} s")
-    if family == "pulse":
+    if case == "A" and settle_by is not None and not (m["settle_time"] < settle_by):
+        fails.append(f"case A settled at {m['settle_time']:.2f} s, not before {settle_by:g} s")
+    if not noisy:
         for i, r in enumerate(m["recovery"]):
             if not (r <= c.recover_within):
                 fails.append(f"pulse {i + 1}: back in the band {r:.2f} s after it ended (> {c.recover_within:g} s)")

@@ -1,0 +1,373 @@
+"""The command line ``python -m gsmpc.sim``: options, validation before any work, signals, the
+progress display and the summary table (rich)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Sequence
+from urllib.parse import urlsplit
+
+from .control.base import CONTROLLERS, ControllerConfig
+from .control.governor import GOVERNOR_LEAD
+from .logs.files import WriteError
+from .logs.sinks import SINKS
+from .model.linearize import ModelKind
+from .plant import PLANTS
+from .study.loop import CaseResult, StopToken
+from .study.scenarios import (CASES, MAX_DURATION, SCENARIOS, Scenario, ScenarioFileError, UnknownScenario,
+                              get_scenario, load_scenarios)
+
+__all__ = ["main", "build_parser", "parse_options", "summary_table", "EXIT_BAD_INPUT", "EXIT_FAILED_CHECK"]
+
+EXIT_BAD_INPUT = 2  # a bad option, value or file (argparse's own code)
+EXIT_FAILED_CHECK = 1  # --check: a case failed the study's criteria; also a file that could not be written
+STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
+
+
+class BadInput(Exception):
+    pass
+
+
+# -- the summary table --------------------------------------------------------------------------
+
+def _num(v, digits):
+    if v is None:
+        return "-"
+    return "nan" if (isinstance(v, float) and math.isnan(v)) else f"{v:.{digits}f}"
+
+
+def _deg(r: CaseResult, key: str, digits: int) -> str:
+    return _num(math.degrees(r.metrics[key]) if r.metrics else None, digits)
+
+
+SUMMARY_COLUMNS = (
+    ("case", "", lambda r: r.case),
+    ("pass", "", lambda r: "yes" if r.passed else ("stopped" if r.interrupted else "NO")),
+    ("settle", "s", lambda r: _num(r.metrics.get("settle_time"), 2)),
+    ("overshoot", "m", lambda r: _num(r.metrics.get("overshoot"), 3)),
+    ("peak|θ|", "deg", lambda r: _deg(r, "peak_theta", 1)),
+    ("peak|u|", "N", lambda r: _num(r.metrics.get("peak_u"), 1)),
+    ("IAE x", "m·s", lambda r: _num(r.metrics.get("iae_x"), 2)),
+    ("IAE θ", "rad·s", lambda r: _num(r.metrics.get("iae_theta"), 3)),
+    ("final|x-xd|", "m", lambda r: _num(r.metrics.get("final_x_err"), 4)),
+    ("final|θ|", "deg", lambda r: _deg(r, "final_theta", 3)),
+    ("switches", "", lambda r: str(r.metrics.get("switches", ""))),
+)
+
+
+def summary_table(results: Sequence[CaseResult], title: str = ""):
+    """A rich Table of the cases' figures."""
+    from rich.table import Table
+    from rich.text import Text
+
+    table = Table(title=title or None, title_justify="left", header_style="bold")
+    for name, unit, _ in SUMMARY_COLUMNS:
+        table.add_column(Text(f"{name} [{unit}]" if unit else name), justify="right")
+    for r in results:
+        table.add_row(*(Text(f(r)) for _, _, f in SUMMARY_COLUMNS),
+                      style=None if r.passed else "red")
+    return table
+
+
+class Terminal:
+    """The runner's reporter: a rich progress bar on stderr (when it is a terminal), one line per
+    finished case otherwise."""
+
+    def __init__(self, n_units: int, enabled: bool):
+        from rich.console import Console
+
+        self.enabled = enabled
+        self.err = Console(stderr=True, highlight=False)
+        self.n_units, self.n_done = n_units, 0
+        self._progress = None
+        self._task = None
+        if enabled and self.err.is_terminal:
+            from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn
+
+            self._progress = Progress(TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(),
+                                      TimeElapsedColumn(), console=self.err, transient=True)
+            self._progress.start()
+            self._total = self._progress.add_task("cases", total=n_units)
+
+    def case_started(self, scenario: str, case: str) -> None:
+        if self._progress is not None:
+            if self._task is not None:
+                self._progress.remove_task(self._task)
+            self._task = self._progress.add_task(f"{scenario} {case}", total=1.0)
+
+    def case_progress(self, frac: float) -> None:
+        if self._progress is not None and self._task is not None:
+            self._progress.update(self._task, completed=frac)
+
+    def case_done(self, res: CaseResult) -> None:
+        self.n_done += 1
+        if not self.enabled:
+            return
+        verdict = "stopped" if res.interrupted else ("pass" if res.passed else "FAIL: " + "; ".join(res.failures))
+        line = f"[{self.n_done}/{self.n_units}] {res.scenario} {res.case} {verdict} ({res.wall_time:.1f} s)"
+        if self._progress is not None:
+            self._progress.update(self._total, advance=1)
+            self._progress.console.print(line, markup=False)
+        else:
+            self.err.print(line, markup=False)
+
+    def close(self) -> None:
+        if self._progress is not None:
+            self._progress.stop()
+            self._progress = None
+
+
+# -- options ------------------------------------------------------------------------------------
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="python -m gsmpc.sim",
+        description="Run the paper's scenarios (or your own): gain-scheduled MPC of a cart-inverted pendulum "
+                    "on MuJoCo.",
+    )
+    ap.add_argument("--scenario", help=f"one of: {', '.join(SCENARIOS)}, or 'all' (with --scenario-file: "
+                                       "one of the file's, or all of them)")
+    ap.add_argument("--scenario-file", type=Path, metavar="FILE",
+                    help="a TOML file of [[scenario]] tables (docs/scenarios.md)")
+    ap.add_argument("--list", action="store_true", help="list the scenarios and exit")
+    ap.add_argument("--case", choices=list(CASES), help="run one case (default: the scenario's, A-D)")
+    ap.add_argument("--out", type=Path, default=Path("runs"), help="output directory (default: runs/)")
+    ap.add_argument("--plant", choices=list(PLANTS), default="mujoco", help="simulated plant (default: mujoco)")
+    ap.add_argument("--controller", choices=list(CONTROLLERS), default="gsmpc",
+                    help="; ".join(f"{k}: {h}" for k, (_, h) in CONTROLLERS.items()))
+    ap.add_argument("--model", choices=[k.value for k in ModelKind], default=ModelKind.AFFINE.value,
+                    help="linear models: affine (drift f(X_o) kept, default), paper (A_i X + B_i U, eqs. 27/30) "
+                         "or delta (A_i (X - X_o) + B_i U)")
+    ap.add_argument("--governor", default=str(GOVERNOR_LEAD),
+                    help=f"reference-governor lead in m, or 'none' for the plain step (default: {GOVERNOR_LEAD})")
+    ap.add_argument("--qp-solver", choices=["osqp", "daqp"], default="osqp",
+                    help="QP backend of every MPC (default: osqp; daqp needs pip install 'gsmpc[daqp]')")
+    ap.add_argument("--seed", type=int, help="noise seed (default: the scenario's, 0)")
+    ap.add_argument("--duration", type=float,
+                    help=f"simulated seconds per case (default: the scenario's, 30; at most {MAX_DURATION:g})")
+    for name, spec in SINKS.items():
+        if spec.optional:
+            ap.add_argument(f"--no-{name}", action="store_true", help=f"do not write {spec.help}")
+    ap.add_argument("--rerun-connect", metavar="URL",
+                    help="also stream to a running Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
+    ap.add_argument("--jobs", default="auto",
+                    help="worker processes, or 'auto' (default): one per 60 simulated seconds, at most one per CPU")
+    ap.add_argument("--timings", action="store_true",
+                    help="also write wall-clock columns (solve_time) into the CSV and MCAP rows")
+    ap.add_argument("--check", action="store_true", help="exit 1 if any case fails the study's criteria")
+    ap.add_argument("--quiet", action="store_true", help="no progress display")
+    return ap
+
+
+def _check_out(out: Path) -> None:
+    """The output folder can be created and written, before any work starts."""
+    try:
+        for part in out.resolve().parts:
+            if len(part.encode()) > 255:
+                raise BadInput(f"--out {out}: a path component is longer than 255 bytes")
+        if len(str(out.resolve()).encode()) > 3800:
+            raise BadInput(f"--out {out}: the path is too long")
+        if out.exists() and not out.is_dir():
+            raise BadInput(f"--out {out}: exists and is not a directory")
+        probe = out
+        while not probe.exists():
+            probe = probe.parent
+        if not probe.is_dir():
+            raise BadInput(f"--out {out}: {probe} is not a directory")
+        if not os.access(probe, os.W_OK | os.X_OK):
+            raise BadInput(f"--out {out}: {probe} is not writable")
+        out.mkdir(parents=True, exist_ok=True)
+        test = out / f".gsmpc-write-test-{os.getpid()}"
+        test.write_bytes(b"")
+        test.unlink()
+    except OSError as e:
+        raise BadInput(f"--out {out}: cannot write there ({e.strerror or e})") from None
+
+
+def _check_url(url: str) -> str:
+    u = url.strip()
+    if u.isdigit():
+        if not 0 < int(u) < 65536:
+            raise BadInput(f"--rerun-connect {url!r}: a port must be 1-65535")
+        return f"rerun+http://127.0.0.1:{u}/proxy"
+    try:
+        parts = urlsplit(u)
+        port = parts.port
+    except ValueError as e:
+        raise BadInput(f"--rerun-connect {url!r}: not a URL ({e})") from None
+    if parts.scheme not in ("rerun", "rerun+http", "rerun+https") or not parts.hostname:
+        raise BadInput(f"--rerun-connect {url!r}: expected rerun+http://HOST:PORT/proxy (or rerun://, "
+                       "rerun+https://, or just a port)")
+    _ = port
+    return u
+
+
+def parse_options(argv: Sequence[str] | None = None):
+    """(scenarios, RunOptions, list_only, check, quiet, notes). Exits 2 on bad input."""
+    from .control.mpc import MPCSettings
+    from .study.runner import RunOptions, default_sinks
+
+    ap = build_parser()
+    a = ap.parse_args(argv)
+    notes: list[str] = []
+    try:
+        pool: dict[str, Scenario] = dict(SCENARIOS)
+        if a.scenario_file is not None:
+            pool = load_scenarios(a.scenario_file)
+        if a.list:
+            return (list(pool.values()), None, True, False, a.quiet, notes)
+        if not a.scenario:
+            if a.scenario_file is not None:
+                a.scenario = "all"
+            else:
+                raise BadInput(f"--scenario is required; valid scenarios: {', '.join(SCENARIOS)}, all "
+                               "(or use --list)")
+        scenarios = list(pool.values()) if a.scenario == "all" else [get_scenario(a.scenario, pool)]
+        if a.seed is not None and not 0 <= a.seed < 2**63:
+            raise BadInput(f"--seed must be an integer in 0 .. 2**63-1, got {a.seed}")
+        if a.rerun_connect and a.no_rerun:
+            raise BadInput("--rerun-connect streams the Rerun log, which --no-rerun switches off: give one of them")
+        url = _check_url(a.rerun_connect) if a.rerun_connect else None
+        cpus = os.cpu_count() or 1
+        if a.jobs == "auto":
+            jobs = None
+        else:
+            try:
+                jobs = int(a.jobs)
+            except ValueError:
+                raise BadInput(f"--jobs must be a positive integer or 'auto', got {a.jobs!r}") from None
+            if jobs < 1:
+                raise BadInput(f"--jobs must be >= 1, got {jobs}")
+            if jobs > cpus:
+                notes.append(f"--jobs {jobs} is more than the {cpus} CPUs here: using {cpus}")
+                jobs = cpus
+        if a.governor.lower() == "none":
+            governor = None
+        else:
+            try:
+                governor = float(a.governor)
+            except ValueError:
+                governor = math.nan
+            if not (math.isfinite(governor) and governor > 0):
+                raise BadInput(f"--governor must be a lead in metres (> 0) or 'none', got {a.governor!r}")
+        if a.qp_solver == "daqp":
+            try:
+                import daqp  # noqa: F401
+            except ImportError:
+                raise BadInput("--qp-solver daqp needs the daqp package: pip install 'gsmpc[daqp]'") from None
+        config = ControllerConfig(kind=a.controller, model=a.model, governor=governor,
+                                  mpc=MPCSettings(solver=a.qp_solver))
+        Ts = config.mpc.Ts
+        if a.duration is not None:
+            d = a.duration
+            if not math.isfinite(d) or d < Ts - 1e-12:
+                raise BadInput(f"--duration must be at least one control period ({Ts:g} s), got {d}")
+            if d > MAX_DURATION:
+                raise BadInput(f"--duration must be at most {MAX_DURATION:g} s, got {d}")
+            whole = round(d / Ts) * Ts
+            if abs(whole - d) > 1e-9:
+                notes.append(f"--duration {d:g} s is not a whole number of control periods ({Ts:g} s): "
+                             f"running {whole:g} s")
+        for sc in scenarios:
+            if a.case and a.case not in sc.cases and a.scenario_file is not None:
+                raise BadInput(f"--case {a.case}: scenario {sc.name!r} has cases {', '.join(sc.cases)}")
+        _check_out(a.out)
+    except (BadInput, ScenarioFileError, UnknownScenario, ValueError) as e:
+        ap.error(str(e))
+    sinks = tuple(n for n in default_sinks() if not getattr(a, f"no_{n.replace('-', '_')}", False))
+    opts = RunOptions(out=a.out, plant=a.plant, config=config, seed=a.seed, duration=a.duration,
+                      cases=(a.case,) if a.case else None, sinks=sinks, rerun_connect=url, jobs=jobs,
+                      timings=a.timings)
+    return scenarios, opts, False, a.check, a.quiet, notes
+
+
+# -- signals ------------------------------------------------------------------------------------
+
+class StopOnSignals:
+    """SIGINT, SIGTERM and SIGHUP set the run's stop token (installed whatever the inherited
+    disposition: a script that starts us in the background leaves SIGINT ignored); the run then
+    ends at a control-step boundary and writes everything. Restores the old handlers on exit."""
+
+    def __init__(self, stop: StopToken, console):
+        self.stop, self.console = stop, console
+        self.signum: int | None = None
+        self._old: dict[int, object] = {}
+
+    def _handler(self, signum, frame):
+        first = self.signum is None
+        self.signum = self.signum or signum
+        self.stop.set(signal.Signals(signum).name)
+        if first:
+            self.console.print(f"\n{signal.Signals(signum).name}: stopping at the next control step and "
+                               "writing every file...", markup=False)
+
+    def __enter__(self):
+        for name in STOP_SIGNALS:
+            sig = getattr(signal, name, None)
+            if sig is not None:
+                self._old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from rich.console import Console
+
+    scenarios, opts, list_only, check, quiet, notes = parse_options(argv)
+    out = Console(highlight=False, width=None if sys.stdout.isatty() else 160)
+    err = Console(stderr=True, highlight=False)
+    if list_only:
+        groups: dict[str, list[Scenario]] = {}
+        for s in scenarios:
+            groups.setdefault(s.source or "paper.toml", []).append(s)
+        for source, items in groups.items():
+            if len(groups) > 1 or source != "paper.toml":
+                print(f"# {source}")
+            for s in items:
+                print(f"{s.name:12s} {s.description}")
+        return 0
+    for n in notes:
+        err.print(f"note: {n}", markup=False)
+    from .study.runner import run_study
+
+    n_units = sum(len(opts.cases or sc.cases) for sc in scenarios)
+    stop = StopToken()
+    term = Terminal(n_units, enabled=not quiet)
+    t0 = time.perf_counter()
+    with StopOnSignals(stop, err) as sig:
+        try:
+            study = run_study(scenarios, opts, stop, term)
+        except WriteError as e:
+            term.close()
+            err.print(f"error: {e}", markup=False)
+            return EXIT_FAILED_CHECK
+        finally:
+            term.close()
+    for sc in scenarios:
+        rows = [r for r in study.results if r.scenario == sc.name]
+        if rows:
+            out.print()
+            out.print(summary_table(rows, f"{sc.name}: {sc.description}  [{opts.config.kind}, {opts.plant}]"))
+            out.print(f"-> {Path(opts.out) / sc.name}/", markup=False, highlight=False)
+    n_pass = sum(r.passed for r in study.results)
+    wall = time.perf_counter() - t0
+    out.print(f"\n{n_pass}/{len(study.results)} cases pass the study's criteria; wall time {wall:.1f} s "
+              f"with {study.jobs} job(s)", markup=False)
+    if sig.signum is not None:
+        err.print(f"interrupted ({signal.Signals(sig.signum).name}): the finished cases and the cases in "
+                  "progress were written", markup=False)
+        return 128 + sig.signum
+    if study.interrupted:
+        return 128 + signal.SIGINT
+    if check and n_pass < len(study.results):
+        return EXIT_FAILED_CHECK
+    return 0

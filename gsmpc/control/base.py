@@ -1,0 +1,128 @@
+"""The controller protocol and registry: what every controller of the study is, and how it is named.
+
+A controller has ``Ts`` [s], ``reset()`` and ``step(X, x_d) -> Decision``. Its ``FIELDS`` name the
+diagnostics its decisions carry (``CONTROLLER_FIELD`` first); the logs record them. Adding a
+controller is one module with a ``Controller`` subclass plus one line in ``CONTROLLERS``: the
+CLI's ``--controller`` choices, the logs and the metadata follow from these.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any, ClassVar, NamedTuple
+
+from ..logs.records import CONTROLLER_FIELD, Field
+from ..model.linearize import ModelKind
+from ..model.params import PARAMS, Params
+from .governor import GOVERNOR_LEAD
+from .mpc import MPCSettings
+
+__all__ = ["CONTROLLERS", "Controller", "ControllerConfig", "Decision", "controller_class"]
+
+#: name -> ("module:class", one line of help). Imported on first use.
+CONTROLLERS: dict[str, tuple[str, str]] = {
+    "gsmpc": ("gsmpc.control.gsmpc:GSMPC", "the paper's seven scheduled MPCs (eq. 26)"),
+    "single": ("gsmpc.control.gsmpc:SingleMPC", "one MPC at theta = 0, the same tuning"),
+}
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Everything that defines a controller of the study (all named, documented settings).
+
+    kind         a name in CONTROLLERS: "gsmpc" (the paper: seven MPCs at SPEC's angles,
+                 nearest-angle switching), "single" (one MPC at theta = 0, the paper's ref. [45])
+    model        ModelKind: "affine" (drift f(X_o) kept, our default), "paper" (A_i X + B_i U, the
+                 paper's eqs. 27/30) or "delta" (A_i (X - X_o) + B_i U, drift dropped)
+    mpc          MPCSettings of every MPC in the bank
+    governor     reference-governor lead [m] (None: the controller sees the plain step)
+    hysteresis   switching hysteresis [rad]; 0 is the paper's rule
+    """
+
+    kind: str = "gsmpc"
+    model: ModelKind | str = ModelKind.AFFINE
+    mpc: MPCSettings = field(default_factory=MPCSettings)
+    governor: float | None = GOVERNOR_LEAD
+    hysteresis: float = 0.0
+
+    def __post_init__(self):
+        if self.kind not in CONTROLLERS:
+            raise ValueError(f"unknown controller {self.kind!r}; valid controllers: {', '.join(CONTROLLERS)}")
+        try:
+            object.__setattr__(self, "model", ModelKind(self.model))
+        except ValueError:
+            raise ValueError(f"unknown model kind {self.model!r}; valid: {[k.value for k in ModelKind]}") from None
+        g = self.governor
+        if g is not None and (isinstance(g, bool) or not isinstance(g, (int, float)) or not (math.isfinite(g) and g > 0)):
+            raise ValueError(f"governor lead must be None or a finite number > 0 [m], got {g!r}")
+        h = self.hysteresis
+        if isinstance(h, bool) or not isinstance(h, (int, float)) or not (math.isfinite(h) and h >= 0):
+            raise ValueError(f"hysteresis must be a finite number >= 0 [rad], got {h!r}")
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["model"] = self.model.value
+        d["mpc"]["terminal"] = self.mpc.terminal.value
+        return d
+
+
+class Decision(NamedTuple):
+    """One controller step: the input, its named diagnostics (keys: the controller's FIELDS,
+    CONTROLLER_FIELD first), and a discrete event for the logs (a switch), if any."""
+
+    u: float  # [N]
+    diagnostics: dict[str, Any]
+    event: str | None = None
+
+
+def controller_class(kind: str) -> type["Controller"]:
+    """The class registered as ``kind``."""
+    try:
+        target, _ = CONTROLLERS[kind]
+    except KeyError:
+        raise ValueError(f"unknown controller {kind!r}; valid controllers: {', '.join(CONTROLLERS)}") from None
+    module, name = target.split(":")
+    return getattr(importlib.import_module(module), name)
+
+
+class Controller:
+    """Base class of the study's controllers, and the registry's front door:
+    ``Controller(config)`` builds the controller registered as ``config.kind``.
+
+    Subclasses set ``FIELDS`` (their diagnostics, CONTROLLER_FIELD first), ``Ts`` [s], and
+    implement ``reset()`` and ``step(X, x_d)``. ``info()`` returns what the logs' metadata should
+    say of the controller beyond its settings (e.g. its operating angles).
+    """
+
+    FIELDS: ClassVar[tuple[Field, ...]] = (CONTROLLER_FIELD,)
+    Ts: float
+    config: ControllerConfig
+
+    def __new__(cls, config: ControllerConfig | None = None, p: Params = PARAMS):
+        if cls is Controller:
+            cls = controller_class((config or ControllerConfig()).kind)
+        return super().__new__(cls)
+
+    def __init__(self, config: ControllerConfig | None = None, p: Params = PARAMS):
+        self.config = config or ControllerConfig(kind=self.kind_name())
+        self.params = p
+
+    @classmethod
+    def kind_name(cls) -> str:
+        for kind, (target, _) in CONTROLLERS.items():
+            if target.split(":")[1] == cls.__name__:
+                return kind
+        raise LookupError(f"{cls.__name__} is not in CONTROLLERS")
+
+    def reset(self) -> None:
+        """Forget everything of the previous run."""
+        raise NotImplementedError
+
+    def step(self, X, x_d: float) -> Decision:
+        """The input for measured state X = [x, x_dot, theta, theta_dot] and target x_d [m]."""
+        raise NotImplementedError
+
+    def info(self) -> dict[str, Any]:
+        return {}

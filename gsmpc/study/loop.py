@@ -1,0 +1,222 @@
+"""The closed loop (the paper's Figure 6) and one case of a scenario run through it.
+
+No globals steer a run: stopping is a ``StopToken`` passed in, and a run that was stopped returns
+what it did (``Trace.stopped``, ``CaseResult.interrupted``) instead of raising.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from ..control.base import Controller
+from ..logs.records import CaseInfo, CaseSink, Field, record_fields
+from ..plant import Plant, constant_runs
+from .disturbances import Disturbance
+from .metrics import CRITERIA, case_metrics, check_case, settle_deadline
+from .scenarios import Scenario
+
+__all__ = ["StopToken", "Trace", "closed_loop", "CaseResult", "run_case", "hold_steps", "control_steps"]
+
+_perf_counter = time.perf_counter
+
+
+class StopToken:
+    """Asks a running loop to stop at the next control-step boundary (thread- and signal-safe).
+
+    Wraps anything with ``is_set()`` and ``set()`` (a threading or multiprocessing Event)."""
+
+    def __init__(self, event=None):
+        self._event = event if event is not None else threading.Event()
+        self.reason: str | None = None
+
+    def set(self, reason: str = "stopped") -> None:
+        self.reason = self.reason or reason
+        self._event.set()
+
+    def is_set(self) -> bool:
+        return self._event.is_set()
+
+    @property
+    def event(self):
+        return self._event
+
+
+class Trace:
+    """Per-control-step records of one run, preallocated; ``n`` rows are filled so far.
+
+    ``step_time`` [s] is the wall time of each controller step (not a row field: it is measured
+    by the loop, for every controller alike)."""
+
+    _dtypes = {"number": float, "integer": np.int64, "boolean": bool, "string": object}
+
+    def __init__(self, capacity: int, fields: tuple[Field, ...]):
+        self.n = 0
+        self.fields = fields
+        self.cols = {f.name: np.zeros(capacity, dtype=self._dtypes[f.kind]) for f in fields}
+        self.step_time = np.zeros(capacity)
+        self.stopped = False
+
+    def append(self, row: dict) -> None:
+        k = self.n
+        cols = self.cols
+        for name, value in row.items():
+            cols[name][k] = value
+        self.n = k + 1
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {name: col[: self.n] for name, col in self.cols.items()}
+
+
+def hold_steps(Ts: float, dt: float) -> int:
+    """Physics steps per control period."""
+    n = round(Ts / dt)
+    if n < 1 or abs(n * dt - Ts) > 1e-9 * Ts:
+        raise ValueError(f"the control period Ts = {Ts} s must be a whole number of physics steps dt = {dt} s")
+    return n
+
+
+def control_steps(duration: float, Ts: float) -> int:
+    """Control steps in ``duration`` [s]; the duration must be at least one period."""
+    n = round(duration / Ts)
+    if n < 1:
+        raise ValueError(f"duration {duration} s is shorter than one control period Ts = {Ts} s")
+    return n
+
+
+def closed_loop(plant: Plant, controller: Controller, x_d: float, f_m: Disturbance, f_M: Disturbance,
+                duration: float, trace: Trace | None = None, *, X0=(0.0, 0.0, 0.0, 0.0),
+                stop: StopToken | None = None, on_row: Callable[[dict], None] | None = None,
+                on_event: Callable[[float, str], None] | None = None, stop_on_fall: bool = False) -> Trace:
+    """The paper's Figure 6, from X0 (the paper's is 0): at each control step measure the state,
+    let the controller decide (govern, schedule, solve), then hold u over Ts on the physics step,
+    applying the disturbances at every physics step. Stops early, at a step boundary, when
+    ``stop`` is set (``trace.stopped``) or, with ``stop_on_fall``, when the pole falls."""
+    dt, Ts = plant.dt, controller.Ts
+    n_hold, n_ctrl = hold_steps(Ts, dt), control_steps(duration, Ts)
+    if trace is None:
+        trace = Trace(n_ctrl, record_fields(controller.FIELDS))
+    t_phys = np.arange(n_ctrl * n_hold) * dt
+    fm, fM = f_m(t_phys), f_M(t_phys)  # [N] at every physics step
+    runs = constant_runs(fm, fM, n_hold)  # ... grouped per control period into constant runs
+    events = sorted(f_m.events() + f_M.events())
+    fall = CRITERIA.fall_angle
+    plant.reset(np.asarray(X0, dtype=float))
+    controller.reset()
+    for k in range(n_ctrl):
+        if stop is not None and stop.is_set():
+            trace.stopped = True
+            break
+        t, i0 = k * Ts, k * n_hold
+        X = plant.state  # measure
+        t0 = _perf_counter()
+        d = controller.step(X, x_d)  # decide
+        trace.step_time[k] = _perf_counter() - t0
+        plant.hold(d.u, runs[k])  # u held over Ts; f_m, f_M applied at every physics step
+
+        row = {"t": t, "x": X[0], "x_dot": X[1], "theta": X[2], "theta_dot": X[3], "u": d.u,
+               "f_m": fm[i0], "f_M": fM[i0], "x_ref": x_d, **d.diagnostics}
+        trace.append(row)
+        if on_event is not None:
+            while events and events[0][0] <= t + 1e-9:
+                on_event(*events.pop(0))
+            if d.event is not None:
+                on_event(t, d.event)
+        if on_row is not None:
+            on_row(row)
+        if stop_on_fall and abs(X[2]) >= fall:
+            break
+    return trace
+
+
+@dataclass
+class CaseResult:
+    """One finished (or stopped) case: its trace, figures, verdict and events."""
+
+    scenario: str
+    case: str
+    trace: dict[str, np.ndarray]
+    metrics: dict
+    failures: list[str]
+    wall_time: float
+    interrupted: bool = False
+    events: list = field(default_factory=list)  # (t, text) of the case's discrete events
+    info: CaseInfo | None = None
+    files: list = field(default_factory=list)  # what the case's sinks wrote
+
+    @property
+    def passed(self) -> bool:
+        return not self.failures and not self.interrupted
+
+
+def _pulses(f_m: Disturbance, f_M: Disturbance) -> list[tuple[float, float]]:
+    return sorted(w for w in (f_m.window(), f_M.window()) if w is not None)
+
+
+def run_case(scenario: Scenario, case: str, plant: Plant, controller: Controller, duration: float | None = None,
+             seed: int | None = None, sinks: tuple[CaseSink, ...] = (), info: CaseInfo | None = None,
+             stop: StopToken | None = None, progress: Callable[[float], None] | None = None,
+             stop_on_fall: bool = False) -> CaseResult:
+    """One case of one scenario, judged by the study's criteria. Sinks see every row and event;
+    ``info`` (needed when there are sinks) identifies the case in their metadata. A stopped run
+    returns its rows with ``interrupted`` set."""
+    duration = scenario.duration if duration is None else duration
+    f_m, f_M = scenario.disturbances(case, seed, duration)
+    n_total = control_steps(duration, controller.Ts)
+    trace = Trace(n_total, record_fields(controller.FIELDS))
+    events: list[tuple[float, str]] = []
+
+    def on_row(row: dict[str, Any]) -> None:
+        for s in sinks:
+            s.record(row)
+        if progress is not None and trace.n % 25 == 0:
+            progress(trace.n / n_total)
+
+    def on_event(t: float, text: str) -> None:
+        events.append((t, text))
+        for s in sinks:
+            s.event(t, text)
+
+    started: list[CaseSink] = []
+    t0 = _perf_counter()
+    try:
+        for s in sinks:
+            s.begin(info)
+            started.append(s)
+        closed_loop(plant, controller, scenario.x_d, f_m, f_M, duration, trace, X0=scenario.initial, stop=stop,
+                    on_row=on_row if (sinks or progress) else None, on_event=on_event, stop_on_fall=stop_on_fall)
+    except BaseException:
+        for s in started:
+            s.abort()
+        raise
+    wall = _perf_counter() - t0
+    arrays = trace.arrays()
+    metrics = case_metrics(arrays, scenario.x_d, _pulses(f_m, f_M), step_time=trace.step_time[:trace.n]) \
+        if trace.n > 1 else {}
+    if trace.stopped:
+        failures = ["interrupted"]
+    else:
+        deadline = settle_deadline(scenario) if "A" == case else None
+        failures = check_case(metrics, case, scenario.noisy, deadline)
+    result = CaseResult(scenario.name, case, arrays, metrics, failures, wall, trace.stopped, events, info)
+    finish_sinks(sinks, result)
+    return result
+
+
+def finish_sinks(sinks, result) -> None:
+    """Finish every sink with ``result``; if one fails, abort the rest (nothing incomplete keeps
+    a final name) and raise the first error."""
+    pending = list(sinks)
+    try:
+        while pending:
+            result.files.extend(pending[0].finish(result) or [])
+            pending.pop(0)
+    except BaseException:
+        for s in pending:
+            s.abort()
+        raise
+

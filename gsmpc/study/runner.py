@@ -1,0 +1,285 @@
+"""The runner: every requested case of every scenario, with its sinks, in this process or a pool.
+
+Each scenario's files are written into a hidden staging folder and swapped in as a whole when the
+scenario is done (``gsmpc.logs.files.swap_in``): ``OUT/NAME/`` always holds one run's files. A
+stop (a signal, through the ``StopToken`` the caller passes) ends the cases at a control-step
+boundary; their files are completed, and the per-scenario files written, before it returns.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+import uuid
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Protocol, Sequence
+
+from ..control.base import Controller, ControllerConfig
+from ..logs.files import remove_stage, stage_dir, swap_in
+from ..logs.records import CaseInfo, record_fields
+from ..logs.sinks import CASE, SCENARIO, SINKS, SinkContext, make_sink
+from ..model.params import Params
+from ..plant import make_plant
+from .loop import CaseResult, StopToken, control_steps, run_case
+from .pool import run_pool, worker_stop
+from .scenarios import Scenario
+
+__all__ = ["RunOptions", "ScenarioRun", "StudyResult", "Reporter", "run_study", "run_unit", "case_info",
+           "package_versions", "auto_jobs", "AUTO_JOBS_SECONDS", "default_sinks"]
+
+#: Simulated seconds of work per extra worker process when --jobs is automatic. A worker costs
+#: about 0.3 s to start and a simulated second about 10 ms of compute on MuJoCo with logs on,
+#: so below some 60 s per worker a second process costs more than it saves (tools/bench).
+AUTO_JOBS_SECONDS = 60.0  # [s simulated]
+
+
+def default_sinks() -> tuple[str, ...]:
+    return tuple(name for name, spec in SINKS.items() if spec.default)
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """How to run: where, on which plant, with which controller, which outputs.
+
+    duration None: each scenario's own; cases None: each scenario's own; jobs None: automatic
+    (``auto_jobs``); sinks: names in ``gsmpc.logs.sinks.SINKS``; timings: also write the
+    wall-clock diagnostics (solve times) into the CSV and MCAP rows.
+    """
+
+    out: Path = Path("runs")
+    plant: str = "mujoco"
+    config: ControllerConfig = field(default_factory=ControllerConfig)
+    seed: int | None = None
+    duration: float | None = None
+    cases: tuple[str, ...] | None = None
+    sinks: tuple[str, ...] = field(default_factory=default_sinks)
+    rerun_connect: str | None = None
+    jobs: int | None = None
+    timings: bool = False
+
+
+@dataclass
+class ScenarioRun:
+    """A scenario's finished cases, as the per-scenario sinks see them."""
+
+    scenario: Scenario
+    results: list[CaseResult]
+    plant: str
+    controller: dict  # the ControllerConfig as a dict
+    controller_name: str
+    seed: int
+    duration: float
+    interrupted: bool
+    meta: dict = field(default_factory=dict)  # versions, start time, ...
+
+
+@dataclass
+class StudyResult:
+    results: list[CaseResult]
+    interrupted: bool = False
+    stop_reason: str | None = None
+    folders: list[Path] = field(default_factory=list)
+    jobs: int = 1
+
+
+class Reporter(Protocol):
+    """What the runner tells a terminal (all optional no-ops in ``Quiet``)."""
+
+    def case_started(self, scenario: str, case: str) -> None: ...
+
+    def case_progress(self, frac: float) -> None: ...
+
+    def case_done(self, result: CaseResult) -> None: ...
+
+
+class Quiet:
+    def case_started(self, scenario, case):
+        pass
+
+    def case_progress(self, frac):
+        pass
+
+    def case_done(self, result):
+        pass
+
+
+def package_versions() -> dict[str, str]:
+    out = {}
+    for pkg in ("gsmpc", "mujoco", "numpy", "scipy", "osqp", "mcap", "rerun-sdk"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def case_info(scenario: Scenario, case: str, opts: RunOptions, controller: Controller, duration: float,
+              start_time_ns: int = 0) -> CaseInfo:
+    """The identity of one case for the logs' metadata."""
+    return CaseInfo(scenario.name, case, opts.plant, opts.config.kind,
+                    scenario.seed if opts.seed is None else opts.seed, scenario.x_d, duration, controller.Ts,
+                    scenario.plant_params.l, record_fields(controller.FIELDS), controller.info(),
+                    _flatten(opts.config.as_dict()), package_versions(), opts.timings, start_time_ns)
+
+
+class Workshop:
+    """Plants and controllers built once per process and reused: ``closed_loop`` resets both at
+    the start of every case, and a worker runs many cases (building seven MPCs costs 15-150 ms)."""
+
+    def __init__(self) -> None:
+        self._plants: dict[tuple[str, Params], Any] = {}
+        self._controllers: dict[ControllerConfig, Controller] = {}
+
+    def plant(self, name: str, params: Params):
+        key = (name, params)
+        if key not in self._plants:
+            self._plants[key] = make_plant(name, params)
+        return self._plants[key]
+
+    def controller(self, config: ControllerConfig) -> Controller:
+        if config not in self._controllers:
+            self._controllers[config] = Controller(config)
+        return self._controllers[config]
+
+
+WORKSHOP = Workshop()  # this process's plants and controllers (a cache; it steers nothing)
+
+
+def scenario_duration(scenario: Scenario, opts: RunOptions, Ts: float) -> float:
+    """The simulated time of a case: whole control periods."""
+    requested = scenario.duration if opts.duration is None else opts.duration
+    return control_steps(requested, Ts) * Ts
+
+
+def run_unit(scenario: Scenario, case: str, opts: RunOptions, stage: Path, recording_id: str | None,
+             start_time_ns: int, stop: StopToken | None = None, reporter: Reporter | None = None
+             ) -> CaseResult | None:
+    """One case with its per-case sinks, written into the staging folder ``stage``; None when the
+    run was stopped before the case started (it leaves no files)."""
+    stop = stop if stop is not None else worker_stop()
+    if stop is not None and stop.is_set():
+        return None
+    plant = WORKSHOP.plant(opts.plant, scenario.plant_params)
+    controller = WORKSHOP.controller(opts.config)
+    duration = scenario_duration(scenario, opts, controller.Ts)
+    ctx = SinkContext(Path(stage), scenario.name, recording_id, opts.rerun_connect)
+    names = [n for n in opts.sinks if SINKS[n].scope == CASE]
+    if opts.rerun_connect and "rerun-live" not in names:
+        names.append("rerun-live")
+    sinks = tuple(make_sink(n, ctx) for n in names)
+    info = case_info(scenario, case, opts, controller, duration, start_time_ns)
+    progress = reporter.case_progress if reporter is not None else None
+    return run_case(scenario, case, plant, controller, duration, opts.seed, sinks, info, stop, progress)
+
+
+def auto_jobs(n_units: int, simulated: float, cpus: int | None = None) -> int:
+    """Worker processes for a run: one per AUTO_JOBS_SECONDS of simulated time, at most one per
+    CPU and one per case; 1 means the cases run in this process."""
+    cpus = cpus or os.cpu_count() or 1
+    return max(1, min(cpus, n_units, int(simulated // AUTO_JOBS_SECONDS)))
+
+
+def run_study(scenarios: Sequence[Scenario], opts: RunOptions, stop: StopToken | None = None,
+              reporter: Reporter | None = None) -> StudyResult:
+    """Every requested case of every scenario; the per-scenario outputs when a scenario is done.
+    Returns what was done, also when stopped (``interrupted``). Raises WriteError when a file
+    cannot be written (the staging folders are removed, and no final folder is touched)."""
+    stop = stop or StopToken()
+    reporter = reporter or Quiet()
+    if opts.rerun_connect and "rerun" in opts.sinks:
+        opts = _probe_viewer(opts)
+    units = [(sc, c) for sc in scenarios for c in (opts.cases or sc.cases)]
+    simulated = sum(opts.duration if opts.duration is not None else sc.duration for sc, _ in units)
+    jobs = opts.jobs or auto_jobs(len(units), simulated)
+    jobs = max(1, min(jobs, len(units)))
+    rec_ids = {sc.name: str(uuid.uuid4()) for sc in scenarios}
+    start_ns = time.time_ns()
+    stages = {sc.name: stage_dir(Path(opts.out) / sc.name) for sc in scenarios}
+    done: dict[tuple[str, str], CaseResult] = {}
+    remaining = {sc.name: sum(1 for s, _ in units if s.name == sc.name) for sc in scenarios}
+    folders: list[Path] = []
+    by_name = {sc.name: sc for sc in scenarios}
+
+    def finish(sc: Scenario) -> None:
+        results = [done[(sc.name, c)] for c in (opts.cases or sc.cases) if (sc.name, c) in done]
+        if results:
+            _write_scenario(sc, results, opts, stages[sc.name], rec_ids[sc.name], start_ns)
+            folders.append(swap_in(stages.pop(sc.name), Path(opts.out) / sc.name))
+
+    def on_result(res: CaseResult | None) -> None:
+        if res is None:
+            return
+        done[(res.scenario, res.case)] = res
+        reporter.case_done(res)
+        remaining[res.scenario] -= 1
+        if remaining[res.scenario] == 0:
+            finish(by_name[res.scenario])
+
+    try:
+        if jobs == 1:
+            for sc, c in units:
+                if stop.is_set():
+                    break
+                reporter.case_started(sc.name, c)
+                on_result(run_unit(sc, c, opts, stages[sc.name], rec_ids[sc.name], start_ns, stop, reporter))
+        else:
+            run_pool(run_unit, [(sc, c, opts, stages[sc.name], rec_ids[sc.name], start_ns) for sc, c in units],
+                     jobs, stop, on_result)
+        for sc in scenarios:  # stopped early: what was done is written too
+            if sc.name in stages:
+                finish(sc)
+    finally:
+        for st in stages.values():
+            remove_stage(st)
+    results = [done[(sc.name, c)] for sc, c in units if (sc.name, c) in done]
+    interrupted = stop.is_set() or any(r.interrupted for r in results)
+    return StudyResult(results, interrupted, stop.reason, folders, jobs)
+
+
+def _probe_viewer(opts: RunOptions) -> RunOptions:
+    """One bounded check per run that something listens at --rerun-connect; if not, one warning
+    and the run goes on with the .rrd files only."""
+    from dataclasses import replace
+
+    from ..logs.rerun_sink import probe_viewer
+
+    reason = probe_viewer(opts.rerun_connect)
+    if reason is None:
+        return opts
+    print(f"gsmpc: warning: not streaming to a Rerun viewer at {opts.rerun_connect}: {reason}; writing the "
+          ".rrd files only (start `rerun` first to watch live)", file=sys.stderr, flush=True)
+    return replace(opts, rerun_connect=None)
+
+
+def _write_scenario(sc: Scenario, results: list[CaseResult], opts: RunOptions, stage: Path,
+                    recording_id: str, start_ns: int) -> None:
+    duration = results[0].info.duration if results[0].info else sc.duration
+    requested = sc.duration if opts.duration is None else opts.duration
+    meta: dict[str, Any] = {"versions": package_versions(), "start_time_ns": start_ns}
+    if not math.isclose(requested, duration, rel_tol=0, abs_tol=1e-9):
+        meta["duration_requested"] = requested
+    if sc.source and sc.source != "paper.toml":
+        meta["scenario_file"] = sc.source
+    run = ScenarioRun(sc, results, opts.plant, opts.config.as_dict(), opts.config.kind,
+                      sc.seed if opts.seed is None else opts.seed, duration,
+                      any(r.interrupted for r in results), meta)
+    ctx = SinkContext(stage, sc.name, recording_id, opts.rerun_connect)
+    for name in opts.sinks:
+        if SINKS[name].scope == SCENARIO:
+            make_sink(name, ctx).write(run)
+
+

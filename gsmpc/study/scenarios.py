@@ -1,0 +1,352 @@
+"""Scenarios as data: frozen, named configurations read from TOML files (``tomllib``).
+
+The paper's six ship in ``paper.toml`` beside this module; a user's own file is read the same way
+(``load_scenarios(path)``, ``python -m gsmpc.sim --scenario-file my.toml``). The keys, their units
+and their ranges are the table ``SCENARIO_KEYS`` below and docs/scenarios.md. A bad file raises
+``ScenarioFileError`` naming the file, the scenario, the key and what is allowed.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+from ..model.params import PARAMS, Params
+from .disturbances import DEFAULT_SEED, DISTURBANCES, Disturbance, DisturbanceSpec
+
+__all__ = ["CASES", "Scenario", "SCENARIOS", "SHIPPED_FILES", "get_scenario", "load_scenarios",
+           "parse_scenarios", "shipped_scenarios", "DEFAULT_DURATION", "MAX_DURATION", "UnknownScenario",
+           "ScenarioFileError", "SCENARIO_KEYS", "PLANT_KEYS", "INITIAL_KEYS"]
+
+#: Simulated time per case [s]. The paper's figures are not labelled with a length; 30 s covers
+#: both pulses (8-9 s, 15-16 s), 5 s of recovery after each and the settling of x_d = 40 by 15 s,
+#: and meets the study's >= 30 s criterion.
+DEFAULT_DURATION = 30.0  # [s]
+
+#: Longest simulated case [s]. One hour is 180 000 control steps at Ts = 0.02 s (a trace of about
+#: 25 MB); beyond it a typo (an extra zero or two) would silently ask for gigabytes.
+MAX_DURATION = 3600.0  # [s]
+
+#: Case letter -> (f_m on, f_M on), paper section 4: A nominal, B f_m, C f_M, D both.
+CASES: dict[str, tuple[bool, bool]] = {"A": (False, False), "B": (True, False), "C": (False, True), "D": (True, True)}
+
+#: The plant parameters a scenario may change (applied to the simulated plant only).
+PLANT_KEYS = ("M", "m", "l", "eta")
+#: The initial state's keys [m, m/s, rad, rad/s].
+INITIAL_KEYS = ("x", "x_dot", "theta", "theta_dot")
+
+NAME_RE = re.compile(r"^[a-z0-9_-]+$")
+
+
+class UnknownScenario(KeyError):
+    def __str__(self) -> str:
+        return self.args[0]
+
+
+class ScenarioFileError(ValueError):
+    """A scenario file that cannot be used; the message names file, scenario, key and the rule."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A step X0 -> x_d with the cases A-D of its disturbances (f_m on the pole, f_M on the cart).
+
+    plant: parameters of the simulated plant that differ from Table 1 (the controller keeps the
+    nominal model); initial: X0; settle_by: case A's settle deadline [s] (None: derived by
+    ``gsmpc.study.metrics.settle_deadline``).
+    """
+
+    name: str
+    x_d: float  # [m]
+    f_m: DisturbanceSpec = DisturbanceSpec()
+    f_M: DisturbanceSpec = DisturbanceSpec()
+    duration: float = DEFAULT_DURATION  # [s]
+    cases: tuple[str, ...] = tuple(CASES)
+    seed: int = DEFAULT_SEED
+    plant: tuple[tuple[str, float], ...] = ()  # (key, value) of PLANT_KEYS
+    initial: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # X0 [m, m/s, rad, rad/s]
+    settle_by: float | None = None  # [s]
+    figure: str = ""
+    text: str = ""  # the file's description, if it gives one
+    source: str = field(default="", compare=False)  # the file it came from
+
+    @property
+    def plant_params(self) -> Params:
+        """Table 1 with this scenario's plant changes."""
+        return PARAMS.replace(**dict(self.plant)) if self.plant else PARAMS
+
+    @property
+    def noisy(self) -> bool:
+        """True when a disturbance is noise: the study then judges RMS over the last seconds."""
+        return self.f_m.noise or self.f_M.noise
+
+    @property
+    def description(self) -> str:
+        if self.text:
+            return self.text
+        parts = [_spec_text(n, s) for n, s in (("f_m", self.f_m), ("f_M", self.f_M))]
+        what = ", ".join(p for p in parts if p) or "no disturbances"
+        extra = []
+        if self.plant:
+            extra.append("plant " + ", ".join(f"{k} = {v:g}" for k, v in self.plant))
+        if any(self.initial):
+            extra.append("X0 = [" + ", ".join(f"{v:g}" for v in self.initial) + "]")
+        cases = "".join(self.cases)
+        cases = "A-D" if cases == "ABCD" else ", ".join(self.cases)
+        fig = f" ({self.figure})" if self.figure else ""
+        return f"x_d = {self.x_d:g} m, {what}{'; ' + '; '.join(extra) if extra else ''}; cases {cases}{fig}"
+
+    def disturbances(self, case: str, seed: int | None = None, duration: float | None = None
+                     ) -> tuple[Disturbance, Disturbance]:
+        """(f_m, f_M) of a case; ``seed`` overrides the scenario's noise seed."""
+        if case not in CASES:
+            raise ValueError(f"unknown case {case!r}; valid cases: {', '.join(CASES)}")
+        on_m, on_M = CASES[case]
+        seed = self.seed if seed is None else seed
+        span = (duration or self.duration) + 1.0
+        none = DisturbanceSpec()
+        f_m = (self.f_m if on_m else none).build("f_m", seed, 0, span)
+        f_M = (self.f_M if on_M else none).build("f_M", seed, 1, span)
+        return f_m, f_M
+
+
+def _spec_text(name: str, spec: DisturbanceSpec) -> str:
+    if spec.kind == "none":
+        return ""
+    v = dict(spec.values)
+    if spec.kind == "pulse":
+        return f"{name} pulse {v['peak']:g} N at {v['t_start']:g}-{v['t_end']:g} s"
+    if spec.kind == "gauss":
+        return f"{name} Gaussian noise sigma {v['sigma']:g} N held {v.get('hold', 0.01) * 1e3:g} ms"
+    if spec.kind == "step":
+        return f"{name} constant {v['value']:g} N from {v.get('t_start', 0.0):g} s"
+    return f"{name} {spec.kind}"
+
+
+# -- parsing --------------------------------------------------------------------------------------
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _number(rule: Callable[[float], bool], text: str):
+    def check(v):
+        if not _is_number(v):
+            return f"must be a number ({text}), got {v!r}"
+        if not math.isfinite(v) or not rule(v):
+            return f"must be {text}, got {v!r}"
+        return None
+    return check
+
+
+def _string(v):
+    return None if isinstance(v, str) else f"must be a string, got {v!r}"
+
+
+def _name(v):
+    if not isinstance(v, str) or not NAME_RE.match(v):
+        return f"must be lowercase letters, digits, '_' and '-', got {v!r}"
+    if v == "all":
+        return "must not be 'all' (it means every scenario on the command line)"
+    return None
+
+
+def _seed(v):
+    if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < 2**63:
+        return f"must be an integer in 0 .. 2**63-1, got {v!r}"
+    return None
+
+
+def _cases(v):
+    if not isinstance(v, list) or not v or not all(isinstance(c, str) for c in v):
+        return f"must be a non-empty list of case letters from {list(CASES)}, got {v!r}"
+    bad = [c for c in v if c not in CASES]
+    if bad:
+        return f"has unknown case(s) {bad}; valid cases: {list(CASES)}"
+    if len(set(v)) != len(v):
+        return f"lists a case twice: {v!r}"
+    return None
+
+
+#: Top-level keys of a [[scenario]] table -> (check, unit, meaning). Sub-tables are below.
+SCENARIO_KEYS: dict[str, tuple[Callable[[Any], str | None], str, str]] = {
+    "name": (_name, "", "required; lowercase letters, digits, '_' and '-'"),
+    "x_d": (_number(lambda v: abs(v) <= 1e4, "finite, |x_d| <= 1e4"), "m", "required; the target cart position"),
+    "duration": (_number(lambda v: 0 < v <= MAX_DURATION, f"> 0 and <= {MAX_DURATION:g}"), "s",
+                 f"simulated time per case (default {DEFAULT_DURATION:g})"),
+    "cases": (_cases, "", "cases to run (default [\"A\",\"B\",\"C\",\"D\"])"),
+    "seed": (_seed, "", f"noise seed (default {DEFAULT_SEED})"),
+    "settle_by": (_number(lambda v: v > 0, "> 0"), "s", "case A's settle deadline (default: derived)"),
+    "figure": (_string, "", "the figure this scenario reproduces (for the description)"),
+    "description": (_string, "", "one line of text (default: generated from the keys)"),
+}
+
+_PLANT_RULES = {
+    "M": _number(lambda v: v > 0, "> 0"),
+    "m": _number(lambda v: v > 0, "> 0"),
+    "l": _number(lambda v: v > 0, "> 0"),
+    "eta": _number(lambda v: v >= 0, ">= 0"),
+}
+_INITIAL_RULES = {
+    "x": _number(lambda v: abs(v) <= 1e4, "finite, |x| <= 1e4"),
+    "x_dot": _number(lambda v: True, "finite"),
+    "theta": _number(lambda v: abs(v) < math.pi / 2, "in (-pi/2, pi/2): the pole above the cart"),
+    "theta_dot": _number(lambda v: True, "finite"),
+}
+
+#: Sub-tables of a scenario -> parser(table, where) returning the Scenario field(s) they set.
+#: (One line per sub-table; sensors and others join here.)
+SUBTABLES: dict[str, Callable[[Any, Callable[[str, str], ScenarioFileError]], dict[str, Any]]] = {}
+
+
+def _table(v, key, err):
+    if not isinstance(v, dict):
+        raise err(key, f"must be a table, got {v!r}")
+    return v
+
+
+def _keys(table: Mapping, rules: Mapping, key: str, err) -> dict[str, Any]:
+    unknown = sorted(set(table) - set(rules))
+    if unknown:
+        raise err(f"{key}.{unknown[0]}", f"is not a key of [{key}]; valid keys: {', '.join(rules)}")
+    out = {}
+    for k, v in table.items():
+        msg = rules[k](v)
+        if msg:
+            raise err(f"{key}.{k}", msg)
+        out[k] = float(v) if _is_number(v) else v
+    return out
+
+
+def _time_or_force(unit: str):
+    """Times [s] must be >= 0; forces [N] finite."""
+    return _number(lambda x: x >= 0, ">= 0") if unit == "s" else _number(lambda x: True, "finite")
+
+
+def _disturbance(key: str):
+    def parse(v, err) -> dict[str, Any]:
+        table = dict(_table(v, key, err))
+        kind = table.pop("kind", None)
+        if kind not in DISTURBANCES:
+            raise err(f"{key}.kind", f"must be one of {', '.join(repr(k) for k in DISTURBANCES)}, got {kind!r}")
+        cls = DISTURBANCES[kind]
+        rules = {k: _time_or_force(unit) for k, (unit, _) in cls.KEYS.items()}
+        if kind == "gauss":
+            rules["sigma"] = _number(lambda x: x >= 0, ">= 0")
+            rules["hold"] = _number(lambda x: x > 0, "> 0")
+        values = _keys(table, rules, key, err)
+        missing = [k for k, (_, default) in cls.KEYS.items() if default is None and k not in values]
+        if missing:
+            raise err(f"{key}.{missing[0]}", f"is required for kind = {kind!r} (keys: {', '.join(cls.KEYS)})")
+        spec = DisturbanceSpec(kind, tuple(sorted(values.items())))
+        try:  # the kind's own checks (e.g. pulse times in order)
+            spec.build(key, 0, 0, 1.0)
+        except ValueError as e:
+            raise err(key, str(e)) from None
+        return {key: spec}
+    return parse
+
+
+def _plant(v, err):
+    values = _keys(_table(v, "plant", err), _PLANT_RULES, "plant", err)
+    return {"plant": tuple((k, values[k]) for k in PLANT_KEYS if k in values)}
+
+
+def _initial(v, err):
+    values = _keys(_table(v, "initial", err), _INITIAL_RULES, "initial", err)
+    return {"initial": tuple(values.get(k, 0.0) for k in INITIAL_KEYS)}
+
+
+SUBTABLES.update({"f_m": _disturbance("f_m"), "f_M": _disturbance("f_M"), "plant": _plant, "initial": _initial})
+
+
+def parse_scenarios(doc: Mapping[str, Any], source: str) -> dict[str, Scenario]:
+    """Scenarios from a parsed TOML document; ``source`` names the file in messages."""
+    if set(doc) - {"scenario"}:
+        extra = sorted(set(doc) - {"scenario"})[0]
+        raise ScenarioFileError(f"{source}: unknown top-level key {extra!r}; a scenario file holds "
+                                "[[scenario]] tables only")
+    tables = doc.get("scenario")
+    if not isinstance(tables, list) or not tables:
+        raise ScenarioFileError(f"{source}: no [[scenario]] tables")
+    out: dict[str, Scenario] = {}
+    for i, t in enumerate(tables, 1):
+        label = f"scenario #{i}"
+        if isinstance(t, dict) and isinstance(t.get("name"), str):
+            label = f"scenario {t['name']!r}"
+
+        def err(key: str, msg: str, label=label) -> ScenarioFileError:
+            return ScenarioFileError(f"{source}: {label}: {key} {msg}")
+
+        if not isinstance(t, dict):
+            raise err("[[scenario]]", "must be a table")
+        kw: dict[str, Any] = {}
+        for k, v in t.items():
+            if k in SUBTABLES:
+                kw.update(SUBTABLES[k](v, err))
+            elif k in SCENARIO_KEYS:
+                msg = SCENARIO_KEYS[k][0](v)
+                if msg:
+                    raise err(k, msg)
+                kw[k] = float(v) if _is_number(v) and k not in ("seed",) else v
+            else:
+                valid = ", ".join(list(SCENARIO_KEYS) + [f"[{s}]" for s in SUBTABLES])
+                raise err(k, f"is not a scenario key; valid keys: {valid}")
+        for req in ("name", "x_d"):
+            if req not in kw:
+                raise err(req, "is required")
+        if kw["name"] in out:
+            raise err("name", f"{kw['name']!r} is defined twice in the file")
+        if "cases" in kw:
+            kw["cases"] = tuple(kw["cases"])
+        if "description" in kw:
+            kw["text"] = kw.pop("description")
+        out[kw["name"]] = Scenario(**kw, source=source)
+    return out
+
+
+def load_scenarios(path) -> dict[str, Scenario]:
+    """The scenarios of a TOML file, by name, in file order."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise ScenarioFileError(f"{path}: cannot read the scenario file ({e.strerror or e})") from None
+    try:
+        doc = tomllib.loads(data.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise ScenarioFileError(f"{path}: malformed TOML: {e}") from None
+    return parse_scenarios(doc, str(path))
+
+
+#: The scenario files shipped in the package: group -> file name beside this module.
+SHIPPED_FILES: dict[str, str] = {"paper": "paper.toml"}
+
+
+def shipped_scenarios(group: str) -> dict[str, Scenario]:
+    try:
+        name = SHIPPED_FILES[group]
+    except KeyError:
+        raise ValueError(f"unknown scenario group {group!r}; valid: {', '.join(SHIPPED_FILES)}") from None
+    res = resources.files(__package__).joinpath(name)
+    doc = tomllib.loads(res.read_text(encoding="utf-8"))
+    return parse_scenarios(doc, name)
+
+
+#: The paper's six scenarios, by name.
+SCENARIOS: dict[str, Scenario] = shipped_scenarios("paper")
+
+
+def get_scenario(name: str, scenarios: Mapping[str, Scenario] | None = None) -> Scenario:
+    pool = SCENARIOS if scenarios is None else scenarios
+    try:
+        return pool[name]
+    except KeyError:
+        raise UnknownScenario(
+            f"unknown scenario {name!r}; valid scenarios: {', '.join(pool)} (or 'all')"
+        ) from None
