@@ -83,7 +83,7 @@ class Terminal:
         from rich.console import Console
 
         self.enabled = enabled
-        self.err = Console(stderr=True, highlight=False)
+        self.err = Console(stderr=True, highlight=False, soft_wrap=True)
         self.n_units, self.n_done = n_units, 0
         self._progress = None
         self._task = None
@@ -175,14 +175,12 @@ def _check_out(out: Path) -> None:
             raise BadInput(f"--out {out}: the path is too long")
         if out.exists() and not out.is_dir():
             raise BadInput(f"--out {out}: exists and is not a directory")
-        probe = out
-        while not probe.exists():
-            probe = probe.parent
-        if not probe.is_dir():
-            raise BadInput(f"--out {out}: {probe} is not a directory")
-        if not os.access(probe, os.W_OK | os.X_OK):
-            raise BadInput(f"--out {out}: {probe} is not writable")
-        out.mkdir(parents=True, exist_ok=True)
+        parent = out.resolve().parent
+        if not out.exists() and not parent.is_dir():
+            raise BadInput(f"--out {out}: its parent folder {parent} does not exist (create it first)")
+        if not os.access(out if out.exists() else parent, os.W_OK | os.X_OK):
+            raise BadInput(f"--out {out}: {out if out.exists() else parent} is not writable")
+        out.mkdir(exist_ok=True)
         test = out / f".gsmpc-write-test-{os.getpid()}"
         test.write_bytes(b"")
         test.unlink()
@@ -324,7 +322,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     scenarios, opts, list_only, check, quiet, notes = parse_options(argv)
     out = Console(highlight=False, width=None if sys.stdout.isatty() else 160)
-    err = Console(stderr=True, highlight=False)
+    err = Console(stderr=True, highlight=False, soft_wrap=True)
     if list_only:
         groups: dict[str, list[Scenario]] = {}
         for s in scenarios:

@@ -26,7 +26,7 @@ def wait_for(pred, timeout):
 def start(out, jobs, *extra):
     # long cases, so that the signal surely lands in the middle of the run
     cmd = [sys.executable, "-m", "gsmpc.sim", "--scenario", "gauss_xd20", "--out", str(out), "--duration", "300",
-           "--jobs", str(jobs), "--quiet", "--no-figure", *extra]
+           "--jobs", str(jobs), "--quiet", *extra]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
 
@@ -36,17 +36,19 @@ def case_in_progress(out):
     return any(out.glob(".gauss_xd20.*.tmp/*.mcap.part"))
 
 
-@pytest.mark.parametrize("sig, jobs", [(signal.SIGINT, 1), (signal.SIGINT, 2), (signal.SIGTERM, 1),
-                                       (signal.SIGTERM, 2), (signal.SIGHUP, 2)])
-def test_a_signal_leaves_every_file_readable(tmp_path, sig, jobs):
+@pytest.mark.parametrize("sig, jobs, times", [(signal.SIGINT, 1, 1), (signal.SIGINT, 2, 1), (signal.SIGTERM, 1, 1),
+                                              (signal.SIGTERM, 2, 1), (signal.SIGHUP, 2, 1), (signal.SIGINT, 2, 2)])
+def test_a_signal_leaves_every_file_readable(tmp_path, sig, jobs, times):
     out = tmp_path / "runs"
     d = out / "gauss_xd20"
-    proc = start(out, jobs)
+    proc = start(out, jobs, *([] if times > 1 else ["--no-figure"]))
     try:
         # generous: under load (two suites at once) the start-up alone can take seconds
         assert wait_for(lambda: case_in_progress(out), 120), "no case started"
         time.sleep(0.5)
-        proc.send_signal(sig)
+        for _ in range(times):  # a second Ctrl-C while the files are being written changes nothing
+            proc.send_signal(sig)
+            time.sleep(0.2)
         _, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
@@ -67,6 +69,8 @@ def test_a_signal_leaves_every_file_readable(tmp_path, sig, jobs):
     m = json.loads((d / "metrics.json").read_text())
     assert m["interrupted"] is True and set(m["cases"]) == {f.stem for f in mcaps}
     verify(d / "gauss_xd20.rrd")
+    if times > 1:
+        assert (d / "gauss_xd20.png").stat().st_size > 10_000
 
 
 def _children(pid):

@@ -54,3 +54,26 @@ def test_disturbances_reach_the_named_bodies():
 def test_unknown_plant_lists_the_valid_ones():
     with pytest.raises(ValueError, match="valid plants: mujoco, ode"):
         make_plant("bullet")
+
+
+@pytest.mark.parametrize("changes", [dict(M=1.7, m=0.4, l=0.8, eta=6.5), dict(M=0.6, m=2.5, l=0.3, eta=14.0)])
+def test_mujoco_with_changed_parameters_follows_eq14_with_them(changes, rng):
+    """A scenario's [scenario.plant] edits the compiled model; MuJoCo then follows eq. 14 with the
+    changed parameters (and no longer with Table 1's)."""
+    from gsmpc.model.dynamics import f
+    from gsmpc.model.params import PARAMS
+
+    p = PARAMS.replace(**changes)
+    plant = MujocoPlant(params=p)
+    worst, worst_nominal = 0.0, 0.0
+    for _ in range(200):
+        X = rng.uniform([-5, -3, -1.2, -4], [5, 3, 1.2, 4])
+        U = rng.uniform([-100, -5, -5], [100, 5, 5])
+        acc = plant.accelerations(X, U)
+        ref = f(X, U, p)[[1, 3]]
+        worst = max(worst, float(np.max(np.abs(acc - ref))))
+        worst_nominal = max(worst_nominal, float(np.max(np.abs(acc - f(X, U, PARAMS)[[1, 3]]))))
+    assert worst <= 1e-5
+    assert worst_nominal > 0.1  # the change did reach the plant
+    # the drawing follows the pole's length too
+    assert plant.model.geom("bob").pos[2] == pytest.approx(p.l)

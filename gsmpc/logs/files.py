@@ -18,7 +18,7 @@ import numpy as np
 
 __all__ = ["temp_path", "atomic_write", "commit", "discard", "jsonable", "write_json", "write_csv", "stage_dir",
            "swap_in", "remove_stage",
-           "read_csv", "WriteError", "fsync_dir"]
+           "read_csv", "WriteError", "fsync_dir", "os_cause"]
 
 
 class WriteError(OSError):
@@ -64,6 +64,19 @@ def commit(tmp: Path, final: Path, verify: Callable[[Path], None] | None = None)
         raise WriteError(f"could not write {final}: {_cause(e)}") from e
     fsync_dir(Path(final).parent)
     return Path(final)
+
+
+def os_cause(path: Path) -> str | None:
+    """Why the OS refuses to let ``path`` grow (a full disk, a file-size limit), found by trying to
+    append one byte; None if it accepts. For writers that report only that they failed."""
+    try:
+        with open(path, "ab") as fh:
+            fh.write(b"\0")
+            fh.flush()
+            os.fsync(fh.fileno())
+    except OSError as e:
+        return e.strerror or str(e)
+    return None
 
 
 def discard(tmp: Path | None) -> None:

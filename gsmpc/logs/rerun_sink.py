@@ -27,6 +27,7 @@ goes to stderr and the run carries on with the file only; the live stream never 
 
 from __future__ import annotations
 
+import os
 import socket
 import sys
 import threading
@@ -159,8 +160,10 @@ class RerunRecorder:
         self._file: rr.RecordingStream | None = None
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
+            # In memory, written by us: a failing write is then our error to report, not a
+            # Rust writer thread's (whose death made the stream's destructor block the exit).
             self._file = self._new_stream()
-            self._file.set_sinks(rr.FileSink(str(self.part_path)))
+            self._binary = self._file.binary_stream()
         self._live: rr.RecordingStream | None = None
         if connect_url:
             self._connect(_normalize_url(connect_url), probe_timeout)
@@ -383,17 +386,21 @@ class RerunRecorder:
                 self._close_live()
 
     def _close_file(self) -> None:
-        """Flush and close the file stream, verify the file, then give it its final name; on
-        any failure (a full disk included) the temporary file is removed and WriteError raised."""
+        """Encode the recording, write it under a temporary name, verify it, then give it its
+        final name; on any failure (a full disk included) nothing is left and WriteError raised."""
         if self._file is None:
             return
         stream, self._file = self._file, None
+        data = self._binary.read(flush=True, flush_timeout_sec=max(self._close_timeout, 1.0)) or b""
+        stream.disconnect()
         try:
-            stream.flush(timeout_sec=max(self._close_timeout, 1.0))
-            stream.disconnect()
-        except Exception as exc:
+            with open(self.part_path, "wb") as fh:
+                fh.write(data)
+                fh.flush()
+                os.fsync(fh.fileno())
+        except OSError as exc:
             discard(self.part_path)
-            raise WriteError(f"could not write {self.path}: {exc}") from exc
+            raise WriteError(f"could not write {self.path}: {exc.strerror or exc}") from exc
         commit(self.part_path, self.path, verify_rrd)
 
     def abandon(self) -> None:
@@ -405,7 +412,6 @@ class RerunRecorder:
                 stream.disconnect()
             except Exception:
                 pass
-            discard(self.part_path)
         self._close_live()
 
     def _close_live(self) -> None:

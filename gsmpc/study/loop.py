@@ -6,6 +6,7 @@ what it did (``Trace.stopped``, ``CaseResult.interrupted``) instead of raising.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from dataclasses import dataclass, field
@@ -14,6 +15,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ..control.base import Controller
+from ..logs.files import WriteError
 from ..logs.records import CaseInfo, CaseSink, Field, record_fields
 from ..plant import Plant, constant_runs
 from .disturbances import Disturbance
@@ -96,6 +98,8 @@ def closed_loop(plant: Plant, controller: Controller, x_d: float, f_m: Disturban
     let the controller decide (govern, schedule, solve), then hold u over Ts on the physics step,
     applying the disturbances at every physics step. Stops early, at a step boundary, when
     ``stop`` is set (``trace.stopped``) or, with ``stop_on_fall``, when the pole falls."""
+    if not (isinstance(x_d, (int, float)) and math.isfinite(x_d)):
+        raise ValueError(f"the target x_d must be a finite number [m], got {x_d!r}")
     dt, Ts = plant.dt, controller.Ts
     n_hold, n_ctrl = hold_steps(Ts, dt), control_steps(duration, Ts)
     if trace is None:
@@ -172,14 +176,20 @@ def run_case(scenario: Scenario, case: str, plant: Plant, controller: Controller
 
     def on_row(row: dict[str, Any]) -> None:
         for s in sinks:
-            s.record(row)
+            try:
+                s.record(row)
+            except OSError as e:  # a full disk, a lost mount: name the file, no traceback
+                raise _write_error(s, info, e) from e
         if progress is not None and trace.n % 25 == 0:
             progress(trace.n / n_total)
 
     def on_event(t: float, text: str) -> None:
         events.append((t, text))
         for s in sinks:
-            s.event(t, text)
+            try:
+                s.event(t, text)
+            except OSError as e:
+                raise _write_error(s, info, e) from e
 
     started: list[CaseSink] = []
     t0 = _perf_counter()
@@ -207,13 +217,23 @@ def run_case(scenario: Scenario, case: str, plant: Plant, controller: Controller
     return result
 
 
+def _write_error(sink, info, e: OSError) -> WriteError:
+    target = getattr(sink, "target", None) or f"the {type(sink).__name__} of case {getattr(info, 'case', '?')}"
+    return WriteError(f"could not write {target}: {e.strerror or e}")
+
+
 def finish_sinks(sinks, result) -> None:
     """Finish every sink with ``result``; if one fails, abort the rest (nothing incomplete keeps
     a final name) and raise the first error."""
     pending = list(sinks)
     try:
         while pending:
-            result.files.extend(pending[0].finish(result) or [])
+            try:
+                result.files.extend(pending[0].finish(result) or [])
+            except OSError as e:
+                if isinstance(e, WriteError):
+                    raise
+                raise _write_error(pending[0], result.info, e) from e
             pending.pop(0)
     except BaseException:
         for s in pending:

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any, Protocol, Sequence
 
 from ..control.base import Controller, ControllerConfig
-from ..logs.files import remove_stage, stage_dir, swap_in
+from ..logs.files import WriteError, remove_stage, stage_dir, swap_in
 from ..logs.records import CaseInfo, record_fields
 from ..logs.sinks import CASE, SCENARIO, SINKS, SinkContext, make_sink
 from ..model.params import Params
@@ -208,7 +208,14 @@ def run_study(scenarios: Sequence[Scenario], opts: RunOptions, stop: StopToken |
     jobs = max(1, min(jobs, len(units)))
     rec_ids = {sc.name: str(uuid.uuid4()) for sc in scenarios}
     start_ns = time.time_ns()
-    stages = {sc.name: stage_dir(Path(opts.out) / sc.name) for sc in scenarios}
+    stages: dict[str, Path] = {}
+    try:
+        for sc in scenarios:
+            stages[sc.name] = stage_dir(Path(opts.out) / sc.name)
+    except OSError as e:
+        for st in stages.values():
+            remove_stage(st)
+        raise WriteError(f"could not create a folder in {opts.out}: {e.strerror or e}") from e
     done: dict[tuple[str, str], CaseResult] = {}
     remaining = {sc.name: sum(1 for s, _ in units if s.name == sc.name) for sc in scenarios}
     folders: list[Path] = []
@@ -218,7 +225,11 @@ def run_study(scenarios: Sequence[Scenario], opts: RunOptions, stop: StopToken |
         results = [done[(sc.name, c)] for c in (opts.cases or sc.cases) if (sc.name, c) in done]
         if results:
             _write_scenario(sc, results, opts, stages[sc.name], rec_ids[sc.name], start_ns)
-            folders.append(swap_in(stages.pop(sc.name), Path(opts.out) / sc.name))
+            try:
+                folders.append(swap_in(stages[sc.name], Path(opts.out) / sc.name))
+            except OSError as e:
+                raise WriteError(f"could not put {Path(opts.out) / sc.name} in place: {e.strerror or e}") from e
+            stages.pop(sc.name)
 
     def on_result(res: CaseResult | None) -> None:
         if res is None:
@@ -242,6 +253,11 @@ def run_study(scenarios: Sequence[Scenario], opts: RunOptions, stop: StopToken |
         for sc in scenarios:  # stopped early: what was done is written too
             if sc.name in stages:
                 finish(sc)
+    except WriteError as e:  # name the file as the user knows it, not its staging folder
+        text = str(e)
+        for name, st in stages.items():
+            text = text.replace(str(st), str(Path(opts.out) / name))
+        raise WriteError(text) from e
     finally:
         for st in stages.values():
             remove_stage(st)
@@ -255,9 +271,9 @@ def _probe_viewer(opts: RunOptions) -> RunOptions:
     and the run goes on with the .rrd files only."""
     from dataclasses import replace
 
-    from ..logs.rerun_sink import probe_viewer
+    from ..logs.viewer_probe import viewer_problem
 
-    reason = probe_viewer(opts.rerun_connect)
+    reason = viewer_problem(opts.rerun_connect)
     if reason is None:
         return opts
     print(f"gsmpc: warning: not streaming to a Rerun viewer at {opts.rerun_connect}: {reason}; writing the "
