@@ -211,7 +211,7 @@ def run_case(scenario: Scenario, case: str, plant: Plant, controller: Controller
         failures = ["interrupted"]
     else:
         deadline = settle_deadline(scenario) if "A" == case else None
-        failures = check_case(metrics, case, scenario.noisy, deadline)
+        failures = check_case(metrics, case, scenario.noisy, deadline, min_duration=scenario.duration)
     result = CaseResult(scenario.name, case, arrays, metrics, failures, wall, trace.stopped, events, info)
     finish_sinks(sinks, result)
     return result

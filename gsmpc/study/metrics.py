@@ -17,7 +17,8 @@ class Criteria:
     """The acceptance criteria of the 24-case study (all named; units in brackets).
 
     fall_angle           |theta| must never reach this [rad] (90 deg)
-    min_duration         each run lasts at least this long [s]
+    min_duration         each run lasts at least this long [s] (a scenario file's own duration
+                         replaces it: the run must cover the scenario)
     band_x_frac          "settled": |x - x_d| <= band_x_frac * max(1, x_d) ...
     band_theta           ... and |theta| <= band_theta [rad]
     settle_base          case A must settle before max(settle_base, settle_pace * |x_d - x_0|) [s]
@@ -138,20 +139,23 @@ def case_metrics(trace: dict, x_d: float, pulses: list[tuple[float, float]] = ()
     return out
 
 
-def check_case(m: dict, case: str, noisy: bool, settle_by: float | None, c: Criteria = CRITERIA) -> list[str]:
+def check_case(m: dict, case: str, noisy: bool, settle_by: float | None, c: Criteria = CRITERIA,
+               min_duration: float | None = None) -> list[str]:
     """The criteria a case fails (empty: it passes).
 
     noisy: the scenario's disturbances are noise, judged by RMS over the last ``rms_window``;
     otherwise the state at the end is judged, and each pulse's recovery. settle_by: case A's
-    deadline [s] (``settle_deadline``), None for no settle check.
+    deadline [s] (``settle_deadline``), None for no settle check. min_duration: the run must
+    last this long [s] (the scenario's own duration; default ``c.min_duration``, the paper's 30 s).
     """
+    min_duration = c.min_duration if min_duration is None else min_duration
     fails = []
     if m["fell"]:
         fails.append(f"fell: peak |theta| {math.degrees(m['peak_theta']):.1f} deg")
     if m["peak_u"] > c.u_max + 1e-9:
         fails.append(f"|u| reached {m['peak_u']:.3f} N")
-    if m["duration"] < c.min_duration - 1e-9:
-        fails.append(f"run {m['duration']:.1f} s < {c.min_duration:g} s")
+    if m["duration"] < min_duration - 1e-9:
+        fails.append(f"run {m['duration']:.1f} s < {min_duration:g} s")
     if case == "A" and settle_by is not None and not (m["settle_time"] < settle_by):
         fails.append(f"case A settled at {m['settle_time']:.2f} s, not before {settle_by:g} s")
     if not noisy:
