@@ -141,3 +141,34 @@ def rerun_server(save: Path | None = None):
         yield port, server
     finally:
         stop_server(server)
+
+
+@contextlib.contextmanager
+def silent_server():
+    """A peer that accepts TCP connections and never says a word; yields its port."""
+    import threading
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(16)
+    held: list[socket.socket] = []
+    stop = threading.Event()
+
+    def serve():
+        srv.settimeout(0.1)
+        while not stop.is_set():
+            try:
+                held.append(srv.accept()[0])
+            except OSError:
+                pass
+
+    th = threading.Thread(target=serve, daemon=True)
+    th.start()
+    try:
+        yield srv.getsockname()[1]
+    finally:
+        stop.set()
+        th.join(2)
+        for c in held:
+            c.close()
+        srv.close()

@@ -3,16 +3,13 @@ does not answer, and reproducible files (docs/reliability.md lists each promise 
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import os
 import resource
 import shutil
-import socket
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -21,6 +18,7 @@ from mcap.reader import make_reader
 
 from gsmpc.model.params import Params
 from gsmpc.study.disturbances import HeldGaussian
+from rerun_util import silent_server
 
 POSIX_ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
 
@@ -195,34 +193,6 @@ def test_a_non_finite_target_is_refused(x_d):
 
 
 # -- a viewer that does not answer ------------------------------------------------------------------
-
-@contextlib.contextmanager
-def silent_server():
-    """Accepts TCP connections and never says a word."""
-    srv = socket.socket()
-    srv.bind(("127.0.0.1", 0))
-    srv.listen(16)
-    conns, stop = [], threading.Event()
-
-    def serve():
-        srv.settimeout(0.1)
-        while not stop.is_set():
-            try:
-                conns.append(srv.accept()[0])
-            except OSError:
-                pass
-
-    th = threading.Thread(target=serve, daemon=True)
-    th.start()
-    try:
-        yield srv.getsockname()[1]
-    finally:
-        stop.set()
-        th.join(2)
-        for c in conns:
-            c.close()
-        srv.close()
-
 
 def test_a_silent_viewer_costs_one_bounded_wait_per_run(tmp_path):
     with silent_server() as port:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-import socket
 import time
 
 import numpy as np
@@ -12,8 +10,8 @@ import rerun.chunk as rrc
 
 from gsmpc.logs.rerun_sink import PLOTTED_FIELDS, RerunRecorder, series_path
 from gsmpc.logs.scene import FORCE_SCALE
-from fakes import TS, fake_info, fake_rows, feed
-from rerun_util import free_port, port_open, read_rrd, rerun_server, scalars, stop_server, verify
+from fakes import fake_info, fake_rows, feed
+from rerun_util import free_port, port_open, read_rrd, rerun_server, scalars, silent_server, stop_server, verify
 
 EVENTS = [(1.0, "switch to MPC 1", "info"), (2.0, "disturbance starts", "warning")]
 
@@ -219,26 +217,7 @@ def test_viewer_that_goes_away_mid_run(tmp_path, capfd):
 
 def test_peer_that_does_not_speak_grpc(tmp_path, capfd):
     """Something accepts the TCP connection but never answers: the run must not wait for it."""
-    import threading
-
-    listener = socket.socket()
-    listener.bind(("127.0.0.1", 0))
-    listener.listen(8)
-    port = listener.getsockname()[1]
-    held: list[socket.socket] = []
-    stop = threading.Event()
-
-    def accept():
-        listener.settimeout(0.1)
-        while not stop.is_set():
-            try:
-                held.append(listener.accept()[0])
-            except OSError:
-                pass
-
-    th = threading.Thread(target=accept, daemon=True)
-    th.start()
-    try:
+    with silent_server() as port:
         path = tmp_path / "mute.rrd"
         t0 = time.perf_counter()
         rec = RerunRecorder(path, "mute", connect_url=f"rerun+http://127.0.0.1:{port}/proxy",
@@ -246,12 +225,6 @@ def test_peer_that_does_not_speak_grpc(tmp_path, capfd):
         run_cases(rec, cases="AB", n=50)
         rec.close()
         elapsed = time.perf_counter() - t0
-    finally:
-        stop.set()
-        th.join(2)
-        for c in held:
-            c.close()
-        listener.close()
     assert elapsed < 10.0, f"took {elapsed:.1f} s"
     assert len(gsmpc_warnings(capfd.readouterr().err)) == 1
     verify(path)

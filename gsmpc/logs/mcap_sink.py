@@ -46,7 +46,7 @@ from mcap_protobuf.schema import register_schema
 
 from .. import __version__ as gsmpc_version
 from .files import WriteError, commit, discard, temp_path
-from .records import CaseInfo
+from .records import CaseInfo, RecorderSink
 from .scene import ARROW_OFFSET, COLORS, FORCE_SCALE, GEOMETRY
 
 __all__ = ["McapRecorder", "McapSink", "state_json_schema", "verify_mcap", "TOPIC_TF", "TOPIC_SCENE",
@@ -395,7 +395,7 @@ def verify_mcap(path: Path) -> None:
         raise WriteError(f"{path}: {n} messages readable, the summary counts {summary.statistics.message_count}")
 
 
-class McapSink:
+class McapSink(RecorderSink):
     """The MCAP log as a per-case sink: ``<out_dir>/<case>.mcap`` (see the module docstring)."""
 
     @classmethod
@@ -403,25 +403,12 @@ class McapSink:
         return cls(ctx.out_dir)
 
     def __init__(self, out_dir: Path, **kw) -> None:
-        self._rec = McapRecorder(out_dir, **kw)
+        super().__init__(McapRecorder(out_dir, **kw))
+        self.target = f"{Path(out_dir) / 'CASE.mcap'}"
 
     def begin(self, info: CaseInfo) -> None:
-        self._rec.begin_case(info)
-
-    def record(self, row: dict[str, Any]) -> None:
-        self._rec.record(row)
-
-    def event(self, t: float, text: str, level: str = "info") -> None:
-        self._rec.event(t, text, level)
-
-    def finish(self, result: Any) -> list[Path]:
-        n = len(self._rec.paths)
-        self._rec.end_case(result.metrics, interrupted=result.interrupted)
-        self._rec.close()
-        return self._rec.paths[n:]
-
-    def abort(self) -> None:
-        self._rec.abandon()
+        self.target = str(self.recorder.out_dir / f"{info.case}.mcap")
+        super().begin(info)
 
 
 class McapRecorder:

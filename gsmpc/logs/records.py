@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 __all__ = ["Field", "STATE_FIELDS", "CONTROLLER_FIELD", "CaseInfo", "CaseSink", "ScenarioSink",
-           "record_fields", "csv_columns", "CONTRACT_COLUMNS"]
+           "record_fields", "csv_columns", "CONTRACT_COLUMNS", "RecorderSink"]
 
 
 @dataclass(frozen=True)
@@ -111,6 +111,32 @@ class CaseSink(Protocol):
         ...
 
     def abort(self) -> None: ...
+
+
+class RecorderSink:
+    """A per-case sink backed by a recorder (an object with begin_case, record, event, end_case,
+    close and abandon, as the MCAP and Rerun writers are): the adapter both share."""
+
+    def __init__(self, recorder: Any) -> None:
+        self.recorder = recorder
+
+    def begin(self, info: CaseInfo) -> None:
+        self.recorder.begin_case(info)
+
+    def record(self, row: dict[str, Any]) -> None:
+        self.recorder.record(row)
+
+    def event(self, t: float, text: str, level: str = "info") -> None:
+        self.recorder.event(t, text, level)
+
+    def finish(self, result: Any) -> list:
+        done = len(getattr(self.recorder, "paths", []))
+        self.recorder.end_case(result.metrics, interrupted=result.interrupted)
+        self.recorder.close()
+        return list(getattr(self.recorder, "paths", []))[done:]
+
+    def abort(self) -> None:
+        self.recorder.abandon()
 
 
 class ScenarioSink(Protocol):

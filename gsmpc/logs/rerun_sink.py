@@ -41,7 +41,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from .files import WriteError, commit, discard, temp_path
-from .records import CaseInfo
+from .records import CaseInfo, RecorderSink
 from .scene import ARROW_OFFSET, CASE_COLORS, COLORS, FORCE_SCALE, GEOMETRY
 
 __all__ = ["RerunRecorder", "RerunFileSink", "RerunLiveSink", "probe_viewer", "verify_rrd", "replay",
@@ -510,7 +510,7 @@ class RerunFileSink:
         return [path]
 
 
-class RerunLiveSink:
+class RerunLiveSink(RecorderSink):
     """The live stream of one case to a running viewer (``--rerun-connect``), as it runs."""
 
     @classmethod
@@ -518,21 +518,5 @@ class RerunLiveSink:
         return cls(ctx.scenario, ctx.connect_url, ctx.recording_id)
 
     def __init__(self, scenario: str, url: str, recording_id: str | None = None) -> None:
-        self._rec = RerunRecorder(None, scenario, url, recording_id=recording_id)
-
-    def begin(self, info: CaseInfo) -> None:
-        self._rec.begin_case(info)
-
-    def record(self, row: dict[str, Any]) -> None:
-        self._rec.record(row)
-
-    def event(self, t: float, text: str, level: str = "info") -> None:
-        self._rec.event(t, text, level)
-
-    def finish(self, result: Any) -> list[Path]:
-        self._rec.end_case(result.metrics, interrupted=result.interrupted)
-        self._rec.close()
-        return []
-
-    def abort(self) -> None:
-        self._rec.abandon()
+        super().__init__(RerunRecorder(None, scenario, url, recording_id=recording_id))
+        self.target = f"the live stream to {url}"
