@@ -28,7 +28,6 @@ from dataclasses import dataclass, replace
 from enum import Enum
 
 import numpy as np
-import scipy.linalg as sla
 
 from ..model.linearize import LinearModel
 from ..model.params import PARAMS
@@ -188,6 +187,8 @@ class MPCResult:
 
 def dlqr(A, B, Q, R):
     """Discrete LQR: (K, P) with u = -K x minimising sum x'Qx + u'Ru, P the DARE solution."""
+    import scipy.linalg as sla  # here, not at the top: only a build needs it (import cost)
+
     B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
     R = np.atleast_2d(R)
     P = sla.solve_discrete_are(A, B, Q, R)
@@ -217,6 +218,9 @@ class LinearMPC:
         self.settings = settings
         self.theta_o = model.theta_o
         self._build()
+        nq, nc = self._nq, self._nc  # the step's fast path: where q, l, u sit in M w
+        self._slices = (slice(0, nq), slice(nq, nq + nc), slice(nq + nc, None))
+        self._u_max = float(settings.u_max)
         self._setup_solver()
         self._last_plan: np.ndarray | None = None  # the last good plan, built when a fallback needs it
         self._last: tuple[np.ndarray, np.ndarray] | None = None  # its (w, v)
@@ -333,12 +337,12 @@ class LinearMPC:
         if not math.isfinite(x + xd + th + thd + x_target + u_prev):  # NaN and inf propagate
             self._w(X, x_target, u_prev)  # raises, naming the bad input
         w = np.array((x - x_target, xd, th, thd, u_prev, x_target, 1.0))
-        r = self._M @ w
-        nq, nc = self._nq, self._nc
-        v, y, ok, status, iters = self.qp.solve(r[:nq], r[nq:nq + nc], r[nq + nc:])
-        u_max = self.settings.u_max
+        r = self._M @ w  # [q; l; u] in one mat-vec
+        sq, sl, su = self._slices
+        v, y, ok, status, iters = self.qp.solve(r[sq], r[sl], r[su])
         if ok:
-            u = float(self._Uw0 @ w) + float(v[0])
+            u = float(self._Uw0.dot(w) + v[0])
+            u_max = self._u_max
             u = u_max if u > u_max else (-u_max if u < -u_max else u)  # only the solver's residual
             self._last, self._plan_age, self._last_plan = (w, v), 0, None
             self.last_solution = (v, y)
@@ -347,6 +351,33 @@ class LinearMPC:
         plan = self._fallback_plan(w)
         return MPCResult(float(plan[0]), f"fallback: {self.qp.name} {status}", _perf_counter() - t0, iters,
                          True, plan)
+
+    # -- the QP's data, for tools that solve it by other means -----------------------------------
+    @property
+    def qp_data_matrix(self) -> np.ndarray:
+        """M with [q; l; u] = M w for w = ``state_vector(X, x_t, u_prev)`` (read-only view)."""
+        view = self._M.view()
+        view.flags.writeable = False
+        return view
+
+    def state_vector(self, X, x_target: float, u_prev: float) -> np.ndarray:
+        """w = [X - X_ref (4), u_prev, x_t, 1], the vector every QP datum is affine in (validated)."""
+        return self._w(X, x_target, u_prev)
+
+    def split_qp_data(self, r):
+        """(q, l, u) of r = M w (views)."""
+        sq, sl, su = self._slices
+        return r[sq], r[sl], r[su]
+
+    @property
+    def equality_rows(self) -> np.ndarray:
+        """Rows of the constraint matrix ``Acon`` that are equalities (l = u): the control horizon's."""
+        return self._lo == self._hi
+
+    def first_move(self, w, v) -> float:
+        """u_0 [N] of the QP solution v at w, clipped to +-u_max (what ``solve`` applies)."""
+        u = float(self._Uw0.dot(w) + v[0])
+        return min(self._u_max, max(-self._u_max, u))
 
     def _plan_of(self, w, v) -> np.ndarray:
         plan = self.Uw @ w + self.Uv @ v

@@ -7,10 +7,10 @@ and warm-start from the previous solution.
 
 from __future__ import annotations
 
+import math
 import signal
 
 import numpy as np
-import scipy.sparse as sp
 
 __all__ = ["QP_SOLVERS", "make_qp_solver", "OsqpQP", "DaqpQP"]
 
@@ -33,6 +33,7 @@ class OsqpQP:
 
     def __init__(self, H, q, A, l, u, *, eps_abs: float, eps_rel: float, max_iter: int, polish: bool):
         import osqp
+        import scipy.sparse as sp  # here, not at the top: only OSQP needs it (import cost)
 
         self._osqp = osqp
         self.solver = osqp.OSQP()
@@ -48,21 +49,31 @@ class OsqpQP:
         self._sigint = osqp.SolverStatus.OSQP_SIGINT
 
     def solve(self, q, l, u):
-        if self._ext is not None:
-            self._ext.update_data_vec(q=q, l=l, u=u)
-            self._ext.solve()
-            info, sol = self._ext.info, self._ext.solution
-            x, y = sol.x, sol.y  # fresh arrays on each access (osqp 1.x)
-        else:  # pragma: no cover - only with a future OSQP wrapper
-            self.solver.update(q=q, l=l, u=u)
-            res = self.solver.solve(raise_error=False)
-            info, x, y = res.info, res.x, res.y
+        self.update_vectors(q, l, u)
+        x, y, info = self.solve_only()
         if info.status_val == self._sigint:
             # OSQP listens for Ctrl-C during a solve and stops: hand the signal on to whatever
             # handler the program has (the sim stops at the next control step).
             signal.raise_signal(signal.SIGINT)
-        ok = info.status_val == self._solved and bool(np.isfinite(x).all())
+        ok = info.status_val == self._solved and math.isfinite(x.dot(x))  # NaN/inf anywhere shows in x.x
         return x, y, ok, info.status, info.iter
+
+    def update_vectors(self, q, l, u) -> None:
+        """Set the step's q, l, u in the workspace (no solve)."""
+        if self._ext is not None:
+            self._ext.update_data_vec(q=q, l=l, u=u)
+        else:  # pragma: no cover - only with a future OSQP wrapper
+            self.solver.update(q=q, l=l, u=u)
+
+    def solve_only(self):
+        """The bare OSQP solve of the data already set: (x, y, info), info with OSQP's own
+        ``status``, ``status_val``, ``iter`` and ``solve_time`` [s]. (The benchmark's floor.)"""
+        if self._ext is not None:
+            self._ext.solve()
+            sol = self._ext.solution
+            return sol.x, sol.y, self._ext.info  # fresh arrays on each access (osqp 1.x)
+        res = self.solver.solve(raise_error=False)  # pragma: no cover - only with a future OSQP wrapper
+        return res.x, res.y, res.info  # pragma: no cover
 
     def warm_start(self, x, y) -> None:
         self.solver.warm_start(x=x, y=y)
@@ -92,10 +103,12 @@ class DaqpQP:
         self.model.settings = {"primal_tol": min(1e-6, eps_abs * 100), "iter_limit": int(max_iter)}
 
     def solve(self, q, l, u):
-        self.model.update(f=q, bupper=u, blower=l)
-        x, _, flag, info = self.model.solve()
-        ok = flag >= 1 and bool(np.isfinite(x).all())
-        return x, info["lam"], ok, ("solved" if ok else f"exitflag {flag}"), info["iterations"]
+        model = self.model
+        model.update(f=q, bupper=u, blower=l)
+        x, _, flag, info = model.solve()
+        if flag >= 1 and math.isfinite(x.dot(x)):  # NaN/inf anywhere shows in x.x
+            return x, info["lam"], True, "solved", info["iterations"]
+        return x, info["lam"], False, f"exitflag {flag}", info["iterations"]
 
     def warm_start(self, x, y) -> None:
         pass  # DAQP warm-starts from its own working set

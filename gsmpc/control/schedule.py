@@ -81,12 +81,13 @@ class GainSchedule:
         """Schedule on theta = X[2], then solve the selected MPC."""
         i = self.select(X[2])
         if self.active is not None and i != self.active:
-            self._hand_over(self.controllers[self.active], self.controllers[i])
+            self.hand_over(self.controllers[self.active], self.controllers[i])
         self.active = i
         return i, self.controllers[i].solve(X, x_target, u_prev)
 
     @staticmethod
-    def _hand_over(old: LinearMPC, new: LinearMPC) -> None:
+    def hand_over(old: LinearMPC, new: LinearMPC) -> None:
+        """Warm-start ``new`` from ``old``'s last primal-dual solution (a switch of controller)."""
         if old is new or old.last_solution is None:
             return
         new.warm_start(*old.last_solution)

@@ -6,7 +6,6 @@ from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
-from scipy.linalg import expm
 
 from .dynamics import f, jacobians
 from .params import PARAMS, Params
@@ -57,6 +56,8 @@ def zoh(A, B, Ts: float) -> tuple[np.ndarray, np.ndarray]:
     blk = np.zeros((n + k, n + k))
     blk[:n, :n] = A
     blk[:n, n:] = B
+    from scipy.linalg import expm  # here, not at the top: only a build needs it (import cost)
+
     E = expm(blk * Ts)
     return E[:n, :n], E[:n, n:]
 

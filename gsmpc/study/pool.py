@@ -25,7 +25,9 @@ __all__ = ["run_pool", "worker_stop", "ORPHAN_GRACE", "PRELOAD"]
 ORPHAN_GRACE = 5.0  # [s]
 
 #: Modules the fork server imports once, so that workers start warm.
-PRELOAD = ["gsmpc.control.gsmpc", "gsmpc.plant.mujoco", "gsmpc.study.runner", "gsmpc.logs.mcap_sink"]
+#: (scipy is imported lazily by the controller's build, so it is named here.)
+PRELOAD = ["gsmpc.control.gsmpc", "gsmpc.plant.mujoco", "gsmpc.study.runner", "gsmpc.logs.mcap_sink", "scipy.linalg",
+           "scipy.sparse"]
 
 _WORKER_STOP: StopToken | None = None  # this worker process's stop token (set by the initializer)
 

@@ -175,6 +175,8 @@ def run_unit(scenario: Scenario, case: str, opts: RunOptions, stage: Path, recor
         return None
     plant = WORKSHOP.plant(opts.plant, scenario.plant_params)
     controller = WORKSHOP.controller(opts.config)
+    if stop is not None and stop.is_set():  # stopped while building: the case never started
+        return None
     duration = scenario_duration(scenario, opts, controller.Ts)
     ctx = SinkContext(Path(stage), scenario.name, recording_id, opts.rerun_connect)
     names = [n for n in opts.sinks if SINKS[n].scope == CASE]
