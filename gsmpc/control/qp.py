@@ -21,7 +21,7 @@ __all__ = ["QP_SOLVERS", "make_qp_solver", "OsqpQP", "DaqpQP"]
 
 #: OSQP checks its termination criteria every this many iterations (its default: 25). Warm-started
 #: MPC solves converge in 10-50 iterations, so checking every 25 overshoots by up to 24; every 10
-#: cut the solve at p = 40 from 50 to 30 iterations (140 -> 101 us, tools/bench.py) with u the
+#: cut the solve at p = 40 from 50 to 30 iterations (140 -> 101 us, python -m tools.bench) with u the
 #: same to 1e-6 N. Every iteration (1) was seen to stop too early at p = 80.
 CHECK_TERMINATION = 10
 

@@ -1,0 +1,157 @@
+"""``python -m tools.bench`` (from the repository root): run the benchmark, print the report and the
+goals, write the figures as JSON (and the scaling figure).
+
+Usage::
+
+    python -m tools.bench                       # full run, some minutes
+    python -m tools.bench --quick               # smoke run: short loops, one repeat
+    python -m tools.bench --only latency,main   # some sections: latency, methods, throughput, main, paper, scaling
+    python -m tools.bench --baseline ../old     # also run an older checkout's tools/bench.py, side by side
+    python -m tools.bench --profile             # also cProfile the OSQP step at p = 40
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from gsmpc.logs import jsonable
+
+from .common import loadavg, optional, stage
+from .machine import machine
+from .report import goals, report
+
+SECTIONS = ("latency", "methods", "throughput", "main", "paper", "scaling")
+
+
+@dataclass
+class Plan:
+    quick: bool
+    duration: float  # closed-loop seconds for latency / replay
+    passes: int
+    expensive_passes: int
+    warmup: int
+    throughput_repeats: int
+    logs_repeats: int
+    end_to_end_repeats: int
+    paper_duration: float | None
+    heavy_all_p: bool  # cvxpy / do-mpc at every p (else only p = 40)
+    scaling_duration: float
+
+
+QUICK = Plan(True, 9.0, 2, 1, 10, 1, 1, 1, 2.0, False, 3.0)
+FULL = Plan(False, 30.0, 5, 1, 20, 3, 3, 3, None, False, 12.0)
+
+
+def run(plan: Plan, sections, profile: bool, baseline: Path | None, scaling_png: Path | None) -> dict:
+    from . import endtoend, latency, methods, scaling, throughput
+
+    doc = {"machine": machine(), "plan": asdict(plan), "sections": list(sections), "latency": {}, "methods": {},
+           "breakdown": {}}
+    recs = {}
+    has_daqp = optional("daqp") is not None
+    if "latency" in sections or "methods" in sections:
+        for label, s in latency.CONFIGS:
+            stage(f"closed loop {label}")
+            rec = latency.closed_loop(s, plan.duration)
+            recs[label] = rec
+            rd = latency.closed_loop(s, plan.duration, solver="daqp") if has_daqp else None
+            doc["latency"][label] = latency.latency_entry(rec, rd)
+    if "methods" in sections:
+        for label, _ in latency.CONFIGS:
+            rec = recs[label]
+            heavy = plan.heavy_all_p or label == latency.MAIN
+            stage(f"methods {label} ({'all' if heavy else 'cheap'})")
+            ms, missing = methods.method_list(rec, heavy)
+            res = methods.replay(rec, ms, plan.passes, plan.expensive_passes, plan.warmup)
+            res.update(missing)
+            doc["methods"][label] = res
+            if label in (latency.MAIN, latency.DEFAULT):
+                doc["breakdown"][label] = methods.step_breakdown(rec, max(1, plan.passes // 2))
+        if profile:
+            doc["profile"] = methods.profile_step(recs[latency.MAIN], max(1, plan.passes // 2))
+    if "throughput" in sections:
+        stage("throughput")
+        floor = throughput.make_floor()
+        floor.sample()  # warm-up, not kept
+        floor.py.clear()
+        floor.c.clear()
+        doc["throughput"] = {}
+        for solver in ("osqp", "daqp") if has_daqp else ("osqp",):
+            doc["throughput"][solver] = throughput.throughput(solver, plan.throughput_repeats, plan.logs_repeats, floor)
+        for t in doc["throughput"].values():
+            throughput.throughput_ratios(t, floor)
+    if "main" in sections:
+        doc["main_command"] = {}
+        for solver in ("daqp", "osqp") if has_daqp else ("osqp",):
+            stage(f"the main command ({solver}), {plan.end_to_end_repeats} interleaved repeats")
+            doc["main_command"][solver] = endtoend.main_command(solver, plan.end_to_end_repeats)
+    if "paper" in sections:
+        doc["paper"] = {}
+        for solver in ("daqp", "osqp") if has_daqp else ("osqp",):
+            stage(f"the whole paper ({solver})")
+            doc["paper"][solver] = endtoend.paper(solver, max(1, plan.end_to_end_repeats - 1), plan.paper_duration)
+    if "scaling" in sections:
+        stage("scaling with p and the bank")
+        doc["scaling"] = scaling.scaling(plan.scaling_duration)
+        if scaling_png is not None:
+            scaling.draw(doc["scaling"], scaling_png)
+            doc["scaling"]["figure"] = scaling_png.name
+    if baseline is not None:
+        from .baseline import compare, run_baseline
+
+        stage(f"the older checkout's bench ({'quick' if plan.quick else 'full'}, --skip-paper)")
+        old = run_baseline(baseline, plan.quick)
+        if "error" in old:
+            doc["baseline_error"] = old["error"]
+        else:
+            doc["baseline"] = {"latency": old.get("latency"), "throughput": old.get("throughput"),
+                               "machine": old.get("machine"), "bench_wall_s": old.get("bench_wall_s")}
+            doc["baseline_comparison"] = compare(doc, old)
+    doc["machine"]["loadavg_end"] = loadavg()
+    doc["goals"] = goals(doc)
+    return doc
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m tools.bench", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="short smoke run")
+    ap.add_argument("--only", help=f"comma-separated sections (default: all): {', '.join(SECTIONS)}")
+    ap.add_argument("--skip-paper", action="store_true", help="without the whole-paper runs")
+    ap.add_argument("--baseline", type=Path, metavar="CHECKOUT",
+                    help="an older checkout: run its tools/bench.py in this run and compare step and throughput")
+    ap.add_argument("--profile", action="store_true", help="cProfile the OSQP step at p = 40 and print it")
+    ap.add_argument("--out", type=Path, default=Path("docs") / "bench_results.json",
+                    help="JSON of all figures (default: docs/bench_results.json)")
+    ap.add_argument("--scaling-figure", type=Path, default=Path("docs") / "bench_scaling.png",
+                    help="the scaling figure (default: docs/bench_scaling.png)")
+    a = ap.parse_args(argv)
+    sections = SECTIONS if not a.only else tuple(s.strip() for s in a.only.split(",") if s.strip())
+    bad = [s for s in sections if s not in SECTIONS]
+    if bad:
+        ap.error(f"unknown section(s) {', '.join(bad)}; valid: {', '.join(SECTIONS)}")
+    if a.skip_paper:
+        sections = tuple(s for s in sections if s != "paper")
+    if a.baseline is not None and not (a.baseline / "tools" / "bench.py").is_file():
+        ap.error(f"--baseline {a.baseline}: no tools/bench.py there")
+    if optional("osqp") is None:
+        print("osqp is not installed", file=sys.stderr)
+        return 1
+    t0 = time.perf_counter()
+    doc = run(QUICK if a.quick else FULL, sections, a.profile, a.baseline, a.scaling_figure)
+    doc["bench_wall_s"] = time.perf_counter() - t0
+    print(report(doc))
+    print(f"\nbench wall time {doc['bench_wall_s']:.0f} s")
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    a.out.write_text(json.dumps(jsonable(doc), indent=2) + "\n")
+    print(f"-> {a.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
