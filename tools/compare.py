@@ -5,7 +5,8 @@ Usage (from the repository root)::
     python tools/compare.py --plant mujoco --jobs 2          # -> docs/comparison.md
 
 Runs three controllers with the same (shipped default) tuning on every scenario x case A-D,
-via ``tools/tune.py``'s runner (``run_case`` with ``stop_on_fall=True``), and writes the tables
+via ``tools/tune.py``'s runner (``gsmpc.run_case`` with ``stop_on_fall=True`` on the study's process
+pool), and writes the tables
 of docs/comparison.md. The hand-written discussion between the ``<!-- discussion -->`` markers
 of an existing output file is kept when the file is regenerated.
 """
@@ -17,6 +18,7 @@ import math
 import os
 import platform
 import re
+import signal
 import sys
 import time
 from importlib import metadata
@@ -27,9 +29,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # tools/ is not a pack
 
 from tune import Candidate, ConfigSummary, code_version, describe, run_candidates  # noqa: E402
 
-from gsmpc.controller import ControllerConfig  # noqa: E402
+from gsmpc import SCENARIOS, ControllerConfig, StopToken  # noqa: E402
 from gsmpc.plant import PLANTS  # noqa: E402
-from gsmpc.scenarios import SCENARIOS  # noqa: E402
 
 DEFAULT_OUT = Path("docs") / "comparison.md"
 
@@ -115,7 +116,7 @@ def render(rows: dict[str, list[dict]], plant: str, discussion: str) -> str:
         f"Regenerate: `python tools/compare.py --plant {plant} --jobs 2` (writes this file; the discussion "
         "below is kept).",
         f"Plant: {plant}. Runs stop when |θ| reaches 90° (`stop_on_fall=True`); \"fell (t)\" gives that time. "
-        "Pass/fail: `gsmpc.metrics.check_case` (see docs/tuning.md for the criteria). \"settle\" is "
+        "Pass/fail: `gsmpc.study.metrics.check_case` (see docs/tuning.md for the criteria). \"settle\" is "
         "`case_metrics`' settle_time (B-D: the first stretch between pulses in which the run settles).",
         "",
         f"Same tuning for every controller (the shipped defaults): Ts = {m.Ts:g} s, p = {m.horizon}, "
@@ -148,7 +149,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
                     help="worker processes (default: min(2, CPUs))")
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"markdown file to write (default: {DEFAULT_OUT})")
+    ap.add_argument("--scenario", default="all",
+                    help=f"scenario(s), comma-separated, or 'all' (default; a quick check: one): {', '.join(SCENARIOS)}")
     a = ap.parse_args(argv)
+    scen = list(SCENARIOS) if a.scenario == "all" else [t.strip() for t in a.scenario.split(",") if t.strip()]
+    bad = [x for x in scen if x not in SCENARIOS]
+    if not scen or bad:
+        ap.error(f"unknown scenario {', '.join(map(repr, bad)) or repr(a.scenario)}; "
+                 f"valid scenarios: {', '.join(SCENARIOS)}, all")
     if a.plant not in PLANTS:
         ap.error(f"unknown plant {a.plant!r}; valid plants: {', '.join(PLANTS)}")
     if a.jobs < 1:
@@ -157,7 +165,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     t0 = time.perf_counter()
     keys = list(CONTROLLERS)
     cands = [Candidate(describe(CONTROLLERS[k][2]), CONTROLLERS[k][2], ("compare",)) for k in keys]
-    flat = run_candidates(cands, a.plant, a.jobs, tuple(SCENARIOS))
+    stop = StopToken()
+    old = signal.signal(signal.SIGINT, lambda signum, frame: stop.set("SIGINT"))
+    try:
+        flat, interrupted = run_candidates(cands, a.plant, a.jobs, tuple(scen), stop=stop)
+    finally:
+        signal.signal(signal.SIGINT, old)
+    if interrupted:
+        print("interrupted: nothing written (the tables need every case)", file=sys.stderr)
+        return 130
     rows = {k: [r for r in flat if r["config_id"] == i] for i, k in enumerate(keys)}
     for k in keys:
         s = ConfigSummary.of(rows[k])

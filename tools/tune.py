@@ -8,11 +8,12 @@ Usage (from the repository root)::
     python tools/tune.py --tables docs/tuning_results.csv            # markdown tables from a CSV
 
 Each candidate is a ``ControllerConfig`` (kind, model, MPCSettings, governor). For each one the
-six scenarios x cases A-D are run with ``gsmpc.sim.run_case`` (``stop_on_fall=True``, no
-recorders); the CSV holds one row per (config, scenario, case) with every value of the config,
-the verdict of ``gsmpc.metrics.check_case`` and the figures of ``case_metrics``. A configuration
-that appears in several grids (the default appears in five) is run once; its ``grids`` column
-lists them all. Work is spread over (config, scenario) pairs with a process pool.
+six scenarios x cases A-D are run with ``gsmpc.run_case`` (``stop_on_fall=True``, no sinks);
+the CSV holds one row per (config, scenario, case) with every value of the config, the verdict
+of ``gsmpc.study.metrics.check_case`` and the figures of ``case_metrics``. A configuration that
+appears in several grids (the default appears in five) is run once; its ``grids`` column lists
+them all. Work is spread over (config, scenario) pairs with the study's process pool
+(``gsmpc.study.pool.run_pool``); Ctrl-C stops at a control step and writes the rows done.
 """
 
 from __future__ import annotations
@@ -25,20 +26,19 @@ import signal
 import subprocess
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
-from gsmpc.controller import GOVERNOR_LEAD, Controller, ControllerConfig
-from gsmpc.linearize import ModelKind
-from gsmpc.metrics import CRITERIA
-from gsmpc.mpc import MPCSettings, Terminal
-from gsmpc.plant import PLANTS, make_plant
-from gsmpc.scenarios import CASES, SCENARIOS
-from gsmpc.sim import run_case
+from gsmpc import SCENARIOS, Controller, ControllerConfig, MPCSettings, StopToken, make_plant, run_case
+from gsmpc.control import GOVERNOR_LEAD, Terminal
+from gsmpc.model.linearize import ModelKind
+from gsmpc.plant import PLANTS
+from gsmpc.study.metrics import settle_deadline
+from gsmpc.study.pool import run_pool, worker_stop
+from gsmpc.study.scenarios import CASES
 
 __all__ = ["Candidate", "GRIDS", "candidates", "describe", "run_pair", "run_candidates", "main"]
 
@@ -226,15 +226,21 @@ def code_version() -> str:
         return f"gsmpc {metadata.version('gsmpc')}"
 
 
+def family(scenario) -> str:
+    """The paper's two families: "gauss" (noise disturbances) or "pulse"."""
+    return "gauss" if scenario.noisy else "pulse"
+
+
 def _case_row(scenario, case: str, plant: str, res) -> dict:
     m = res.metrics
     on_m, on_M = CASES[case]
+    pulse = family(scenario) == "pulse"
     rec = list(m["recovery"])  # pulses in time order: f_m (8-9 s) before f_M (15-16 s)
-    rec_fm = rec.pop(0) if (scenario.family == "pulse" and on_m) else None
-    rec_fM = rec.pop(0) if (scenario.family == "pulse" and on_M) else None
-    solve = np.asarray(res.trace["solve_time"], dtype=float)  # [s] per controller step, wall clock
+    rec_fm = rec.pop(0) if (pulse and on_m) else None
+    rec_fM = rec.pop(0) if (pulse and on_M) else None
+    solve = res.trace.get("solve_time")  # [s] per controller step, wall clock (a scheduled MPC's diagnostic)
     return {
-        "plant": plant, "scenario": scenario.name, "family": scenario.family, "x_d": scenario.x_d, "case": case,
+        "plant": plant, "scenario": scenario.name, "family": family(scenario), "x_d": scenario.x_d, "case": case,
         "passed": res.passed, "fell": m["fell"], "failures": "; ".join(res.failures), "duration": m["duration"],
         "settle_time": m["settle_time"], "overshoot": m["overshoot"],
         "peak_theta_deg": math.degrees(m["peak_theta"]), "peak_u": m["peak_u"], "iae_x": m["iae_x"],
@@ -242,8 +248,9 @@ def _case_row(scenario, case: str, plant: str, res) -> dict:
         "final_theta_deg": math.degrees(m["final_theta"]), "final_x_dot": m["final_x_dot"],
         "rms_x_last": m["rms_x_last"], "rms_theta_last_deg": math.degrees(m["rms_theta_last"]),
         "recovery_fm": rec_fm, "recovery_fM": rec_fM, "switches": m["switches"], "fallbacks": m["fallbacks"],
-        "median_solve_time": float(np.median(solve)), "p99_solve_time": float(np.percentile(solve, 99)),
-        "max_solve_time": m["max_solve_time"], "wall_time": res.wall_time,
+        "median_solve_time": m.get("step_time_median"),
+        "p99_solve_time": None if solve is None else float(np.percentile(np.asarray(solve, dtype=float), 99)),
+        "max_solve_time": m.get("step_time_max"), "wall_time": res.wall_time,
     }
 
 
@@ -260,9 +267,14 @@ def run_pair(config: ControllerConfig, scenario_name: str, plant: str, cases: Se
         pl = make_plant(plant)
     except Exception as e:  # noqa: BLE001 - recorded, the sweep goes on
         return [_error_row(scenario, c, plant, e) for c in cases]
+    stop = worker_stop()  # in a pool worker: the run's stop token
     for case in cases:
+        if stop is not None and stop.is_set():
+            break
         try:
-            res = run_case(scenario, case, pl, controller, scenario.duration, stop_on_fall=True)
+            res = run_case(scenario, case, pl, controller, scenario.duration, stop=stop, stop_on_fall=True)
+            if res.interrupted:
+                break
             rows.append(_case_row(scenario, case, plant, res))
         except Exception as e:  # noqa: BLE001
             rows.append(_error_row(scenario, case, plant, e))
@@ -271,68 +283,47 @@ def run_pair(config: ControllerConfig, scenario_name: str, plant: str, cases: Se
 
 def _error_row(scenario, case, plant, exc) -> dict:
     row = {k: None for k in RESULT_COLUMNS}
-    row.update(plant=plant, scenario=scenario.name, family=scenario.family, x_d=scenario.x_d, case=case,
+    row.update(plant=plant, scenario=scenario.name, family=family(scenario), x_d=scenario.x_d, case=case,
                passed=False, failures=f"error: {type(exc).__name__}: {exc}")
     return row
 
 
-def _ignore_sigint() -> None:
-    """Workers leave Ctrl-C to the parent, which stops them (a terminal sends SIGINT to all)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-def _stop_workers(ex: ProcessPoolExecutor) -> None:
-    """Cancel what has not started and end the running workers (the pool's own processes only)."""
-    procs = list(getattr(ex, "_processes", {}).values())  # CPython's ProcessPoolExecutor keeps them here
-    ex.shutdown(wait=False, cancel_futures=True)
-    for proc in procs:
-        if proc.is_alive():
-            proc.terminate()
-    for proc in procs:
-        proc.join(timeout=5)
+def _pair(i: int, config: ControllerConfig, scenario_name: str, plant: str) -> tuple[int, str, list[dict]]:
+    """A pool unit: ``run_pair`` with its key."""
+    return i, scenario_name, run_pair(config, scenario_name, plant)
 
 
 def run_candidates(cands: Sequence[Candidate], plant: str, jobs: int, scenarios: Sequence[str] = tuple(SCENARIOS),
                    on_config_done: Callable[[int, Candidate, list[dict]], None] | None = None,
-                   ) -> list[dict]:
-    """Run every (candidate, scenario) pair on ``jobs`` processes; rows in candidate/scenario/case order.
+                   stop: StopToken | None = None) -> tuple[list[dict], bool]:
+    """Run every (candidate, scenario) pair on ``jobs`` processes (the study's pool); returns the
+    rows in candidate/scenario/case order and whether the run was stopped (``stop``: pairs not
+    started are dropped, running ones end at a control step and their finished cases are kept).
 
-    ``on_config_done(i, candidate, rows)`` is called as soon as all scenarios of candidate i are in.
-    On Ctrl-C the rows finished so far are attached to the exception as ``partial_rows``."""
+    ``on_config_done(i, candidate, rows)`` is called as soon as all scenarios of candidate i are in."""
+    stop = stop or StopToken()
     pairs = [(i, s) for i in range(len(cands)) for s in scenarios]
     version = code_version()
     done: dict[tuple[int, str], list[dict]] = {}
     left = {i: len(scenarios) for i in range(len(cands))}
 
-    def collect(i, s, rows):
+    def collect(result) -> None:
+        i, s, rows = result
         done[(i, s)] = [{"config_id": i, "label": cands[i].label, "grids": ";".join(cands[i].grids),
                          **config_columns(cands[i].config), **r, "code_version": version} for r in rows]
         left[i] -= 1
-        if left[i] == 0 and on_config_done is not None:
+        if left[i] == 0 and on_config_done is not None and not stop.is_set():
             on_config_done(i, cands[i], [r for s2 in scenarios for r in done[(i, s2)]])
 
-    def ordered():
-        return [r for (i, s) in pairs if (i, s) in done for r in done[(i, s)]]
-
-    try:
-        if jobs == 1:
-            for i, s in pairs:
-                collect(i, s, run_pair(cands[i].config, s, plant))
-        else:
-            ex = ProcessPoolExecutor(max_workers=jobs, initializer=_ignore_sigint)
-            try:
-                futs = {ex.submit(run_pair, cands[i].config, s, plant): (i, s) for i, s in pairs}
-                for fut in as_completed(futs):
-                    i, s = futs[fut]
-                    collect(i, s, fut.result())
-            except BaseException:
-                _stop_workers(ex)
-                raise
-            ex.shutdown()
-    except BaseException as exc:
-        exc.partial_rows = ordered()
-        raise
-    return ordered()
+    if jobs == 1:
+        for i, s in pairs:
+            if stop.is_set():
+                break
+            collect(_pair(i, cands[i].config, s, plant))
+    else:
+        run_pool(_pair, [(i, cands[i].config, s, plant) for i, s in pairs], jobs, stop, collect)
+    rows = [r for (i, s) in pairs if (i, s) in done for r in done[(i, s)]]
+    return rows, stop.is_set()
 
 
 # -- output -----------------------------------------------------------------------------------------
@@ -513,19 +504,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
 
     n = len(cands)
+    deadlines = {SCENARIOS[s].x_d: settle_deadline(SCENARIOS[s]) for s in scen}
     print(f"{n} configurations x {len(scen)} scenarios x {len(CASES)} cases on {a.plant}, {a.jobs} worker(s), "
           f"code {code_version()}; "
-          f"criteria: gsmpc.metrics.CRITERIA (case A settles by "
-          + ", ".join(f"{t:g} s at x_d = {xd:g}" for xd, t in CRITERIA.settle_by) + ")", flush=True)
+          f"criteria: gsmpc.study.metrics.CRITERIA (case A settles by "
+          + ", ".join(f"{t:g} s at x_d = {xd:g}" for xd, t in sorted(deadlines.items())) + ")", flush=True)
     t0 = time.perf_counter()
 
     def report(i, c, rows):
         print(summary_line(i, n, c, ConfigSummary.of(rows)), flush=True)
 
+    stop = StopToken()
+    old = signal.signal(signal.SIGINT, lambda signum, frame: stop.set("SIGINT"))
     try:
-        rows = run_candidates(cands, a.plant, a.jobs, scen, report)
-    except KeyboardInterrupt as exc:
-        rows = getattr(exc, "partial_rows", [])
+        rows, interrupted = run_candidates(cands, a.plant, a.jobs, scen, report, stop)
+    finally:
+        signal.signal(signal.SIGINT, old)
+    if interrupted:
         write_rows(a.out, rows)
         print(f"\ninterrupted: {len(rows)} rows written to {a.out}", file=sys.stderr)
         return 130
