@@ -157,7 +157,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--rerun-connect", metavar="URL",
                     help="also stream to a running Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
     ap.add_argument("--jobs", default="auto",
-                    help="worker processes, or 'auto' (default): one per 60 simulated seconds, at most one per CPU")
+                    help="worker processes, or 'auto' (default): this process for a short run, else one per CPU "
+                         "(gsmpc.study.runner.auto_jobs estimates the run's compute)")
     ap.add_argument("--timings", action="store_true",
                     help="also write wall-clock columns (solve_time) into the CSV and MCAP rows")
     ap.add_argument("--check", action="store_true", help="exit 1 if any case fails the study's criteria")

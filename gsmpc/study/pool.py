@@ -18,7 +18,7 @@ from typing import Any, Callable, Iterable
 
 from .loop import StopToken
 
-__all__ = ["run_pool", "worker_stop", "ORPHAN_GRACE", "PRELOAD"]
+__all__ = ["run_pool", "worker_stop", "background_worker", "ORPHAN_GRACE", "PRELOAD"]
 
 #: A worker whose parent died finishes its case's files, and is ended this long after [s]:
 #: long enough to close a case's logs, short enough that no process lingers.
@@ -119,3 +119,28 @@ def run_pool(fn: Callable[..., Any], units: Iterable[tuple], jobs: int, stop: St
                     f.cancel()
     if error is not None:
         raise error
+
+
+def _init_background(parent: int, preload: tuple[str, ...]) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides
+    os.environ.setdefault("MPLBACKEND", "Agg")  # a background renderer has no display
+    _die_with_parent(parent)
+    import importlib
+
+    for name in preload:
+        importlib.import_module(name)
+
+
+def _ready() -> bool:
+    return True
+
+
+def background_worker(preload: tuple[str, ...] = ()) -> cf.ProcessPoolExecutor:
+    """One process beside the run, started now so that its imports (``preload``) overlap the
+    run's work; it ignores SIGINT and dies with the run like the pool's workers. Submit work to
+    it; ``shutdown()`` when done. (Spawned: it needs no fork server and inherits no state.)"""
+    ex = cf.ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"), initializer=_init_background,
+                                initargs=(os.getpid(), tuple(preload)))
+    ex.submit(_ready)  # the process starts on the first submission
+    return ex
+

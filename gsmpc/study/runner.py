@@ -8,6 +8,7 @@ boundary; their files are completed, and the per-scenario files written, before 
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import math
 import os
 import sys
@@ -25,16 +26,32 @@ from ..logs.sinks import CASE, SCENARIO, SINKS, SinkContext, make_sink
 from ..model.params import Params
 from ..plant import make_plant
 from .loop import CaseResult, StopToken, control_steps, run_case
-from .pool import run_pool, worker_stop
+from .pool import background_worker, run_pool, worker_stop
 from .scenarios import Scenario
 
 __all__ = ["RunOptions", "ScenarioRun", "StudyResult", "Reporter", "run_study", "run_unit", "case_info",
-           "package_versions", "auto_jobs", "AUTO_JOBS_SECONDS", "default_sinks"]
+           "package_versions", "auto_jobs", "work_estimate", "AUTO_JOBS_SECONDS", "default_sinks", "BACKGROUND_SINKS"]
 
-#: Simulated seconds of work per extra worker process when --jobs is automatic. A worker costs
-#: about 0.3 s to start and a simulated second about 10 ms of compute on MuJoCo with logs on,
-#: so below some 60 s per worker a second process costs more than it saves (tools/bench).
-AUTO_JOBS_SECONDS = 60.0  # [s simulated]
+#: --jobs auto: the estimated compute [CPU s] of a run below which it runs in this process. A pool
+#: costs one worker start before the first case (the fork server imports the study and a worker
+#: builds its controller: 1.0 CPU s measured on the 2-core machine, python -m tools.bench), and
+#: two workers save half the work, so a second process pays off above twice that.
+AUTO_JOBS_SECONDS = 2.0  # [CPU s]
+
+#: The compute of a simulated second [CPU s per s], by part, measured with
+#: ``python -m tools.bench`` (section "jobs", process CPU time of one 30 s case): MuJoCo's 1 ms
+#: steps; the controller step per control step at the default horizon (50), scaled by
+#: (p / 50) ** exponent (the bench's scaling fit); each per-case sink per control step at Ts = 0.02 s.
+PHYSICS_COST = 0.010  # [CPU s / simulated s]
+STEP_COST = {"osqp": (120e-6, 1.8), "daqp": (12e-6, 0.45)}  # [CPU s per step at p = 50], exponent in p
+SINK_ROW_COST = {"csv": 60e-6, "mcap": 240e-6}  # [CPU s per row]
+
+
+#: Per-scenario sinks written in a process beside the run, started with it so that their imports
+#: overlap the cases, and run while the other per-scenario sinks write: the figure (matplotlib
+#: costs ~0.3 s to import and ~0.6 s to draw a scenario, the whole of a short run's simulation).
+#: name -> modules that process imports at its start.
+BACKGROUND_SINKS: dict[str, tuple[str, ...]] = {"figure": ("gsmpc.logs.figure", "matplotlib.pyplot")}
 
 
 def default_sinks() -> tuple[str, ...]:
@@ -188,11 +205,23 @@ def run_unit(scenario: Scenario, case: str, opts: RunOptions, stage: Path, recor
     return run_case(scenario, case, plant, controller, duration, opts.seed, sinks, info, stop, progress)
 
 
-def auto_jobs(n_units: int, simulated: float, cpus: int | None = None) -> int:
-    """Worker processes for a run: one per AUTO_JOBS_SECONDS of simulated time, at most one per
-    CPU and one per case; 1 means the cases run in this process."""
+def work_estimate(simulated: float, opts: RunOptions) -> float:
+    """The compute of ``simulated`` seconds of cases with these options [CPU s] (the cost model
+    of PHYSICS_COST, STEP_COST and SINK_ROW_COST)."""
+    mpc = opts.config.mpc
+    per_step, exponent = STEP_COST.get(mpc.solver, STEP_COST["osqp"])
+    steps_per_s = 1.0 / mpc.Ts
+    rows = sum(SINK_ROW_COST.get(n, 0.0) for n in opts.sinks if SINKS[n].scope == CASE)
+    return simulated * (PHYSICS_COST + steps_per_s * (per_step * (mpc.horizon / 50) ** exponent + rows))
+
+
+def auto_jobs(n_units: int, work: float, cpus: int | None = None) -> int:
+    """Worker processes for a run of ``work`` estimated CPU seconds (``work_estimate``): 1 (the
+    cases run in this process) below AUTO_JOBS_SECONDS, else one per CPU, at most one per case."""
     cpus = cpus or os.cpu_count() or 1
-    return max(1, min(cpus, n_units, int(simulated // AUTO_JOBS_SECONDS)))
+    if work < AUTO_JOBS_SECONDS:
+        return 1
+    return max(1, min(cpus, n_units))
 
 
 def run_study(scenarios: Sequence[Scenario], opts: RunOptions, stop: StopToken | None = None,
@@ -206,9 +235,11 @@ def run_study(scenarios: Sequence[Scenario], opts: RunOptions, stop: StopToken |
         opts = _probe_viewer(opts)
     units = [(sc, c) for sc in scenarios for c in (opts.cases or sc.cases)]
     simulated = sum(opts.duration if opts.duration is not None else sc.duration for sc, _ in units)
-    jobs = opts.jobs or auto_jobs(len(units), simulated)
+    jobs = opts.jobs or auto_jobs(len(units), work_estimate(simulated, opts))
     jobs = max(1, min(jobs, len(units)))
     rec_ids = {sc.name: str(uuid.uuid4()) for sc in scenarios}
+    background = [n for n in opts.sinks if n in BACKGROUND_SINKS]
+    bg = background_worker(tuple(m for n in background for m in BACKGROUND_SINKS[n])) if background else None
     start_ns = time.time_ns()
     stages = {sc.name: stage_dir(Path(opts.out) / sc.name) for sc in scenarios}
     done: dict[tuple[str, str], CaseResult] = {}
@@ -219,7 +250,7 @@ def run_study(scenarios: Sequence[Scenario], opts: RunOptions, stop: StopToken |
     def finish(sc: Scenario) -> None:
         results = [done[(sc.name, c)] for c in (opts.cases or sc.cases) if (sc.name, c) in done]
         if results:
-            _write_scenario(sc, results, opts, stages[sc.name], rec_ids[sc.name], start_ns)
+            _write_scenario(sc, results, opts, stages[sc.name], rec_ids[sc.name], start_ns, bg)
             folders.append(swap_in(stages.pop(sc.name), Path(opts.out) / sc.name))
 
     def on_result(res: CaseResult | None) -> None:
@@ -245,6 +276,8 @@ def run_study(scenarios: Sequence[Scenario], opts: RunOptions, stop: StopToken |
             if sc.name in stages:
                 finish(sc)
     finally:
+        if bg is not None:
+            bg.shutdown(wait=False, cancel_futures=True)
         for st in stages.values():
             remove_stage(st)
     results = [done[(sc.name, c)] for sc, c in units if (sc.name, c) in done]
@@ -267,8 +300,12 @@ def _probe_viewer(opts: RunOptions) -> RunOptions:
     return replace(opts, rerun_connect=None)
 
 
+def _write_background(name: str, ctx: SinkContext, run: ScenarioRun) -> None:
+    make_sink(name, ctx).write(run)
+
+
 def _write_scenario(sc: Scenario, results: list[CaseResult], opts: RunOptions, stage: Path,
-                    recording_id: str, start_ns: int) -> None:
+                    recording_id: str, start_ns: int, bg: cf.Executor | None = None) -> None:
     duration = results[0].info.duration if results[0].info else sc.duration
     requested = sc.duration if opts.duration is None else opts.duration
     meta: dict[str, Any] = {"versions": package_versions(), "start_time_ns": start_ns}
@@ -280,8 +317,15 @@ def _write_scenario(sc: Scenario, results: list[CaseResult], opts: RunOptions, s
                       sc.seed if opts.seed is None else opts.seed, duration,
                       any(r.interrupted for r in results), meta)
     ctx = SinkContext(stage, sc.name, recording_id, opts.rerun_connect)
-    for name in opts.sinks:
-        if SINKS[name].scope == SCENARIO:
+    names = [n for n in opts.sinks if SINKS[n].scope == SCENARIO]
+    aside = {n: bg.submit(_write_background, n, ctx, run) for n in names if n in BACKGROUND_SINKS and bg is not None}
+    for name in names:
+        if name not in aside:
+            make_sink(name, ctx).write(run)
+    for name, future in aside.items():
+        try:
+            future.result()
+        except cf.process.BrokenProcessPool:  # the process beside the run died: write it here
             make_sink(name, ctx).write(run)
 
 

@@ -5,7 +5,7 @@ Usage::
 
     python -m tools.bench                       # full run, some minutes
     python -m tools.bench --quick               # smoke run: short loops, one repeat
-    python -m tools.bench --only latency,main   # some sections: latency, methods, throughput, main, paper, scaling
+    python -m tools.bench --only latency,main   # some sections: latency, methods, throughput, main, paper, scaling, jobs
     python -m tools.bench --baseline ../old     # also run an older checkout's tools/bench.py, side by side
     python -m tools.bench --profile             # also cProfile the OSQP step at p = 40
 """
@@ -25,7 +25,7 @@ from .common import loadavg, optional, stage
 from .machine import machine
 from .report import goals, report
 
-SECTIONS = ("latency", "methods", "throughput", "main", "paper", "scaling")
+SECTIONS = ("latency", "methods", "throughput", "main", "paper", "scaling", "jobs")
 
 
 @dataclass
@@ -48,7 +48,7 @@ FULL = Plan(False, 30.0, 5, 1, 20, 3, 3, 3, None, False, 12.0)
 
 
 def run(plan: Plan, sections, profile: bool, baseline: Path | None, scaling_png: Path | None) -> dict:
-    from . import endtoend, latency, methods, scaling, throughput
+    from . import endtoend, jobs, latency, methods, scaling, throughput
 
     doc = {"machine": machine(), "plan": asdict(plan), "sections": list(sections), "latency": {}, "methods": {},
            "breakdown": {}}
@@ -101,6 +101,10 @@ def run(plan: Plan, sections, profile: bool, baseline: Path | None, scaling_png:
         if scaling_png is not None:
             scaling.draw(doc["scaling"], scaling_png)
             doc["scaling"]["figure"] = scaling_png.name
+    if "jobs" in sections:
+        stage("--jobs auto: CPU costs and the main command with --jobs 1 and 2")
+        doc["jobs"] = {"cpu": jobs.cpu_costs(max(1, plan.end_to_end_repeats - 1)),
+                       **jobs.jobs_evidence(max(1, plan.end_to_end_repeats - 1))}
     if baseline is not None:
         from .baseline import compare, run_baseline
 

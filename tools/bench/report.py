@@ -86,6 +86,9 @@ def goals(doc) -> list[dict]:
         ok = p["returncode"] == 0
         add(f"#14.4 whole paper ({solver}, logs off) <= 1.3x {base}", p["ratio"], 1.3, ok and p["ratio"] <= 1.3,
             f"{min(p['wall_s']):.2f} s vs {p['floor_s']:.2f} s" + ("" if ok else " (run failed)"))
+    for k, a in doc.get("jobs", {}).get("auto", {}).items():
+        add(f"#14.1 --jobs auto picks the faster of 1 and 2 ({k})", a["auto_jobs"], a["faster"],
+            a["auto_jobs"] == a["faster"], f"estimated work {a['work_cpu_s']:.2f} CPU s")
     for r in doc.get("baseline_comparison", []):
         if r["ratio"] is not None:
             add(f"#8 no worse than before: {r['figure']}", r["ratio"], NO_WORSE_NOISE, r["ratio"] <= NO_WORSE_NOISE,
@@ -176,6 +179,20 @@ def report(doc) -> str:
             for solver, d in sc[key].items():
                 out.append(f"   {solver:5s} vs {xlabel:6s}: " + ", ".join(f"{k}: {v:.1f}" for k, v in d["us"].items())
                            + f"   fitted exponent {d['exponent']:.2f}")
+        out.append("")
+    jb = doc.get("jobs")
+    if jb:
+        c = jb["cpu"]
+        out.append("8. --jobs auto: compute per simulated second [ms CPU / s] and the cost model's constants")
+        out.append(f"   physics {1e3 * c['physics']:.1f}; case osqp {1e3 * c['case_osqp']:.1f}, daqp "
+                   f"{1e3 * c['case_daqp']:.1f}; + CSV {1e3 * c['case_daqp_csv']:.1f}; + MCAP {1e3 * c['case_daqp_csv_mcap']:.1f}")
+        out.append(f"   per step: osqp {1e6 * c['osqp_step_s']:.0f} us, daqp {1e6 * c['daqp_step_s']:.0f} us; per row: CSV "
+                   f"{1e6 * c['csv_row_s']:.0f} us, MCAP {1e6 * c['mcap_row_s']:.0f} us; a worker's start "
+                   f"{c['worker_start_cpu_s']:.2f} CPU s;  model: {c['model']}")
+        rows = [[k, ", ".join(f"{x:.2f}" for x in v)] for k, v in jb["walls_s"].items()]
+        out.append(fmt_table(["main command", "wall [s]"], rows))
+        out.append("   auto: " + "; ".join(f"{k}: work {a['work_cpu_s']:.2f} CPU s -> {a['auto_jobs']} job(s), faster "
+                                           f"here: {a['faster']}" for k, a in jb["auto"].items()))
         out.append("")
     cmp_rows = doc.get("baseline_comparison")
     if cmp_rows:
