@@ -220,6 +220,11 @@ class LinearMPC:
         self._build()
         nq, nc = self._nq, self._nc  # the step's fast path: where q, l, u sit in M w
         self._slices = (slice(0, nq), slice(nq, nq + nc), slice(nq + nc, None))
+        # M w is written into one buffer whose three views are handed to the backend every step
+        # (both copy them into their workspace): no allocation, and the backend sees the same
+        # arrays each time (DAQP's update is cheaper then).
+        self._r = np.empty(self._M.shape[0])
+        self._qlu = tuple(self._r[sl] for sl in self._slices)
         self._u_max = float(settings.u_max)
         self._setup_solver()
         self._last_plan: np.ndarray | None = None  # the last good plan, built when a fallback needs it
@@ -333,13 +338,18 @@ class LinearMPC:
         prestabilizing LQR law -K e clipped. ``fallback`` and ``status`` say so.
         """
         t0 = _perf_counter()
-        x, xd, th, thd = X[0], X[1], X[2], X[3]
+        # Python floats: cheaper arithmetic than numpy scalars, the same IEEE results
+        try:
+            x, xd, th, thd = X.tolist() if type(X) is np.ndarray else X
+        except (TypeError, ValueError):
+            self._w(X, x_target, u_prev)  # raises, naming the bad input
+            raise
         if not math.isfinite(x + xd + th + thd + x_target + u_prev):  # NaN and inf propagate
             self._w(X, x_target, u_prev)  # raises, naming the bad input
         w = np.array((x - x_target, xd, th, thd, u_prev, x_target, 1.0))
-        r = self._M @ w  # [q; l; u] in one mat-vec
-        sq, sl, su = self._slices
-        v, y, ok, status, iters = self.qp.solve(r[sq], r[sl], r[su])
+        np.dot(self._M, w, out=self._r)  # [q; l; u] in one mat-vec
+        q, l, u = self._qlu
+        v, y, ok, status, iters = self.qp.solve(q, l, u)
         if ok:
             u = float(self._Uw0.dot(w) + v[0])
             u_max = self._u_max

@@ -44,7 +44,9 @@ class Plan:
 
 
 QUICK = Plan(True, 9.0, 2, 1, 10, 1, 1, 1, 2.0, False, 3.0)
-FULL = Plan(False, 30.0, 5, 1, 20, 3, 3, 3, None, False, 12.0)
+#: The full run: closed loops of 9 s (three square-wave half periods: the older bench's quick mode
+#: uses the same, so that a --baseline comparison is like for like), more passes and repeats.
+FULL = Plan(False, 9.0, 4, 1, 20, 3, 2, 2, None, False, 9.0)
 
 
 def run(plan: Plan, sections, profile: bool, baseline: Path | None, scaling_png: Path | None) -> dict:
@@ -85,6 +87,17 @@ def run(plan: Plan, sections, profile: bool, baseline: Path | None, scaling_png:
             doc["throughput"][solver] = throughput.throughput(solver, plan.throughput_repeats, plan.logs_repeats, floor)
         for t in doc["throughput"].values():
             throughput.throughput_ratios(t, floor)
+    if baseline is not None:
+        from .baseline import compare, run_baseline
+
+        stage("the older checkout's bench (--quick --skip-paper)")
+        old = run_baseline(baseline, quick=True)  # the older bench in its quick mode: 9 s loops, as ours
+        if "error" in old:
+            doc["baseline_error"] = old["error"]
+        else:
+            doc["baseline"] = {"latency": old.get("latency"), "throughput": old.get("throughput"),
+                               "machine": old.get("machine"), "bench_wall_s": old.get("bench_wall_s")}
+            doc["baseline_comparison"] = compare(doc, old)
     if "main" in sections:
         doc["main_command"] = {}
         for solver in ("daqp", "osqp") if has_daqp else ("osqp",):
@@ -105,17 +118,6 @@ def run(plan: Plan, sections, profile: bool, baseline: Path | None, scaling_png:
         stage("--jobs auto: CPU costs and the main command with --jobs 1 and 2")
         doc["jobs"] = {"cpu": jobs.cpu_costs(max(1, plan.end_to_end_repeats - 1)),
                        **jobs.jobs_evidence(max(1, plan.end_to_end_repeats - 1))}
-    if baseline is not None:
-        from .baseline import compare, run_baseline
-
-        stage(f"the older checkout's bench ({'quick' if plan.quick else 'full'}, --skip-paper)")
-        old = run_baseline(baseline, plan.quick)
-        if "error" in old:
-            doc["baseline_error"] = old["error"]
-        else:
-            doc["baseline"] = {"latency": old.get("latency"), "throughput": old.get("throughput"),
-                               "machine": old.get("machine"), "bench_wall_s": old.get("bench_wall_s")}
-            doc["baseline_comparison"] = compare(doc, old)
     doc["machine"]["loadavg_end"] = loadavg()
     doc["goals"] = goals(doc)
     return doc
