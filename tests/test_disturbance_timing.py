@@ -1,0 +1,208 @@
+"""Disturbance timing: noise sample k holds on [k*hold, (k+1)*hold), the span guard, the paper's
+constants, and each case letter against the disturbances it switches on over a full 30 s run."""
+
+import numpy as np
+import pytest
+
+from gsmpc.study import disturbances as dist
+from gsmpc.study.disturbances import (DEFAULT_SEED, DISTURBANCES, GAUSS_HOLD, GAUSS_SIGMA_CART, GAUSS_SIGMA_M,
+                                      PULSE_F_CART, PULSE_F_M, DisturbanceSpec, HeldGaussian, Step,
+                                      TriangularPulse, Zero)
+from gsmpc.study.scenarios import CASES, SCENARIOS, Scenario, load_scenarios
+
+DT = 0.001  # [s] the physics step
+T30 = np.arange(30000) * DT  # every physics step of a 30 s case, computed as the loop does
+
+
+# -- held noise: which sample, when ---------------------------------------------------------------
+
+def test_noise_samples_are_the_seeded_stream():
+    n = HeldGaussian(0.7, hold=0.01, seed=5, duration=2.0, stream=1)
+    expected = 0.7 * np.random.default_rng([5, 1]).standard_normal(len(n.samples))
+    np.testing.assert_array_equal(n.samples, expected)
+    assert len(n.samples) == int(np.ceil(2.0 / 0.01)) + 2
+
+
+@pytest.mark.parametrize("hold", [0.01, 0.02, 0.003])
+def test_sample_k_holds_on_its_interval(hold):
+    n = HeldGaussian(1.0, hold=hold, seed=3, duration=10.0)
+    for k in (0, 1, 2, 7, 99, 400):
+        assert n(k * hold) == n.samples[k]  # the start of its interval
+        assert n(k * hold + 0.5 * hold) == n.samples[k]
+        assert n((k + 1) * hold - 1e-7) == n.samples[k]  # just before the next
+        assert n((k + 1) * hold) == n.samples[k + 1]  # the next starts exactly on time
+
+
+def test_sample_k_at_the_physics_steps_of_the_loop():
+    n = HeldGaussian(1.0, hold=0.01, seed=0, duration=31.0)
+    v = n(T30)  # t = i * dt: i = 10 k lands on k * hold up to rounding, the guard keeps it there
+    np.testing.assert_array_equal(v, np.repeat(n.samples[:3000], 10))
+
+
+def test_scalar_and_vector_calls_agree():
+    n = HeldGaussian(1.0, duration=1.0)
+    t = np.array([0.0, 0.015, 0.5])
+    assert n(t).tolist() == [n(x) for x in t]
+    assert isinstance(n(0.3), float)
+
+
+def test_the_span_guard():
+    n = HeldGaussian(1.0, hold=0.01, duration=1.0)
+    last = len(n.samples) - 1
+    assert n(last * 0.01) == n.samples[last]  # the last sample is usable
+    for t in (len(n.samples) * 0.01, 5.0):  # the first instant without a sample, and beyond
+        with pytest.raises(ValueError, match=r"outside the noise's span \[0, 1\] s"):
+            n(t)
+    for t in (-0.005, -0.01, -1.0):  # before 0: no wrap-around to the last samples
+        with pytest.raises(ValueError, match="outside"):
+            n(t)
+    with pytest.raises(ValueError, match="outside"):
+        n(np.array([0.0, 0.5, 99.0]))
+    assert n(-1e-12) == n.samples[0]  # rounding just below 0 is still sample 0
+
+
+def test_a_scenario_gives_noise_for_its_whole_run():
+    sc = SCENARIOS["gauss_xd20"]
+    for dur in (30.0, 45.0):
+        f_m, f_M = sc.disturbances("D", duration=dur)
+        t = np.arange(round(dur / DT)) * DT
+        assert np.all(np.isfinite(f_m(t))) and np.all(np.isfinite(f_M(t)))
+
+
+def test_noise_validation_edges():
+    assert HeldGaussian(0.0, duration=1.0)(0.5) == 0.0  # sigma 0 is allowed: no noise
+    assert HeldGaussian(1.0, seed=0, duration=1.0).seed == 0
+    for bad in (dict(sigma=float("nan")), dict(sigma=float("inf")), dict(sigma=-1e-12)):
+        with pytest.raises(ValueError, match="sigma"):
+            HeldGaussian(**bad)
+    for hold in (-0.01, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="hold"):
+            HeldGaussian(1.0, hold=hold)
+    for seed in (True, 1.5, -1):
+        with pytest.raises(ValueError, match="seed"):
+            HeldGaussian(1.0, seed=seed)
+
+
+# -- the other kinds at their edges --------------------------------------------------------------
+
+def test_step_starts_on_time():
+    s = Step(2.5, 10.0)
+    assert s(10.0 - 1e-6) == 0.0 and s(10.0) == 2.5 and s(29.999) == 2.5
+    np.testing.assert_array_equal(s(np.array([0.0, 9.99, 10.0, 20.0])), [0.0, 0.0, 2.5, 2.5])
+    assert Step(-1.0)(0.0) == -1.0  # t_start defaults to 0: on from the first step
+    assert s(np.arange(10000, 10003) * DT).tolist() == [2.5, 2.5, 2.5]  # 10 s as i * dt
+    assert s.window() is None and s.active and not s.noise
+    for bad in ((float("nan"), 0.0), (1.0, -1.0), (1.0, float("inf"))):
+        with pytest.raises(ValueError, match="step"):
+            Step(*bad)
+
+
+def test_pulse_edges():
+    p = TriangularPulse(0.0, 0.5, 1.0, 4.0)  # starting at 0 is allowed
+    assert p(0.0) == 0.0 and p(0.25) == pytest.approx(2.0) and p(0.5) == 4.0 and p(1.0) == 0.0
+    assert p(-1.0) == 0.0 and p(2.0) == 0.0
+    assert p.window() == (0.0, 1.0) and not p.noise and p.active
+    for bad in ((-0.1, 0.5, 1.0), (0.5, 0.5, 1.0), (0.0, 1.0, 1.0)):
+        with pytest.raises(ValueError, match="pulse times"):
+            TriangularPulse(*bad, 1.0)
+
+
+def test_zero_is_zero_and_inactive():
+    z = Zero("f_m")
+    assert z(3.0) == 0.0 and z(np.arange(5.0)).tolist() == [0.0] * 5
+    assert not z.active and z.window() is None and z.events() == [] and z.describe() == "no f_m"
+
+
+def test_events_and_descriptions_name_the_times():
+    assert PULSE_F_M.events() == [(8.0, "f_m pulse starts (peak 2 N at 8.5 s)"), (9.0, "f_m pulse ends")]
+    assert Step(2.0, 4.0, "f_M").events() == [(4.0, "f_M constant push 2 N from 4 s")]
+    n = HeldGaussian(0.5, hold=0.01, seed=3, duration=1.0, name="f_m")
+    assert n.events() == [(0.0, "f_m Gaussian noise on (sigma 0.5 N, hold 10 ms, seed 3)")]
+    assert n.describe() == "f_m Gaussian noise sigma 0.5 N held 10 ms"
+    assert PULSE_F_CART.describe() == "f_M triangular pulse 3 N at 15-16 s"
+
+
+def test_spec_build_fills_defaults_and_uses_its_stream():
+    spec = DisturbanceSpec("gauss", (("sigma", 2.0),))
+    n = spec.build("f_M", seed=4, stream=1, span=3.0)
+    assert n.hold == GAUSS_HOLD and n.name == "f_M" and n.sigma == 2.0
+    np.testing.assert_array_equal(n.samples, HeldGaussian(2.0, GAUSS_HOLD, 4, 3.0, stream=1).samples)
+    assert not np.array_equal(n.samples, spec.build("f_M", 4, 0, 3.0).samples)
+    assert len(n.samples) == int(np.ceil(3.0 / GAUSS_HOLD)) + 2  # the span asked for
+    st = DisturbanceSpec("step", (("value", 3.0),)).build("f_m", 0, 0, 1.0)
+    assert st == Step(3.0, 0.0, "f_m")
+    assert DisturbanceSpec().build("f_m", 0, 0, 1.0) == Zero("f_m")
+    assert DisturbanceSpec("gauss", (("sigma", 1.0),)).noise and not DisturbanceSpec("pulse").noise
+
+
+def test_the_registry_names_the_kinds():
+    assert DISTURBANCES == {"none": Zero, "pulse": TriangularPulse, "gauss": HeldGaussian, "step": Step}
+
+
+# -- the named constants against their documented sources ------------------------------------------
+
+def test_constants_are_the_papers_and_specs():
+    # the paper's pulses, Simulations I: f_m 2 N peaking at 8.5 s, f_M 3 N peaking at 15.5 s
+    assert PULSE_F_M == TriangularPulse(8.0, 8.5, 9.0, 2.0, "f_m")
+    assert PULSE_F_CART == TriangularPulse(15.0, 15.5, 16.0, 3.0, "f_M")
+    # SPEC section 6's noise
+    assert (GAUSS_SIGMA_M, GAUSS_SIGMA_CART, GAUSS_HOLD, DEFAULT_SEED) == (0.5, 1.0, 0.01, 0)
+    assert HeldGaussian.KEYS["hold"] == ("s", GAUSS_HOLD)
+    assert HeldGaussian(1.0).seed == DEFAULT_SEED
+    # and paper.toml gives the same values
+    for name in ("pulse_xd1", "pulse_xd20", "pulse_xd40"):
+        f_m, f_M = SCENARIOS[name].disturbances("D")
+        assert f_m == PULSE_F_M and f_M == PULSE_F_CART
+    for name in ("gauss_xd1", "gauss_xd20", "gauss_xd40"):
+        f_m, f_M = SCENARIOS[name].disturbances("D")
+        assert (f_m.sigma, f_M.sigma, f_m.hold, f_M.hold) == (GAUSS_SIGMA_M, GAUSS_SIGMA_CART, GAUSS_HOLD, GAUSS_HOLD)
+        assert f_m.seed == f_M.seed == DEFAULT_SEED
+
+
+# -- case letters over a full 30 s -----------------------------------------------------------------
+
+def test_case_letters_are_the_papers():
+    assert CASES == {"A": (False, False), "B": (True, False), "C": (False, True), "D": (True, True)}
+
+
+@pytest.mark.parametrize("name", list(SCENARIOS))
+@pytest.mark.parametrize("case", "ABCD")
+def test_each_case_switches_on_its_disturbances_over_30_s(name, case):
+    f_m, f_M = SCENARIOS[name].disturbances(case)
+    on_m, on_M = {"A": (False, False), "B": (True, False), "C": (False, True), "D": (True, True)}[case]
+    vm, vM = f_m(T30), f_M(T30)
+    assert bool(np.any(vm != 0)) is on_m and f_m.active is on_m
+    assert bool(np.any(vM != 0)) is on_M and f_M.active is on_M
+    if name.startswith("pulse"):  # the pulses act where the paper puts them, late in the run
+        assert vm[8500] == (2.0 if on_m else 0.0) and vM[15500] == (3.0 if on_M else 0.0)
+
+
+STEP_FILE = """
+[[scenario]]
+name = "steps"
+x_d = 1.0
+f_m = { kind = "step", value = 0.5, t_start = 20.0 }
+f_M = { kind = "step", value = -1.5 }
+"""
+
+
+@pytest.mark.parametrize("case", "ABCD")
+def test_step_disturbances_follow_the_case_letters(case, tmp_path):
+    path = tmp_path / "steps.toml"
+    path.write_text(STEP_FILE)
+    f_m, f_M = load_scenarios(path)["steps"].disturbances(case)
+    on_m, on_M = CASES[case]
+    vm, vM = f_m(T30), f_M(T30)
+    assert np.all(vm[T30 < 20.0 - 1e-9] == 0.0)
+    assert np.all(vm[T30 >= 20.0 - 1e-9] == (0.5 if on_m else 0.0))  # on only after 20 s
+    assert np.all(vM == (-1.5 if on_M else 0.0))
+
+
+def test_unknown_case_is_named():
+    with pytest.raises(ValueError, match="valid cases: A, B, C, D"):
+        Scenario("s", 1.0).disturbances("E")
+
+
+def test_module_names_what_it_exports():
+    for name in dist.__all__:
+        assert hasattr(dist, name)

@@ -1,0 +1,172 @@
+"""Parameters other than Table 1's: eq. 14, its Jacobians, the ZOH models and both plants with
+M != m != 1 kg, l != 0.5 m, eta != 10 kg/s and g != 9.81 m/s^2, checked against a model derived
+here from the Lagrangian (not from gsmpc's own formula), and MuJoCo from an MJCF edited here."""
+
+import re
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from gsmpc.control import Controller
+from gsmpc.control.schedule import build_gsmpc, build_single
+from gsmpc.model.dynamics import f, jacobians
+from gsmpc.model.linearize import OPERATING_ANGLES, ModelKind, linearize, model_bank
+from gsmpc.model.params import PARAMS, Params, model_path
+from gsmpc.plant import make_plant
+from gsmpc.plant.mujoco import MujocoPlant
+from gsmpc.plant.ode import OdePlant
+
+P = Params(M=2.3, m=0.4, l=0.8, eta=3.7, g=9.5, u_max=60.0)  # every value differs from Table 1 and from 1
+
+
+def lagrange(X, U, p):
+    """Eq. 14 from the Lagrangian of the cart (x) and the point-mass pole at (x - l sin, l cos):
+    [[M + m, -m l c], [-m l c, m l^2]] [x_dd, th_dd] = [u - eta x_d - f_M - f_m - m l s th_d^2,
+    m g l s + f_m l c] (f_m acts at the pole's centre of mass along -x, f_M on the cart)."""
+    _, xd, th, thd = X
+    u, fm, fM = U
+    s, c = np.sin(th), np.cos(th)
+    Mass = np.array([[p.M + p.m, -p.m * p.l * c], [-p.m * p.l * c, p.m * p.l ** 2]])
+    rhs = np.array([u - p.eta * xd - fM - fm - p.m * p.l * s * thd ** 2, p.m * p.g * p.l * s + fm * p.l * c])
+    xdd, thdd = np.linalg.solve(Mass, rhs)
+    return np.array([xd, xdd, thd, thdd])
+
+
+def points(rng, n):
+    X = rng.uniform([-5, -4, -np.pi, -8], [5, 4, np.pi, 8], size=(n, 4))
+    U = rng.uniform([-60, -5, -5], [60, 5, 5], size=(n, 3))
+    return X, U
+
+
+def test_eq14_matches_the_lagrangian_at_other_parameters(rng):
+    for X, U in zip(*points(rng, 300)):
+        np.testing.assert_allclose(f(X, U, P), lagrange(X, U, P), rtol=1e-10, atol=1e-10)
+
+
+@pytest.mark.parametrize("name, value", [("M", 3.0), ("m", 0.25), ("l", 1.7), ("eta", 0.5), ("g", 3.0)])
+def test_each_parameter_enters_eq14(name, value, rng):
+    p = PARAMS.replace(**{name: value})
+    X, U = points(rng, 20)
+    for x, u in zip(X, U):
+        np.testing.assert_allclose(f(x, u, p), lagrange(x, u, p), rtol=1e-10, atol=1e-10)
+    assert not np.allclose(f(X[0], U[0], p), f(X[0], U[0]))
+
+
+def fd_jacobians(X, U, p, h=1e-6):
+    A, B = np.zeros((4, 4)), np.zeros((4, 3))
+    for k in range(4):
+        e = np.zeros(4)
+        e[k] = h
+        A[:, k] = (lagrange(X + e, U, p) - lagrange(X - e, U, p)) / (2 * h)
+    for k in range(3):
+        e = np.zeros(3)
+        e[k] = h
+        B[:, k] = (lagrange(X, U + e, p) - lagrange(X, U - e, p)) / (2 * h)
+    return A, B
+
+
+def test_jacobians_against_finite_differences_at_other_parameters(rng):
+    for X, U in zip(*points(rng, 100)):
+        A, B = jacobians(X, U, P)
+        Af, Bf = fd_jacobians(X, U, P)
+        np.testing.assert_allclose(A, Af, rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(B, Bf, rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("theta_o", [0.0, np.pi / 6, -4 * np.pi / 9])
+@pytest.mark.parametrize("kind", list(ModelKind))
+def test_linear_models_use_the_parameters(theta_o, kind):
+    Ts = 0.02
+    mdl = linearize(theta_o, Ts, kind, P)
+    Xo = np.array([0.0, 0.0, theta_o, 0.0])
+    Af, Bf = fd_jacobians(Xo, np.zeros(3), P)
+    np.testing.assert_allclose(mdl.A, Af, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(mdl.B, Bf, rtol=1e-6, atol=1e-6)
+    drift = {ModelKind.AFFINE: lagrange(Xo, np.zeros(3), P) - Af @ Xo, ModelKind.PAPER: np.zeros(4),
+             ModelKind.DELTA: -Af @ Xo}[kind]
+    np.testing.assert_allclose(mdl.c, drift, rtol=1e-6, atol=1e-6)
+    # ZOH: one held step of the continuous model, integrated numerically
+    X0, U = np.array([0.3, -0.2, theta_o + 0.05, 0.4]), np.array([7.0, 0.5, -1.0])
+    sol = solve_ivp(lambda t, x: Af @ x + Bf @ U + drift, (0.0, Ts), X0, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(mdl.Ad @ X0 + mdl.Bd @ U + mdl.cd, sol.y[:, -1], rtol=1e-6, atol=1e-8)
+
+
+def test_model_bank_and_controllers_carry_the_parameters():
+    Ts = 0.02
+    bank = model_bank(Ts, p=P)
+    for th, mdl in zip(OPERATING_ANGLES, bank):
+        np.testing.assert_array_equal(mdl.A, linearize(th, Ts, p=P).A)
+    assert not np.allclose(bank[3].A, linearize(0.0, Ts).A)
+    for sched in (build_gsmpc(p=P), build_single(p=P)):
+        np.testing.assert_array_equal(sched.controllers[-1].model.A,
+                                      linearize(sched.points[-1], Ts, p=P).A)
+    ctrl = Controller(p=P)
+    np.testing.assert_array_equal(ctrl.schedule.controllers[3].model.A, linearize(0.0, Ts, p=P).A)
+
+
+def test_ode_plant_integrates_the_given_parameters():
+    plant = OdePlant(params=P)
+    X0, U = np.array([0.0, 0.5, 0.3, -0.2]), (5.0, 0.3, -0.4)
+    plant.reset(X0)
+    for _ in range(200):
+        X = plant.step(*U)
+    sol = solve_ivp(lambda t, x: lagrange(x, U, P), (0.0, 200 * plant.dt), X0, rtol=1e-11, atol=1e-11)
+    np.testing.assert_allclose(X, sol.y[:, -1], rtol=1e-8, atol=1e-9)
+    assert make_plant("ode", P).params == P
+
+
+def check_mujoco(plant, p, rng):
+    X, U = points(rng, 200)
+    for x, u in zip(X, U):
+        np.testing.assert_allclose(plant.accelerations(x, u), lagrange(x, u, p)[[1, 3]], rtol=1e-5, atol=1e-5)
+
+
+def test_mujoco_plant_with_other_parameters_follows_eq14(rng):
+    plant = MujocoPlant(params=P)
+    check_mujoco(plant, P, rng)
+    assert plant.model.actuator("force").ctrlrange.tolist() == [-60.0, 60.0]
+    check_mujoco(make_plant("mujoco", P), P, rng)
+
+
+def edited_mjcf(tmp_path, p):
+    """models/cips.xml with Table 1's numbers replaced by those of ``p``, written to tmp_path."""
+    xml = model_path().read_text()
+    subs = [
+        (r'damping="10"', f'damping="{p.eta!r}"'),
+        (r'<inertial pos="0 0 0" mass="1"', f'<inertial pos="0 0 0" mass="{p.M!r}"'),
+        (r'<inertial pos="0 0 0.5" mass="1"', f'<inertial pos="0 0 {p.l!r}" mass="{p.m!r}"'),
+        (r'gravity="0 0 -9.81"', f'gravity="0 0 {-p.g!r}"'),
+        (r'ctrlrange="-100 100"', f'ctrlrange="{-p.u_max!r} {p.u_max!r}"'),
+    ]
+    for old, new in subs:
+        xml, n = re.subn(old, new, xml)
+        assert n == 1, old  # the MJCF still has the line this test edits
+    path = tmp_path / "cips_edited.xml"
+    path.write_text(xml)
+    return path
+
+
+def test_mujoco_from_an_edited_mjcf_follows_eq14(tmp_path, rng):
+    plant = MujocoPlant(path=edited_mjcf(tmp_path, P))
+    check_mujoco(plant, P, rng)
+
+
+def test_edited_mjcf_and_edited_model_agree(tmp_path):
+    a, b = MujocoPlant(path=edited_mjcf(tmp_path, P)), MujocoPlant(params=P)
+    X0 = np.array([0.0, 0.0, 0.2, 0.0])
+    a.reset(X0), b.reset(X0)
+    for k in range(500):
+        u = 20.0 * np.sin(0.01 * k)
+        xa, xb = a.step(u, 0.3, -0.2), b.step(u, 0.3, -0.2)
+    np.testing.assert_allclose(xa, xb, rtol=1e-9, atol=1e-9)
+
+
+def test_mujoco_and_ode_agree_open_loop_at_other_parameters():
+    mj, ode = MujocoPlant(params=P), OdePlant(params=P)
+    X0 = np.array([0.0, 0.0, 0.1, 0.0])
+    mj.reset(X0), ode.reset(X0)
+    for k in range(1000):  # 1 s, the pole falling through large angles
+        u = 10.0 * np.cos(0.005 * k)
+        xm, xo = mj.step(u, 0.2, 0.1), ode.step(u, 0.2, 0.1)
+    np.testing.assert_allclose(xm, xo, rtol=1e-5, atol=1e-5)
