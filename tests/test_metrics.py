@@ -292,6 +292,73 @@ def test_duration_is_rows_times_period():
     assert case_metrics(trace(n=1), 1.0)["duration"] == 0.0
 
 
+
+def test_leaving_the_band_at_the_pulse_start_instant():
+    # the stretch before a pulse ends just before the pulse starts: a state that leaves the band
+    # exactly at 8.0 s had settled before it (at 2 s), and recovers after it
+    m = case_metrics(pulse_run(out=[(8.0, 8.5), (15.0, 15.5)]), 1.0, [(8.0, 9.0), (15.0, 16.0)])
+    assert m["settle_time"] == pytest.approx(2.0)
+    assert m["recovery"] == [0.0, 0.0]
+    # the recovery stretch also ends just before the next pulse starts
+    m = case_metrics(pulse_run(out=[(8.2, 8.6), (15.0, 15.5)]), 1.0, [(8.0, 9.0), (15.0, 16.0)])
+    assert m["recovery"] == [0.0, 0.0]
+
+
+def test_recovery_with_three_pulses_looks_to_the_next_one():
+    pulses = [(5.0, 6.0), (12.0, 13.0), (20.0, 21.0)]
+    m = case_metrics(pulse_run(out=[(5.5, 7.0), (12.5, 14.0), (20.5, 23.0)]), 1.0, pulses)
+    assert m["recovery"] == pytest.approx([1.0, 1.0, 2.0])
+    # back after pulse 1 only once pulse 2 has started: not back before the next pulse
+    m = case_metrics(pulse_run(out=[(5.5, 12.5)]), 1.0, pulses)
+    assert math.isnan(m["recovery"][0]) and m["recovery"][1:] == [0.0, 0.0]
+
+
+def test_a_run_that_starts_in_the_band_settles_at_zero():
+    assert case_metrics(trace(), 1.0)["settle_time"] == 0.0
+
+
+def test_the_band_of_the_criteria_given_is_used():
+    x = np.where(np.arange(N) * TS < 3.0 - 1e-9, 1.05, 1.0)  # 5 cm off until 3 s
+    assert case_metrics(trace(x=x), 1.0)["settle_time"] == pytest.approx(3.0)
+    assert case_metrics(trace(x=x), 1.0, c=Criteria(band_x_frac=0.1))["settle_time"] == 0.0
+
+
+def test_a_trace_that_starts_later():
+    tr = trace(n=100)
+    tr["t"] = 5.0 + np.arange(100) * TS  # a window of a run, from 5 s
+    tr["x"] = np.full(100, 1.5)
+    m = case_metrics(tr, 1.0)
+    assert m["duration"] == pytest.approx(7.0)  # the end of the run [s]
+    assert m["iae_x"] == pytest.approx(100 * 0.5 * TS)
+
+
+def test_two_rows_have_a_period():
+    m = case_metrics(trace(n=2, x=[0.0, 0.0]), 1.0)
+    assert m["duration"] == pytest.approx(2 * TS) and m["iae_x"] == pytest.approx(2 * TS)
+
+
+@pytest.mark.parametrize("x_d", [0.0, 0.5])
+def test_over_and_undershoot_of_short_and_zero_moves(x_d):
+    # x_d >= 0 is a move toward +x: overshoot is beyond x_d on the + side, undershoot below 0
+    x = np.full(N, x_d)
+    x[10], x[20] = x_d + 0.125, -0.25
+    m = case_metrics(trace(x_d=x_d, x=x), x_d)
+    assert m["overshoot"] == pytest.approx(0.125)
+    assert m["undershoot"] == pytest.approx(0.25)
+
+
+def test_a_trace_read_back_from_csv_text_is_judged_alike():
+    # the CSV logs hold text: figures of the strings equal those of the numbers
+    t = np.arange(N) * TS
+    x = np.where(t < 2.0 - 1e-9, 0.0, 1.0)
+    tr = trace(x=x, x_dot=np.full(N, 0.01), u=np.full(N, 3.0), theta=np.full(N, 0.001))
+    text = {k: [repr(float(v)) for v in col] for k, col in tr.items() if k != "controller"}
+    text["controller"] = tr["controller"]
+    st = [0.001, 0.002, 0.004]
+    a = case_metrics(tr, 1.0, step_time=st)
+    b = case_metrics(text, 1.0, step_time=[repr(v) for v in st])
+    assert a == b and a["settle_time"] == pytest.approx(2.0)
+
 # -- the verdict: every criterion moved just across its threshold --------------------------------
 
 def test_passing_figures_pass_both_ways():
@@ -308,6 +375,7 @@ def test_a_fall_fails():
 @pytest.mark.parametrize("noisy", [False, True])
 def test_force_bound(noisy):
     assert check_case(passing(peak_u=100.0), "B", noisy, None) == []
+    assert check_case(passing(peak_u=100.0 + 1e-9), "B", noisy, None) == []  # rounding tolerance
     f = check_case(passing(peak_u=100.0 + EPS), "B", noisy, None)
     assert len(f) == 1 and "|u|" in f[0]
     assert check_case(passing(peak_u=120.0), "B", noisy, None, Criteria(u_max=150.0)) == []
@@ -316,6 +384,7 @@ def test_force_bound(noisy):
 @pytest.mark.parametrize("noisy", [False, True])
 def test_minimum_duration(noisy):
     assert check_case(passing(duration=30.0), "C", noisy, None) == []
+    assert check_case(passing(duration=30.0 - 1e-9), "C", noisy, None) == []  # rounding tolerance
     f = check_case(passing(duration=30.0 - 1e-6), "C", noisy, None)
     assert len(f) == 1 and "< 30 s" in f[0]
     assert check_case(passing(duration=10.0), "C", noisy, None, Criteria(min_duration=10.0)) == []

@@ -1,0 +1,179 @@
+"""The controller protocol, registry and configuration (control/base.py), and the paper's
+controller as one (control/gsmpc.py): govern -> schedule -> solve, with its diagnostics."""
+
+import math
+
+import numpy as np
+import pytest
+
+from gsmpc.control import Controller, ControllerConfig
+from gsmpc.control.base import CONTROLLERS, Decision, controller_class
+from gsmpc.control.governor import GOVERNOR_LEAD, governed_target
+from gsmpc.control.gsmpc import GSMPC, SCHEDULE_FIELDS, SingleMPC
+from gsmpc.control.mpc import MPCSettings, Terminal
+from gsmpc.logs.records import CONTROLLER_FIELD
+from gsmpc.model.linearize import OPERATING_ANGLES, ModelKind, linearize
+from gsmpc.model.params import PARAMS, Params
+
+FAST = MPCSettings(horizon=10)
+
+
+# -- registry and configuration -------------------------------------------------------------------
+
+def test_registry_names_the_two_controllers():
+    assert list(CONTROLLERS) == ["gsmpc", "single"]
+    assert controller_class("gsmpc") is GSMPC and controller_class("single") is SingleMPC
+    with pytest.raises(ValueError, match="unknown controller 'lqr'; valid controllers: gsmpc, single"):
+        controller_class("lqr")
+
+
+def test_the_front_door_builds_the_registered_class():
+    assert type(Controller()) is GSMPC
+    assert type(Controller(ControllerConfig(kind="single", mpc=FAST))) is SingleMPC
+    assert GSMPC().config.kind == "gsmpc" and SingleMPC().config.kind == "single"
+    assert GSMPC.kind_name() == "gsmpc" and SingleMPC.kind_name() == "single"
+
+
+def test_an_unregistered_subclass_has_no_kind():
+    class Other(Controller):
+        pass
+
+    with pytest.raises(LookupError, match="Other is not in CONTROLLERS"):
+        Other.kind_name()
+    with pytest.raises(LookupError):
+        Other()
+
+
+def test_the_base_class_asks_for_the_protocol():
+    class Bare(Controller):
+        def __init__(self):
+            super().__init__(ControllerConfig())
+
+    b = Bare()
+    with pytest.raises(NotImplementedError):
+        b.reset()
+    with pytest.raises(NotImplementedError):
+        b.step(np.zeros(4), 0.0)
+    assert b.info() == {} and b.params is PARAMS and Controller.FIELDS == (CONTROLLER_FIELD,)
+
+
+def test_config_defaults_are_the_papers_controller():
+    c = ControllerConfig()
+    assert c.kind == "gsmpc" and c.model is ModelKind.AFFINE and c.mpc == MPCSettings()
+    assert c.governor == GOVERNOR_LEAD and c.hysteresis == 0.0
+
+
+@pytest.mark.parametrize("kw", [dict(governor=None), dict(governor=3), dict(governor=1e-9), dict(hysteresis=0),
+                                dict(hysteresis=0.1), dict(model="paper"), dict(model=ModelKind.DELTA)])
+def test_config_accepts_edge_values(kw):
+    c = ControllerConfig(**kw)
+    assert isinstance(c.model, ModelKind)
+
+
+@pytest.mark.parametrize("kw, needle", [
+    (dict(kind="lqr"), "unknown controller 'lqr'"),
+    (dict(model="exact"), "unknown model kind 'exact'"),
+    (dict(governor=0.0), "governor lead"), (dict(governor=-1.0), "governor lead"),
+    (dict(governor=True), "governor lead"), (dict(governor="3"), "governor lead"),
+    (dict(governor=math.inf), "governor lead"), (dict(governor=math.nan), "governor lead"),
+    (dict(hysteresis=-1e-9), "hysteresis"), (dict(hysteresis=True), "hysteresis"),
+    (dict(hysteresis="0"), "hysteresis"), (dict(hysteresis=math.inf), "hysteresis"),
+])
+def test_config_refuses_bad_values_by_name(kw, needle):
+    with pytest.raises(ValueError, match=needle):
+        ControllerConfig(**kw)
+
+
+def test_config_as_dict_is_plain_data():
+    d = ControllerConfig(model="paper", mpc=MPCSettings(terminal="soft")).as_dict()
+    assert d["model"] == "paper" and d["mpc"]["terminal"] == "soft" and d["kind"] == "gsmpc"
+    assert d["governor"] == 3.0 and d["mpc"]["horizon"] == 50
+
+
+def test_decision_has_no_event_by_default():
+    d = Decision(1.0, {"controller": 0})
+    assert d.event is None and d.u == 1.0
+
+
+# -- the scheduled MPC as a controller --------------------------------------------------------------
+
+def test_fields_start_with_the_active_index():
+    assert SCHEDULE_FIELDS[0] == CONTROLLER_FIELD
+    assert [f.name for f in SCHEDULE_FIELDS] == ["controller", "theta_i", "x_target", "qp_status", "solve_time",
+                                                 "qp_iter", "fallback"]
+    assert [f.name for f in SCHEDULE_FIELDS if f.wall_clock] == ["solve_time"]
+    assert GSMPC.FIELDS == SingleMPC.FIELDS == SCHEDULE_FIELDS
+
+
+def test_a_step_reports_its_diagnostics():
+    c = GSMPC(ControllerConfig(mpc=FAST))
+    X = np.array([0.0, 0.0, 0.55, 0.0])
+    d = c.step(X, 20.0)
+    g = d.diagnostics
+    assert list(g) == [f.name for f in SCHEDULE_FIELDS]
+    assert g["controller"] == 4 and g["theta_i"] == pytest.approx(math.pi / 6)
+    assert g["x_target"] == governed_target(0.0, 20.0, GOVERNOR_LEAD) == 3.0
+    assert g["qp_status"] == "solved" and g["fallback"] is False and g["qp_iter"] > 0 and g["solve_time"] > 0
+    assert d.event is None and abs(d.u) <= 100.0
+    assert c.Ts == FAST.Ts and c.info() == {"operating_angles": list(OPERATING_ANGLES)}
+
+
+def test_a_switch_is_an_event_naming_both_controllers():
+    c = GSMPC(ControllerConfig(mpc=FAST))
+    c.step(np.array([0.0, 0.0, 0.0, 0.0]), 1.0)
+    d = c.step(np.array([0.0, 0.0, 0.55, 0.0]), 1.0)
+    assert d.event == "controller 3 -> 4 (theta_i = +30.0 deg, theta = +31.51 deg)"
+    assert c.step(np.array([0.0, 0.0, 0.56, 0.0]), 1.0).event is None
+
+
+def test_the_previous_input_enters_the_next_step_and_reset_forgets_it():
+    X = np.array([0.1, 0.0, 0.02, 0.0])
+    a = GSMPC(ControllerConfig(mpc=FAST))
+    u1 = a.step(X, 1.0).u
+    assert a.u_prev == u1
+    a.step(X, 1.0)
+    fresh = GSMPC(ControllerConfig(mpc=FAST))
+    a.reset()
+    assert a.u_prev == 0.0
+    d = a.step(X, 1.0)
+    assert d.u == pytest.approx(fresh.step(X, 1.0).u, abs=1e-6) and d.event is None
+
+
+def test_the_delta_u_cost_sees_the_applied_input():
+    X = np.array([0.0, 0.0, 0.0, 0.0])
+    c = GSMPC(ControllerConfig(mpc=MPCSettings(horizon=10, w_du=10.0)))
+    c.u_prev = 50.0  # a large previous input: with a heavy Δu cost u stays near it
+    assert c.step(X, 0.0).u > 10.0
+    c2 = GSMPC(ControllerConfig(mpc=MPCSettings(horizon=10, w_du=10.0)))
+    assert abs(c2.step(X, 0.0).u) < 1e-6
+
+
+def test_governor_off_shows_the_step():
+    c = GSMPC(ControllerConfig(mpc=FAST, governor=None))
+    assert c.step(np.zeros(4), 20.0).diagnostics["x_target"] == 20.0
+
+
+def test_configuration_reaches_the_bank():
+    p = Params(M=2.0, m=0.5)
+    c = GSMPC(ControllerConfig(mpc=FAST, model="paper", hysteresis=0.05), p)
+    s = c.schedule
+    assert len(s.controllers) == 7 and s.hysteresis == 0.05
+    assert all(m.settings == FAST for m in s.controllers)
+    mdl = s.controllers[5].model
+    assert mdl.kind is ModelKind.PAPER and mdl.theta_o == pytest.approx(OPERATING_ANGLES[5])
+    np.testing.assert_array_equal(mdl.A, linearize(OPERATING_ANGLES[5], FAST.Ts, "paper", p).A)
+
+
+def test_single_is_one_mpc_at_zero_with_the_same_tuning():
+    p = Params(m=0.5)
+    c = SingleMPC(ControllerConfig(kind="single", mpc=FAST, model="delta"), p)
+    assert c.schedule.points.tolist() == [0.0] and c.info() == {"operating_angles": [0.0]}
+    m = c.schedule.controllers[0]
+    assert m.settings == FAST and m.model.kind is ModelKind.DELTA
+    np.testing.assert_array_equal(m.model.A, linearize(0.0, FAST.Ts, "delta", p).A)
+    for th in (0.0, 0.5, -1.0):
+        assert c.step(np.array([0.0, 0.0, th, 0.0]), 1.0).diagnostics["controller"] == 0
+
+
+def test_terminal_kind_in_the_config_dict():
+    assert ControllerConfig(mpc=MPCSettings(terminal=Terminal.DARE)).as_dict()["mpc"]["terminal"] == "dare"

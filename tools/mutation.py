@@ -1,0 +1,313 @@
+"""Mutation testing of the core, one module at a time against that module's own tests.
+
+Two parts per module:
+
+1. mutmut (function and method bodies), configured by ``[tool.mutmut]`` in pyproject.toml; this
+   tool runs it in a scratch copy of the checkout with ``only_mutate`` set to the module and the
+   test selection set to the module's own test files (``MODULES`` below), so a module's score
+   says what *its* tests catch, not what the whole suite catches by accident.
+2. A harness for what mutmut does not mutate: module-level constants, class attributes and
+   dataclass defaults. Each named value is perturbed in turn (its first numeric literal moved:
+   an int by +1, a float x to 1.5 x, 0.0 to 1.0; else a bool flipped or a string changed) by an
+   AST rewrite into the scratch copy, and the module's tests are run: the value is "killed" when
+   they fail.
+
+Usage (from the checkout's root; slow, CPU-heavy, not in CI)::
+
+    python tools/mutation.py metrics disturbances     # named modules, in the order given
+    python tools/mutation.py --all                     # every core module, smallest first
+    python tools/mutation.py schedule --constants-only # only the constants harness
+    python tools/mutation.py --list                    # the modules and their test files
+
+Results print as a table and go to ``mutation-results.json`` (``--out``); docs/testing.md keeps the
+dated scores and the surviving mutants judged equivalent. Re-run after each change to a core module.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: module -> (source file, its own test files). Smallest first: the order of --all.
+MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
+    "governor": ("gsmpc/control/governor.py", ("tests/test_governor.py",)),
+    "metrics": ("gsmpc/study/metrics.py", ("tests/test_metrics.py",)),
+    "params": ("gsmpc/model/params.py", ("tests/test_params.py", "tests/test_params_general.py")),
+    "ode": ("gsmpc/plant/ode.py", ("tests/test_plant.py", "tests/test_params_general.py")),
+    "plant": ("gsmpc/plant/__init__.py", ("tests/test_plant.py", "tests/test_params_general.py")),
+    "gsmpc": ("gsmpc/control/gsmpc.py", ("tests/test_controllers.py", "tests/test_governor.py")),
+    "dynamics": ("gsmpc/model/dynamics.py", ("tests/test_dynamics.py", "tests/test_params_general.py")),
+    "mujoco": ("gsmpc/plant/mujoco.py", ("tests/test_plant.py", "tests/test_params_general.py",
+                                         "tests/test_dynamics.py")),
+    "linearize": ("gsmpc/model/linearize.py", ("tests/test_linearize.py", "tests/test_params_general.py")),
+    "schedule": ("gsmpc/control/schedule.py", ("tests/test_schedule.py", "tests/test_schedule_memory.py")),
+    "base": ("gsmpc/control/base.py", ("tests/test_controllers.py",)),
+    "disturbances": ("gsmpc/study/disturbances.py", ("tests/test_disturbances.py",
+                                                     "tests/test_disturbance_timing.py")),
+    "scenarios": ("gsmpc/study/scenarios.py", ("tests/test_scenarios.py", "tests/test_scenario_files.py",
+                                               "tests/test_disturbance_timing.py")),
+    "mpc": ("gsmpc/control/mpc.py", ("tests/test_mpc.py", "tests/test_mpc_edges.py")),
+}
+
+#: What the scratch copy needs: the package, the MJCF, the tests and the configuration.
+COPY = ("gsmpc", "models", "tests", "pyproject.toml")
+
+#: Extra pytest arguments of every run: quiet, no cache files, stop at the first failure.
+PYTEST_ARGS = ["-q", "-x", "-p", "no:cacheprovider", "-m", "not slow"]
+
+
+@dataclass
+class Result:
+    module: str
+    killed: int = 0
+    total: int = 0
+    survived: list[str] = field(default_factory=list)
+    diffs: dict[str, str] = field(default_factory=dict)
+    other: dict[str, int] = field(default_factory=dict)  # timeouts, no tests, ...
+    constants_killed: int = 0
+    constants_total: int = 0
+    constants_survived: list[str] = field(default_factory=list)
+    constants_skipped: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+
+    @property
+    def score(self) -> float | None:
+        return 100.0 * self.killed / self.total if self.total else None
+
+
+def scratch_copy(dest: Path) -> None:
+    for name in COPY:
+        src = ROOT / name
+        if src.is_dir():
+            shutil.copytree(src, dest / name, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        else:
+            shutil.copy2(src, dest / name)
+
+
+def clean_env() -> dict[str, str]:
+    """The environment of a run: the scratch copy's package must win over any other gsmpc."""
+    env = dict(os.environ)
+    env.pop("PYTHONPATH", None)
+    env["PYTHONDONTWRITEBYTECODE"] = "1"
+    return env
+
+
+def set_mutmut_scope(pyproject: Path, source: str, tests: tuple[str, ...]) -> None:
+    """Point the scratch copy's [tool.mutmut] at one module and its own tests."""
+    text = pyproject.read_text()
+    head, sep, rest = text.partition("[tool.mutmut]")
+    if not sep:
+        raise SystemExit("pyproject.toml has no [tool.mutmut] table")
+    # drop the keys this tool sets, keep the rest of the table (and the tables after it)
+    lines, tail, in_table = [], [], True
+    for line in rest.splitlines():
+        if in_table and line.startswith("["):
+            in_table = False
+        if in_table and line.split("=")[0].strip() in ("only_mutate", "pytest_add_cli_args_test_selection"):
+            continue
+        (lines if in_table else tail).append(line)
+    scoped = [f"only_mutate = {json.dumps([source])}",
+              f"pytest_add_cli_args_test_selection = {json.dumps(list(tests))}"]
+    pyproject.write_text(head + sep + "\n" + "\n".join(scoped + [ln for ln in lines if ln.strip()]) + "\n\n"
+                         + "\n".join(tail) + "\n")
+
+
+def run_mutmut(work: Path, module: str, source: str, tests: tuple[str, ...], jobs: int, res: Result) -> None:
+    set_mutmut_scope(work / "pyproject.toml", source, tests)
+    env = clean_env()
+    log = work / "mutmut-run.log"
+    with open(log, "w") as fh:
+        subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(jobs)], cwd=work, env=env,
+                       stdout=fh, stderr=subprocess.STDOUT, check=False)
+    subprocess.run([sys.executable, "-m", "mutmut", "export-cicd-stats"], cwd=work, env=env,
+                   capture_output=True, check=False)
+    stats_file = work / "mutants" / "mutmut-cicd-stats.json"
+    if not stats_file.exists():
+        print(log.read_text()[-3000:])
+        raise SystemExit(f"{module}: mutmut produced no statistics (log above)")
+    stats = json.loads(stats_file.read_text())
+    res.killed, res.total = stats["killed"], stats["total"]
+    res.other = {k: v for k, v in stats.items() if k not in ("killed", "survived", "total") and v}
+    out = subprocess.run([sys.executable, "-m", "mutmut", "results"], cwd=work, env=env,
+                         capture_output=True, text=True, check=False).stdout
+    for line in out.splitlines():
+        name, _, status = line.strip().rpartition(": ")
+        if status == "survived":
+            res.survived.append(name)
+            show = subprocess.run([sys.executable, "-m", "mutmut", "show", name], cwd=work, env=env,
+                                  capture_output=True, text=True, check=False).stdout
+            res.diffs[name] = "\n".join(ln for ln in show.splitlines()
+                                        if ln[:1] in "+-" and ln[:3] not in ("+++", "---"))
+
+
+# -- the constants harness ---------------------------------------------------------------------------
+
+def _is_dataclass(cls: ast.ClassDef) -> bool:
+    for d in cls.decorator_list:
+        target = d.func if isinstance(d, ast.Call) else d
+        name = target.attr if isinstance(target, ast.Attribute) else getattr(target, "id", "")
+        if name == "dataclass":
+            return True
+    return False
+
+
+def named_values(tree: ast.Module) -> list[tuple[str, ast.expr]]:
+    """(label, value node) of every module-level constant and class attribute with a value."""
+    out: list[tuple[str, ast.expr]] = []
+
+    def take(stmt, prefix):
+        if isinstance(stmt, ast.Assign) and len(stmt.targets) == 1 and isinstance(stmt.targets[0], ast.Name):
+            name = stmt.targets[0].id
+        elif isinstance(stmt, ast.AnnAssign) and stmt.value is not None and isinstance(stmt.target, ast.Name):
+            name = stmt.target.id
+        else:
+            return
+        if name.startswith("__"):
+            return
+        out.append((prefix + name, stmt.value))
+
+    for stmt in tree.body:
+        take(stmt, "")
+        if isinstance(stmt, ast.ClassDef):
+            kind = "dataclass " if _is_dataclass(stmt) else ""
+            for s in stmt.body:
+                take(s, f"{kind}{stmt.name}.")
+    return out
+
+
+def perturb(node: ast.expr) -> str | None:
+    """Move the first numeric literal of ``node`` in place (else flip a bool, else change a
+    string); the description of the change, or None if there is nothing to move."""
+    consts = [n for n in ast.walk(node) if isinstance(n, ast.Constant)]
+    for c in consts:
+        v = c.value
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            continue
+        new = v + 1 if isinstance(v, int) else (v * 1.5 if v != 0 else 1.0)
+        c.value = new
+        return f"{v!r} -> {new!r}"
+    for c in consts:
+        if isinstance(c.value, bool):
+            c.value = not c.value
+            return f"{not c.value!r} -> {c.value!r}"
+    for c in consts:
+        if isinstance(c.value, str):
+            old = c.value
+            c.value = old + "_mutated"
+            return f"{old!r} -> {c.value!r}"
+    return None
+
+
+def run_tests(work: Path, tests: tuple[str, ...]) -> bool:
+    """True when the module's tests pass."""
+    r = subprocess.run([sys.executable, "-m", "pytest", *PYTEST_ARGS, *tests], cwd=work, env=clean_env(),
+                       capture_output=True, check=False)
+    return r.returncode == 0
+
+
+def run_constants(work: Path, source: str, tests: tuple[str, ...], res: Result) -> None:
+    path = work / source
+    original = path.read_text()
+    count = len(named_values(ast.parse(original)))
+    for i in range(count):
+        tree = ast.parse(original)
+        label, node = named_values(tree)[i]
+        change = perturb(node)
+        if change is None:
+            res.constants_skipped.append(label)
+            continue
+        path.write_text(ast.unparse(tree))
+        try:
+            killed = not run_tests(work, tests)
+        finally:
+            path.write_text(original)
+        res.constants_total += 1
+        res.constants_killed += killed
+        if not killed:
+            res.constants_survived.append(f"{label}: {change}")
+
+
+# -- main ---------------------------------------------------------------------------------------------
+
+def run_module(module: str, jobs: int, do_mutmut: bool, do_constants: bool, keep: Path | None) -> Result:
+    source, tests = MODULES[module]
+    tests = tuple(t for t in tests if (ROOT / t).exists())
+    res = Result(module)
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix=f"mutation-{module}-") as tmp:
+        work = Path(tmp)
+        scratch_copy(work)
+        if not run_tests(work, tests):
+            raise SystemExit(f"{module}: its tests fail before any mutation: {' '.join(tests)}")
+        if do_constants:
+            run_constants(work, source, tests, res)
+        if do_mutmut:
+            run_mutmut(work, module, source, tests, jobs, res)
+        if keep is not None:
+            shutil.copytree(work, keep / module, dirs_exist_ok=True)
+    res.seconds = time.perf_counter() - t0
+    return res
+
+
+def report(results: list[Result]) -> None:
+    print(f"\n{'module':14s} {'mutmut':>16s} {'constants':>11s} {'time':>7s}")
+    for r in results:
+        score = f"{r.score:.1f} % ({r.killed}/{r.total})" if r.total else "-"
+        const = f"{r.constants_killed}/{r.constants_total}" if r.constants_total else "-"
+        print(f"{r.module:14s} {score:>16s} {const:>11s} {r.seconds:6.0f}s")
+    for r in results:
+        for name in r.survived:
+            print(f"\n{r.module}: survived {name}\n{r.diffs.get(name, '')}")
+        for c in r.constants_survived:
+            print(f"{r.module}: constant survived {c}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("modules", nargs="*", help=f"any of: {', '.join(MODULES)}")
+    ap.add_argument("--all", action="store_true", help="every core module, smallest first")
+    ap.add_argument("--list", action="store_true", help="list the modules and their tests")
+    ap.add_argument("--jobs", type=int, default=1, help="mutmut worker processes (default 1: the machine is shared)")
+    ap.add_argument("--constants-only", action="store_true")
+    ap.add_argument("--no-constants", action="store_true")
+    ap.add_argument("--out", type=Path, default=Path("mutation-results.json"))
+    ap.add_argument("--keep", type=Path, help="keep each module's scratch copy (mutmut's mutants/) here")
+    a = ap.parse_args(argv)
+    if a.list:
+        for m, (src, tests) in MODULES.items():
+            print(f"{m:14s} {src:32s} {' '.join(tests)}")
+        return 0
+    mods = list(MODULES) if a.all else a.modules
+    bad = [m for m in mods if m not in MODULES]
+    if bad or not mods:
+        ap.error(f"unknown module(s) {bad}; valid: {', '.join(MODULES)}" if bad else "name a module or --all")
+    print(f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} CPUs, "
+          f"load {os.getloadavg()[0]:.1f}; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
+    results = []
+    for m in mods:
+        print(f"{m}: running...", flush=True)
+        results.append(run_module(m, a.jobs, not a.constants_only, not a.no_constants, a.keep))
+        report(results[-1:])
+    report(results)
+    doc = {r.module: {"score": r.score, "killed": r.killed, "total": r.total, "survived": r.diffs, "other": r.other,
+                      "constants_killed": r.constants_killed, "constants_total": r.constants_total,
+                      "constants_survived": r.constants_survived, "constants_skipped": r.constants_skipped,
+                      "seconds": r.seconds} for r in results}
+    a.out.write_text(json.dumps(doc, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
