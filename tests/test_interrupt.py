@@ -31,9 +31,30 @@ def start(out, jobs, *extra):
                             start_new_session=True)
 
 
-def case_in_progress(out):
-    """A case is running once its MCAP exists under a temporary name in the staging folder."""
-    return any(out.glob(".gauss_xd20.*.tmp/*.mcap.part"))
+def running_parts(out):
+    """The MCAPs of the running cases: each case writes ``<case>.mcap.part`` in the staging
+    folder from the moment its sinks begin, right before its first control step."""
+    return list(out.glob(".gauss_xd20.*.tmp/*.mcap.part"))
+
+
+def cases_begun(out, n):
+    return lambda: len(running_parts(out)) >= n
+
+
+def cases_with_rows(out, n):
+    """``n`` cases have recorded rows: a .part stays empty (its header sits in the file buffer)
+    until the writer emits its first chunk of rows. Waiting for the .part to exist is not enough:
+    under load a worker can take seconds from its sinks' begin to its first control step, and a
+    signal that lands in between stops that case with no rows at all."""
+    def ready():
+        sizes = []
+        for f in running_parts(out):
+            try:
+                sizes.append(f.stat().st_size)
+            except OSError:  # renamed or removed meanwhile
+                pass
+        return sum(s > 0 for s in sizes) >= n
+    return ready
 
 
 @pytest.mark.parametrize("sig, jobs", [(signal.SIGINT, 1), (signal.SIGINT, 2), (signal.SIGTERM, 1),
@@ -44,7 +65,8 @@ def test_a_signal_leaves_every_file_readable(tmp_path, sig, jobs):
     proc = start(out, jobs)
     try:
         # generous: under load (two suites at once) the start-up alone can take seconds
-        assert wait_for(lambda: case_in_progress(out), 120), "no case started"
+        # every worker in the middle of a case, rows recorded, when the signal lands
+        assert wait_for(cases_with_rows(out, jobs), 120), f"{jobs} case(s) did not get going"
         time.sleep(0.5)
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=120)
@@ -92,7 +114,7 @@ def test_workers_stop_soon_after_the_parent_is_killed(tmp_path):
     out = tmp_path / "runs"
     proc = start(out, 2)
     try:
-        assert wait_for(lambda: case_in_progress(out), 120), "no case started"
+        assert wait_for(cases_begun(out, 2), 120), "2 cases did not start"
         workers = _children(proc.pid)
         assert workers, "no worker processes"
         proc.kill()  # SIGKILL: no handler runs in the parent
