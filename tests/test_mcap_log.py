@@ -16,9 +16,12 @@ import pytest
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from gsmpc.logs.mcap_sink import McapRecorder, state_json_schema
+from gsmpc.logs.mcap_sink import SCENE_RATE, McapRecorder, scene_period_ns, state_json_schema
 from gsmpc.logs.scene import FORCE_SCALE
 from fakes import EVENTS, FIELDS, TS, fake_info, fake_rows, feed
+
+#: A wall-clock start of the run [ns since the Unix epoch] (2025-06-15T14:46:40.123456789Z).
+START_NS = 1_750_000_000_123_456_789
 
 PROTO_TOPICS = {"/tf": "foxglove.FrameTransforms", "/scene": "foxglove.SceneUpdate",
                 "/log": "foxglove.Log"}
@@ -28,7 +31,7 @@ def write_case(out: Path, case: str = "A", rows: list[dict] | None = None,
                metrics: dict | None = None) -> list[dict]:
     rows = fake_rows() if rows is None else rows
     rec = McapRecorder(out)
-    rec.begin_case(fake_info(case))
+    rec.begin_case(fake_info(case, start_time_ns=START_NS))
     feed(rec, rows, EVENTS)
     rec.end_case(metrics if metrics is not None else {"rmse_x": 0.25, "settled": True})
     rec.close()
@@ -49,7 +52,20 @@ def read_all(path: Path):
 
 
 def ns(t: float) -> int:
-    return int(round(t * 1e9))
+    """log_time of sim time t [s]: the run's start plus t."""
+    return START_NS + int(round(t * 1e9))
+
+
+def scene_rows(rows: list[dict]) -> list[dict]:
+    """The rows at which a /scene is due: the first, then one per scene period."""
+    period = scene_period_ns(SCENE_RATE, TS)
+    due, out = 0, []
+    for r in rows:
+        t = int(round(r["t"] * 1e9))
+        if t >= due:
+            out.append(r)
+            due = t + period
+    return out
 
 
 def stamp_ns(stamp) -> int:
@@ -76,7 +92,8 @@ def test_file_is_final_and_has_summary(case_a, tmp_path):
     assert not list(tmp_path.glob("*.part"))
     summary, *_ = read_all(path)
     assert summary is not None and summary.statistics is not None
-    assert summary.statistics.message_count == 3 * 200 + len(EVENTS)
+    assert summary.statistics.message_count == 2 * 200 + len(scene_rows(fake_rows())) + len(EVENTS)
+    assert summary.statistics.message_start_time == START_NS
 
 
 def test_channels_and_schemas(case_a):
@@ -123,19 +140,36 @@ def test_state_messages_validate_and_equal_the_rows(case_a):
         assert msg.log_time == msg.publish_time == ns(row["t"])
 
 
-def test_log_times_monotonic_and_equal_sim_time(case_a):
+def test_log_times_are_the_start_plus_sim_time(case_a):
     path, rows = case_a
-    _, raw, _, _ = read_all(path)
+    _, raw, _, meta = read_all(path)
     times: dict[str, list[int]] = {}
     for _, ch, m in raw:
         assert m.publish_time == m.log_time
         times.setdefault(ch.topic, []).append(m.log_time)
     expected = [ns(r["t"]) for r in rows]
-    for topic in ("/tf", "/scene", "/state"):
+    assert expected[0] == START_NS == int(meta["case"]["start_time_ns"])
+    for topic in ("/tf", "/state"):
         assert times[topic] == expected
+    assert times["/scene"] == [ns(r["t"]) for r in scene_rows(rows)]
+    assert len(times["/scene"]) == pytest.approx(rows[-1]["t"] * SCENE_RATE, abs=1.5)
     assert times["/log"] == [ns(t) for t, _, _ in EVENTS]
     for seq in times.values():
         assert all(a <= b for a, b in zip(seq, seq[1:]))
+
+
+def test_tf_comes_before_what_uses_its_frames(case_a):
+    path, _ = case_a
+    with open(path, "rb") as f:
+        order = [(m.log_time, ch.topic) for _, ch, m in make_reader(f).iter_messages(log_time_order=False)]
+    first_tf = min(k for k, (_, topic) in enumerate(order) if topic == "/tf")
+    assert all(topic not in ("/scene", "/state") for _, topic in order[:first_tf])
+    seen_tf = set()
+    for t, topic in order:  # within one time step too: /tf, then /scene and /state
+        if topic == "/tf":
+            seen_tf.add(t)
+        elif topic in ("/scene", "/state"):
+            assert t in seen_tf, (t, topic)
 
 
 def test_frame_transforms_animate_cart_and_pole(case_a):
@@ -144,12 +178,17 @@ def test_frame_transforms_animate_cart_and_pole(case_a):
     tfs = [d for d in decoded if d.channel.topic == "/tf"]
     assert len(tfs) == len(rows)
     for d, row in zip(tfs, rows):
-        cart, pole = d.decoded_message.transforms
+        cart, pivot, pole = d.decoded_message.transforms
         assert (cart.parent_frame_id, cart.child_frame_id) == ("world", "cart")
-        assert (pole.parent_frame_id, pole.child_frame_id) == ("cart", "pole")
-        assert stamp_ns(cart.timestamp) == stamp_ns(pole.timestamp) == d.message.log_time
+        assert (pivot.parent_frame_id, pivot.child_frame_id) == ("cart", "pole_pivot")
+        assert (pole.parent_frame_id, pole.child_frame_id) == ("pole_pivot", "pole")
+        assert stamp_ns(cart.timestamp) == stamp_ns(pivot.timestamp) == stamp_ns(pole.timestamp) \
+            == d.message.log_time == ns(row["t"])
         assert (cart.translation.x, cart.translation.y, cart.translation.z) == (row["x"], 0, 0)
-        r = pole.rotation
+        # the pole frame: at the centre of mass, l = 0.5 m up the pole from the pivot
+        assert (pole.translation.x, pole.translation.y, pole.translation.z) == (0, 0, 0.5)
+        assert (pole.rotation.x, pole.rotation.y, pole.rotation.z, pole.rotation.w) == (0, 0, 0, 1)
+        r = pivot.rotation
         q = (r.x, r.y, r.z, r.w)
         assert math.isclose(sum(c * c for c in q), 1.0, rel_tol=1e-12)
         # the pole's axis: theta > 0 leans toward -x
@@ -165,6 +204,7 @@ def test_scene_has_every_entity_in_every_message(case_a):
     path, rows = case_a
     _, _, decoded, _ = read_all(path)
     scenes = [d for d in decoded if d.channel.topic == "/scene"]
+    rows = scene_rows(rows)
     assert len(scenes) == len(rows)
     frames = {"rail": "world", "target": "world", "cart": "cart", "pole": "pole",
               "force": "cart"}
@@ -173,12 +213,15 @@ def test_scene_has_every_entity_in_every_message(case_a):
         assert set(ents) == set(frames)
         for eid, e in ents.items():
             assert e.frame_id == frames[eid]
-            assert stamp_ns(e.timestamp) == d.message.log_time
+            assert stamp_ns(e.timestamp) == d.message.log_time == ns(row["t"])
+            assert e.frame_locked
             assert (e.lifetime.seconds, e.lifetime.nanos) == (0, 0)
         assert ents["rail"].cubes[0].size.x == pytest.approx(120.0)
         assert ents["cart"].cubes[0].size.x == pytest.approx(0.4)
         assert ents["pole"].cylinders[0].size.z == pytest.approx(1.0)
-        assert ents["pole"].spheres[0].pose.position.z == pytest.approx(0.5)
+        # in the pole frame (at the centre of mass): the pole spans -l .. l, the point mass at 0
+        assert ents["pole"].cylinders[0].pose.position.z == 0.0
+        assert ents["pole"].spheres[0].pose.position.z == 0.0
         assert ents["target"].cylinders[0].pose.position.x == 40.0
         arrows = ents["force"].arrows
         if abs(row["u"]) * FORCE_SCALE < 1e-6:
@@ -296,7 +339,8 @@ def test_close_without_end_case_finishes_the_open_case(tmp_path):
     rec.close()
     assert not list(tmp_path.glob("*.part"))
     summary, _, _, meta = read_all(tmp_path / "B.mcap")
-    assert summary is not None and summary.statistics.message_count == 60
+    assert summary is not None
+    assert summary.statistics.message_count == 40 + len(scene_rows(fake_rows(20)))
     assert meta["result"]["interrupted"] == "true"
 
 
@@ -366,9 +410,13 @@ def test_foxglove_layout_matches_the_channels():
                 topic, field = p["value"].split(".", 1)
                 assert topic == "/state" and field in field_names, p["value"]
                 plotted.add(field)
+            # the legend sits beside or above the plot, not over it, and shows no values
+            assert cfg["legendDisplay"] in ("top", "left"), pid
+            assert not cfg["showPlotValuesInLegend"], pid
         elif kind == "3D":
             assert {"/tf", "/scene"} <= set(cfg["topics"])
             assert cfg["followTf"] in ("world", "cart")
+            assert {k.removeprefix("frame:") for k in cfg["transforms"]} == {"world", "cart", "pole_pivot", "pole"}
         elif kind == "RosOut":  # Foxglove's Log panel
             assert cfg["topicToRender"] == "/log"
         else:

@@ -20,6 +20,7 @@ def sim(tmp_path, *args, timeout=120):
 
 
 def test_mcap_state_equals_csv_and_switches_turn_logs_off(tmp_path):
+    before = time.time_ns()
     r, _ = sim(tmp_path / "on", "--scenario", "pulse_xd1", "--case", "B", "--duration", "10")
     assert r.returncode == 0, r.stderr
     d = tmp_path / "on" / "pulse_xd1"
@@ -31,6 +32,13 @@ def test_mcap_state_equals_csv_and_switches_turn_logs_off(tmp_path):
     for k in ("t", "x", "theta", "u", "f_m", "x_ref"):
         np.testing.assert_array_equal([m[k] for m in msgs], [float(row[k]) for row in rows])
     assert [m["controller"] for m in msgs] == [int(row["controller"]) for row in rows]
+    with open(d / "B.mcap", "rb") as fh:  # log_time: the run's wall-clock start + sim time
+        reader = make_reader(fh)
+        start = int({m.name: m.metadata for m in reader.iter_metadata()}["case"]["start_time_ns"])
+        fh.seek(0)
+        times = [m.log_time for _, _, m in make_reader(fh).iter_messages(topics=["/state"])]
+    assert before <= start <= time.time_ns()
+    assert times == [start + round(float(row["t"]) * 1e9) for row in rows]
     with open(d / "B.mcap", "rb") as fh:  # the pulse's start and end are in the log channel
         logs = [m for _, ch, m in make_reader(fh).iter_messages(topics=["/log"])]
     assert len(logs) >= 2

@@ -1,22 +1,30 @@
 """MCAP log writer for Foxglove: one file per case, ``<out_dir>/<case>.mcap``.
 
-Channels (``log_time`` = ``publish_time`` = simulation time t in ns; the timestamps inside the
-protobuf messages carry the same instant):
+Channels. ``log_time`` = ``publish_time`` = the run's wall-clock start (``CaseInfo.start_time_ns``,
+also in the ``case`` metadata) + the simulation time t, in ns since the Unix epoch, so that a
+viewer's clock shows when the run was made; the timestamps inside the protobuf messages carry the
+same instant, and the simulation time itself is the ``t`` of every /state row. In one time step
+the messages come in the order /tf, /scene, /state, so that the frames exist before the scene
+uses them.
 
 =========  ==========================  =========================================================
 topic      schema                      content
 =========  ==========================  =========================================================
-/tf        foxglove.FrameTransforms    world -> cart (translation (x, 0, 0)) and cart -> pole
-                                       (rotation about the hinge axis (0, -1, 0) by theta)
+/tf        foxglove.FrameTransforms    world -> cart (translation (x, 0, 0)), cart -> pole_pivot
+                                       (rotation about the hinge axis (0, -1, 0) by theta) and
+                                       pole_pivot -> pole (translation (0, 0, l): the pole frame
+                                       sits at the pole's centre of mass); every control step
 /scene     foxglove.SceneUpdate        rail and x_d marker (frame world), cart (frame cart),
                                        pole and bob (frame pole), force arrow for u (frame cart,
-                                       1 m per 100 N); every entity in every message
+                                       1 m per 100 N); every entity in every message, at
+                                       SCENE_RATE (10 Hz), frame-locked
 /log       foxglove.Log                one line per event() (controller switch, disturbance ...)
 /state     JSON (jsonschema)           every logged field of the run's row, one per step
 =========  ==========================  =========================================================
 
-The /scene messages repeat all entities at the control rate: Foxglove restores only the latest
-message of a topic when it seeks, so an entity sent once at t = 0 would vanish after a seek.
+The /scene messages repeat all entities at SCENE_RATE: Foxglove restores only the latest message
+of a topic when it seeks, so an entity sent once at t = 0 would vanish after a seek. Between two
+scenes the frame-locked entities follow /tf, which comes at every step.
 
 Metadata records: ``case`` (scenario, case, plant, controller, seed, x_d, duration, Ts, operating
 angles, l), ``settings`` (the controller settings), ``versions`` (package versions), and at
@@ -50,12 +58,27 @@ from .records import CaseInfo
 from .scene import ARROW_OFFSET, COLORS, FORCE_SCALE, GEOMETRY
 
 __all__ = ["McapRecorder", "McapSink", "state_json_schema", "verify_mcap", "TOPIC_TF", "TOPIC_SCENE",
-           "TOPIC_LOG", "TOPIC_STATE"]
+           "TOPIC_LOG", "TOPIC_STATE",
+           "SCENE_RATE", "scene_period_ns", "FRAME_WORLD", "FRAME_CART", "FRAME_PIVOT", "FRAME_POLE"]
 
 TOPIC_TF = "/tf"
 TOPIC_SCENE = "/scene"
 TOPIC_LOG = "/log"
 TOPIC_STATE = "/state"
+
+FRAME_WORLD, FRAME_CART, FRAME_PIVOT, FRAME_POLE = "world", "cart", "pole_pivot", "pole"
+
+#: Rate of the /scene messages [Hz]. The scene's entities are frame-locked to the frames that
+#: /tf moves at every control step, so the cart and pole move at the control rate whatever this
+#: rate is; only the force arrow's length follows u at this rate. 10 Hz keeps the arrow smooth
+#: to the eye and a seek in Foxglove finds a scene at most 0.1 s back, at a fifth of the cost of
+#: a scene per 50 Hz step.
+SCENE_RATE = 10.0
+
+
+def scene_period_ns(rate: float, Ts: float) -> int:
+    """The interval between two /scene messages [ns]: 1/rate, but never below one control step."""
+    return max(int(round(1e9 / float(rate))), int(round(float(Ts) * 1e9)))
 
 _LEVELS = {
     "debug": Log.DEBUG,
@@ -148,6 +171,11 @@ class _CaseFile:
         self.final_path = out_dir / f"{info.case}.mcap"
         self.part_path = temp_path(self.final_path)
         self.rows = 0
+        self._start_ns = int(info.start_time_ns)
+        if self._start_ns < 0:
+            raise ValueError(f"start_time_ns must be >= 0, got {self._start_ns}")
+        self._scene_period_ns = scene_period_ns(SCENE_RATE, info.Ts)
+        self._next_scene_ns = 0
         self._fields = info.logged_fields
         self._coerce = [(f.name, _COERCE[f.kind]) for f in self._fields]
         self._file: IO[bytes] = open(self.part_path, "wb")
@@ -211,10 +239,15 @@ class _CaseFile:
         x_d = float(self.info.x_d)
 
         tf = FrameTransforms()
-        self._tf_cart = tf.transforms.add(parent_frame_id="world", child_frame_id="cart")
+        self._tf_cart = tf.transforms.add(parent_frame_id=FRAME_WORLD, child_frame_id=FRAME_CART)
         self._tf_cart.rotation.w = 1.0
-        self._tf_pole = tf.transforms.add(parent_frame_id="cart", child_frame_id="pole")
+        self._tf_pivot = tf.transforms.add(parent_frame_id=FRAME_CART, child_frame_id=FRAME_PIVOT)
+        self._tf_pivot.rotation.w = 1.0
+        # The pole frame sits at the pole's centre of mass, l up the pole from the pivot: the
+        # frame labels of cart and pole then stand apart in a viewer.
+        self._tf_pole = tf.transforms.add(parent_frame_id=FRAME_PIVOT, child_frame_id=FRAME_POLE)
         self._tf_pole.rotation.w = 1.0
+        self._tf_pole.translation.z = l
         self._tf = tf
 
         scene = SceneUpdate()
@@ -261,14 +294,14 @@ class _CaseFile:
 
         pole = entity("pole", "pole")
         cyl = pole.cylinders.add()
-        cyl.pose.position.z = l  # the pole runs from the pivot (0, 0, 0) to (0, 0, 2 l)
+        # the pole frame is at the centre of mass: the pole runs from (0, 0, -l) (the pivot) to (0, 0, l)
         cyl.pose.orientation.w = 1.0
         cyl.size.x = cyl.size.y = 2 * GEOMETRY.pole_radius
         cyl.size.z = 2 * l
         cyl.bottom_scale = cyl.top_scale = 1.0
         color(cyl, *COLORS["pole"])
         sph = pole.spheres.add()
-        sph.pose.position.z = l  # the point mass
+        # the point mass, at the frame's origin
         sph.pose.orientation.w = 1.0
         sph.size.x = sph.size.y = sph.size.z = 2 * GEOMETRY.bob_radius
         color(sph, *COLORS["bob"])
@@ -320,33 +353,38 @@ class _CaseFile:
         except KeyError as exc:
             missing = [f.name for f in self._fields if f.name not in row]
             raise KeyError(f"record(): row lacks the field(s) {missing}") from exc
-        ns = _to_ns(row["t"])
+        t_ns = _to_ns(row["t"])
+        ns = self._start_ns + t_ns
         x = float(row["x"])
         theta = float(row["theta"])
 
-        self._add(self._ch_state, ns,
-                  json.dumps(state, separators=(",", ":"), allow_nan=False).encode())
-
-        # /tf: world -> cart, cart -> pole. Rotation about (0, -1, 0) by theta is the rotation
-        # about +y by -theta: q = (0, -sin(theta/2), 0, cos(theta/2)).
-        tc, tp = self._tf_cart, self._tf_pole
+        # /tf first, so that every frame exists before a message uses it. world -> cart,
+        # cart -> pole_pivot (rotation about (0, -1, 0) by theta = rotation about +y by -theta:
+        # q = (0, -sin(theta/2), 0, cos(theta/2))), pole_pivot -> pole (constant, (0, 0, l)).
+        tc, tv, tp = self._tf_cart, self._tf_pivot, self._tf_pole
         _set_stamp(tc.timestamp, ns)
+        _set_stamp(tv.timestamp, ns)
         _set_stamp(tp.timestamp, ns)
         tc.translation.x = x
         half = 0.5 * theta
-        tp.rotation.y = -math.sin(half)
-        tp.rotation.w = math.cos(half)
+        tv.rotation.y = -math.sin(half)
+        tv.rotation.w = math.cos(half)
         self._add(self._ch_tf, ns, self._tf.SerializeToString())
 
-        # /scene: all entities, the arrow updated.
-        self._set_force(float(row["u"]))
-        for e in self._scene.entities:
-            _set_stamp(e.timestamp, ns)
-        self._add(self._ch_scene, ns, self._scene.SerializeToString())
+        # /scene at SCENE_RATE: the entities are frame-locked, so /tf moves them in between.
+        if t_ns >= self._next_scene_ns:
+            self._next_scene_ns = t_ns + self._scene_period_ns
+            self._set_force(float(row["u"]))
+            for e in self._scene.entities:
+                _set_stamp(e.timestamp, ns)
+            self._add(self._ch_scene, ns, self._scene.SerializeToString())
+
+        self._add(self._ch_state, ns,
+                  json.dumps(state, separators=(",", ":"), allow_nan=False).encode())
         self.rows += 1
 
     def event(self, t: float, text: str, level: str) -> None:
-        ns = _to_ns(max(0.0, float(t)))
+        ns = self._start_ns + _to_ns(max(0.0, float(t)))
         msg = self._log
         _set_stamp(msg.timestamp, ns)
         msg.level = _LEVELS.get(str(level).lower(), Log.INFO)

@@ -7,16 +7,18 @@ Entity paths (timeline ``sim_time``, a duration in seconds of simulation time):
   ``rr.SeriesLines`` naming the series after the case and colouring it by case.
 * ``cases/<case>/events``: ``rr.TextLog`` at each event() (controller switch, disturbance start or
   end) and at the end of the case (its metrics, or that it was interrupted).
-* ``world/<case>``: one 3D scene per case, all in one 3D view, case k (in the order the cases
-  run: A, B, C, D) shifted by k * 1 m along y. Static: ``world/<case>/rail`` (box),
+* ``world/<case>``: one 3D scene per case, case k (A, B, C, D) shifted by k * 1 m along y; the
+  blueprint gives each case its own 3D view, whose camera frames the cart and follows it
+  (``rrb.EyeControls3D(tracking_entity=...)``). Static: ``world/<case>/rail`` (box),
   ``world/<case>/target`` (a vertical line at x_d), ``world/<case>/cart`` (box),
   ``world/<case>/cart/pole`` (line from the pivot to the tip) and ``.../pole/bob`` (the point
   mass). Animated through ``send_columns``: the ``Transform3D`` translation (x, 0, 0) of the cart,
   the rotation of the pole about (0, -1, 0) by theta (as a quaternion), and the force arrow
   ``world/<case>/cart/force`` (``Arrows3D``, 1 m per 100 N).
 
-The rows of a case are buffered and sent at end_case as columns (one ``send_columns`` per entity).
-A blueprint (3D view, time series of x, theta, u and controller with the cases overlaid, the
+The rows of a case are buffered and sent at end_case as columns (one ``send_columns`` per entity);
+``record_columns`` takes a finished case's columns whole (the replay of a finished case, which is
+how the .rrd file is written). A blueprint (a 3D view per case, time series of x, theta, u and controller with the cases overlaid, the
 event log; timeline sim_time) is sent with the recording.
 
 The file is written as ``<path>.part`` and renamed to ``<path>`` by close(); a run killed hard
@@ -44,7 +46,8 @@ from .records import CaseInfo
 from .scene import ARROW_OFFSET, CASE_COLORS, COLORS, FORCE_SCALE, GEOMETRY
 
 __all__ = ["RerunRecorder", "RerunFileSink", "RerunLiveSink", "probe_viewer", "verify_rrd", "replay",
-           "DEFAULT_CONNECT_URL", "TIMELINE", "CASE_SPACING", "series_path", "PLOTTED_FIELDS"]
+           "DEFAULT_CONNECT_URL", "TIMELINE", "CASE_SPACING", "series_path", "PLOTTED_FIELDS",
+           "CAMERA_DISTANCE", "CAMERA_HEIGHT", "CAMERA_TARGET_HEIGHT"]
 
 #: The URL a plain ``rerun`` viewer listens at (rerun 0.41).
 DEFAULT_CONNECT_URL = "rerun+http://127.0.0.1:9876/proxy"
@@ -54,6 +57,13 @@ CASE_SPACING = 1.0
 #: Fields shown in the blueprint's time-series views, with their y-axis titles.
 PLOTTED_FIELDS = (("x", "x [m]"), ("theta", "theta [rad]"), ("u", "u [N]"),
                   ("controller", "controller index"))
+
+#: The case views' camera: distance from the cart along -y [m], height of the eye above the
+#: point it looks at [m], and that point's height above the pivot [m]. 3.5 m frames the 1 m
+#: pole, the cart and a 1 m force arrow (100 N) with room for a swing, in a quarter of a window.
+CAMERA_DISTANCE = 3.5
+CAMERA_HEIGHT = 0.8
+CAMERA_TARGET_HEIGHT = 0.4
 
 _CASE_COLORS = CASE_COLORS
 _DEFAULT_CASES = ("A", "B", "C", "D")
@@ -124,11 +134,18 @@ class _Case:
         self.color = _CASE_COLORS[index % len(_CASE_COLORS)]
         self.series = _series_fields(info)
         self.cols: dict[str, list[Any]] = {"t": [], **{f.name: [] for f in self.series}}
+        self.arrays: dict[str, np.ndarray] | None = None  # the columns given whole (record_columns)
         self.live_sent = 0  # rows already streamed live
 
     @property
     def rows(self) -> int:
-        return len(self.cols["t"])
+        return len(self.cols["t"]) if self.arrays is None else len(self.arrays["t"])
+
+    def column(self, name: str, start: int) -> np.ndarray:
+        """Rows ``start:`` of a column, as float64."""
+        if self.arrays is not None:
+            return np.asarray(self.arrays[name][start:], dtype=np.float64)
+        return np.asarray(self.cols[name][start:], dtype=np.float64)
 
 
 class RerunRecorder:
@@ -213,10 +230,11 @@ class RerunRecorder:
             )
             for field, title in PLOTTED_FIELDS
         ]
+        views = [self.case_view(c) for c in cases]
         return rrb.Blueprint(
             rrb.Horizontal(
                 rrb.Vertical(
-                    rrb.Spatial3DView(name="3D (cases side by side in y)", origin="/world"),
+                    rrb.Grid(*views, grid_columns=2 if len(views) > 1 else 1),
                     rrb.TextLogView(name="events", origin="/"),
                     row_shares=[3, 1],
                 ),
@@ -225,6 +243,22 @@ class RerunRecorder:
             ),
             rrb.TimePanel(timeline=TIMELINE),
             collapse_panels=False,
+        )
+
+    @staticmethod
+    def case_view(case: str) -> rrb.Spatial3DView:
+        """The 3D view of one case: its scene only, the camera framing the cart and following it
+        (EyeControls3D tracking the cart entity) at CAMERA_DISTANCE, from the side and a little
+        above, so that the cart, the pole and the force arrow fill the view."""
+        cart = f"/world/{case}/cart"
+        target = (0.0, 0.0, CAMERA_TARGET_HEIGHT)
+        eye = (0.0, -CAMERA_DISTANCE, CAMERA_TARGET_HEIGHT + CAMERA_HEIGHT)
+        return rrb.Spatial3DView(
+            name=f"case {case} (camera follows the cart)",
+            origin=f"/world/{case}",
+            contents=f"/world/{case}/**",
+            eye_controls=rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=eye, look_target=target,
+                                           eye_up=(0.0, 0.0, 1.0), tracking_entity=cart),
         )
 
     def _send_blueprint(self) -> None:
@@ -297,10 +331,28 @@ class RerunRecorder:
         except KeyError as exc:
             missing = [name for name in cols if name not in row]
             raise KeyError(f"record(): row lacks the field(s) {missing}") from exc
+        if case.arrays is not None:
+            raise RuntimeError("RerunRecorder: record() after record_columns() in one case")
         for name, v in values:
             cols[name].append(v)
         if self._live is not None and case.rows - case.live_sent >= self._live_every:
             self._send_rows(case, [self._live], case.live_sent)
+            case.live_sent = case.rows
+
+    def record_columns(self, columns: dict[str, Any]) -> None:
+        """All rows of the case in progress at once: ``columns`` maps each field name to its
+        values (the case's trace). The same content as one record() per row, without the rows."""
+        case = self._case
+        if case is None:
+            raise RuntimeError("RerunRecorder: no case in progress (call begin_case first)")
+        missing = [name for name in case.cols if name not in columns]
+        if missing:
+            raise KeyError(f"record_columns(): the columns lack the field(s) {missing}")
+        if case.rows:
+            raise RuntimeError("RerunRecorder: record_columns() after record() in one case")
+        case.arrays = {name: np.asarray(columns[name]) for name in case.cols}
+        if self._live is not None:
+            self._send_rows(case, [self._live], 0)
             case.live_sent = case.rows
 
     def event(self, t: float, text: str, level: str = "info") -> None:
@@ -322,7 +374,7 @@ class RerunRecorder:
             self._send_rows(case, [self._live], case.live_sent)
             case.live_sent = case.rows
         metrics = dict(metrics or {})
-        t_end = float(case.cols["t"][-1]) if case.rows else 0.0
+        t_end = float(case.column("t", case.rows - 1)[0]) if case.rows else 0.0
         summary = ", ".join(f"{k} = {v}" for k, v in metrics.items())
         if interrupted:
             text = f"[{case.name}] interrupted after {case.rows} steps" + (
@@ -344,11 +396,9 @@ class RerunRecorder:
         n = case.rows - start
         if n <= 0 or not streams:
             return
-        cols = case.cols
-        t = np.asarray(cols["t"][start:], dtype=np.float64)
+        t = case.column("t", start)
         time_col = [rr.TimeColumn(TIMELINE, duration=t)]
-        series = {f.name: np.asarray(cols[f.name][start:], dtype=np.float64)
-                  for f in case.series}
+        series = {f.name: case.column(f.name, start) for f in case.series}
         # The 3D view gets finite numbers only (a diverged run may carry NaN); the plots get all.
         x, theta, u = (np.nan_to_num(series[k], nan=0.0, posinf=0.0, neginf=0.0)
                        for k in ("x", "theta", "u"))
@@ -463,19 +513,13 @@ def verify_rrd(path: Path) -> None:
 
 
 def replay(rec: RerunRecorder, res: Any) -> None:
-    """Feed a finished case (a CaseResult with ``info``, ``trace``, ``events``) to a recorder,
-    rows and events in time order."""
+    """Feed a finished case (a CaseResult with ``info``, ``trace``, ``events``) to a recorder:
+    its events, then its rows as columns (the events carry their own times, so the recording is
+    the same as with the rows and events interleaved)."""
     rec.begin_case(res.info)
-    events = list(res.events)
-    tr = res.trace
-    names = list(tr)
-    cols = [tr[n].tolist() for n in names]
-    for k, t in enumerate(tr["t"].tolist()):
-        while events and events[0][0] <= t + 1e-9:
-            rec.event(*events.pop(0))
-        rec.record({n: c[k] for n, c in zip(names, cols)})
-    for ev in events:
+    for ev in res.events:
         rec.event(*ev)
+    rec.record_columns(res.trace)
     rec.end_case(res.metrics, interrupted=res.interrupted)
 
 
