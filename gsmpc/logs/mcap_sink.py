@@ -40,16 +40,25 @@ from __future__ import annotations
 
 import json
 import math
+import operator
 import os
+import struct
 import sys
+import zlib
 from pathlib import Path
 from typing import IO, Any
 
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+import numpy as np
+import zstandard
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Metadata, MetadataIndex,
+                          Schema, Statistics, SummaryOffset)
 from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import CompressionType, Writer
+from mcap.writer import MCAP0_MAGIC, CompressionType
 from mcap_protobuf.schema import register_schema
 
 from .. import __version__ as gsmpc_version
@@ -130,27 +139,6 @@ def _set_stamp(stamp: Any, ns: int) -> None:
     stamp.seconds, stamp.nanos = divmod(ns, 1_000_000_000)
 
 
-def _json_number(v: Any) -> float | None:
-    v = float(v)
-    return v if math.isfinite(v) else None
-
-
-def _json_integer(v: Any) -> int:
-    return int(v)
-
-
-def _json_boolean(v: Any) -> bool:
-    return bool(v)
-
-
-def _json_string(v: Any) -> str:
-    return str(v)
-
-
-_COERCE = {"number": _json_number, "integer": _json_integer, "boolean": _json_boolean,
-           "string": _json_string}
-
-
 def _stringify(value: Any) -> str:
     if isinstance(value, str):
         return value
@@ -162,26 +150,223 @@ def _stringify(value: Any) -> str:
     return str(value)
 
 
+class McapFileWriter:
+    """A minimal MCAP writer for files written in one go: schemas, channels and metadata go
+    straight into the data section; messages are added in batches (``add_messages``) and packed
+    into zstd/lz4 chunks with their message indexes; ``finish`` writes the summary (schemas,
+    channels, statistics, chunk and metadata indexes, summary offsets) and the footer.
+
+    The mcap package's Writer builds a record object per message (about 7 us per message here);
+    this one packs a message's record header with one ``struct.pack``. The records follow the
+    MCAP specification, and the mcap package's reader and the official TypeScript reader read
+    the files (tests/test_mcap_log.py, tests/test_viewers.py). ``register_schema`` and
+    ``register_channel`` have the signatures of mcap's Writer, so ``mcap_protobuf``'s
+    ``register_schema(writer, cls)`` works with it.
+    """
+
+    def __init__(self, stream: IO[bytes], *, compression: CompressionType, chunk_size: int,
+                 library: str) -> None:
+        self._stream = stream
+        self._compression = compression
+        self._chunk_size = int(chunk_size)
+        self._schemas: list[Schema] = []
+        self._channels: list[Channel] = []
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._metadata_indexes: list[MetadataIndex] = []
+        self._counts: dict[int, int] = {}
+        self._n = 0
+        self._t_min: int | None = None
+        self._t_max = 0
+        stream.write(MCAP0_MAGIC)
+        self._write_record(Header(profile="", library=library))
+
+    def _write_record(self, record: Any) -> tuple[int, int]:
+        b = RecordBuilder()
+        record.write(b)
+        data = b.end()
+        start = self._stream.tell()
+        self._stream.write(data)
+        return start, len(data)
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        schema = Schema(id=len(self._schemas) + 1, data=data, encoding=encoding, name=name)
+        self._schemas.append(schema)
+        self._write_record(schema)
+        return schema.id
+
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int,
+                         metadata: dict[str, str] | None = None) -> int:
+        channel = Channel(id=len(self._channels) + 1, topic=topic, message_encoding=message_encoding,
+                          metadata=dict(metadata or {}), schema_id=schema_id)
+        self._channels.append(channel)
+        self._counts[channel.id] = 0
+        self._write_record(channel)
+        return channel.id
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        offset, length = self._write_record(Metadata(name=name, metadata=data))
+        self._metadata_indexes.append(MetadataIndex(offset=offset, length=length, name=name))
+
+    def add_messages(self, messages) -> None:
+        """Write ``messages``, an iterable of (channel id, log time [ns], data), in that order;
+        publish_time = log_time and the sequence numbers count per channel."""
+        pack = _MESSAGE_HEADER.pack
+        opcode = Opcode.MESSAGE
+        counts = self._counts
+        parts: list[bytes] = []
+        index: dict[int, list[int]] = {}
+        size = 0
+        t_lo, t_hi = None, 0
+        for ch, ns, data in messages:
+            seq = counts[ch]
+            counts[ch] = seq + 1
+            entry = index.get(ch)
+            if entry is None:
+                entry = index[ch] = []
+            entry += (ns, size)
+            head = pack(opcode, 22 + len(data), ch, seq, ns, ns)
+            parts.append(head)
+            parts.append(data)
+            size += 31 + len(data)
+            if t_lo is None or ns < t_lo:
+                t_lo = ns
+            if ns > t_hi:
+                t_hi = ns
+            if size >= self._chunk_size:
+                self._write_chunk(parts, index, size, t_lo, t_hi)
+                parts, index, size, t_lo, t_hi = [], {}, 0, None, 0
+        if parts:
+            self._write_chunk(parts, index, size, t_lo, t_hi)
+
+    def _write_chunk(self, parts: list[bytes], index: dict[int, list[int]], size: int,
+                     t_lo: int, t_hi: int) -> None:
+        raw = b"".join(parts)
+        kind, data = _compress(self._compression, raw)
+        start, length = self._write_record(Chunk(
+            compression=kind, data=data, message_start_time=t_lo, message_end_time=t_hi,
+            uncompressed_crc=zlib.crc32(raw), uncompressed_size=len(raw)))
+        offsets: dict[int, int] = {}
+        index_start = self._stream.tell()
+        for ch in sorted(index):
+            entries = index[ch]
+            offsets[ch] = self._stream.tell()
+            self._stream.write(struct.pack("<BQHI", Opcode.MESSAGE_INDEX, 6 + 8 * len(entries), ch,
+                                           8 * len(entries)))
+            self._stream.write(np.asarray(entries, dtype="<u8").tobytes())
+            n = len(entries) // 2
+            self._n += n
+        self._chunk_indexes.append(ChunkIndex(
+            message_start_time=t_lo, message_end_time=t_hi, chunk_start_offset=start,
+            chunk_length=length, message_index_offsets=offsets,
+            message_index_length=self._stream.tell() - index_start, compression=kind,
+            compressed_size=len(data), uncompressed_size=len(raw)))
+        self._t_min = t_lo if self._t_min is None else min(self._t_min, t_lo)
+        self._t_max = max(self._t_max, t_hi)
+
+    @property
+    def message_count(self) -> int:
+        return self._n
+
+    def finish(self) -> None:
+        self._write_record(DataEnd(data_section_crc=0))
+        summary_start = self._stream.tell()
+        b = RecordBuilder()
+        offsets: list[SummaryOffset] = []
+
+        def group(opcode: int, records) -> None:
+            start = b.count
+            for r in records:
+                r.write(b)
+            if b.count > start:
+                offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + start,
+                                             group_length=b.count - start))
+
+        group(Opcode.SCHEMA, self._schemas)
+        group(Opcode.CHANNEL, self._channels)
+        group(Opcode.STATISTICS, [Statistics(
+            attachment_count=0, channel_count=len(self._channels),
+            channel_message_counts={ch: n for ch, n in self._counts.items() if n},
+            chunk_count=len(self._chunk_indexes), message_count=self._n,
+            message_end_time=self._t_max, message_start_time=self._t_min or 0,
+            metadata_count=len(self._metadata_indexes), schema_count=len(self._schemas))])
+        group(Opcode.CHUNK_INDEX, self._chunk_indexes)
+        group(Opcode.METADATA_INDEX, self._metadata_indexes)
+        summary_offset_start = summary_start + b.count
+        for o in offsets:
+            o.write(b)
+        summary = b.end()
+        crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start),
+                         zlib.crc32(summary))
+        self._stream.write(summary)
+        self._write_record(Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
+                                  summary_crc=crc))
+        self._stream.write(MCAP0_MAGIC)
+
+
+def _compress(compression: CompressionType, raw: bytes) -> tuple[str, bytes]:
+    """(the chunk's compression name, the compressed bytes)."""
+    if compression == CompressionType.ZSTD:
+        return "zstd", zstandard.compress(raw)
+    if compression == CompressionType.LZ4:
+        import lz4.frame
+
+        return "lz4", lz4.frame.compress(raw)
+    return "", raw
+
+
+def _decompress(kind: str, data: bytes, size: int) -> bytes:
+    if kind == "zstd":
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+    if kind == "lz4":
+        import lz4.frame
+
+        return lz4.frame.decompress(data)
+    return data
+
+
+#: A Message record's header: opcode, record length, channel id, sequence, log_time, publish_time.
+_MESSAGE_HEADER = struct.Struct("<BQHIQQ")
+
+
+def _json_texts(kind: str, values: Any) -> list[str]:
+    """One column of /state rows as JSON texts (NaN and infinities as null)."""
+    if kind == "number":
+        a = np.asarray(values, dtype=np.float64)
+        out = list(map(float.__repr__, a.tolist()))
+        if not np.isfinite(a).all():
+            for k in np.flatnonzero(~np.isfinite(a)).tolist():
+                out[k] = "null"
+        return out
+    if kind == "integer":
+        return list(map(str, np.asarray(values).astype(np.int64).tolist()))
+    if kind == "boolean":
+        return ["true" if v else "false" for v in np.asarray(values).astype(bool).tolist()]
+    cache: dict[Any, str] = {}
+    return [cache[v] if v in cache else cache.setdefault(v, json.dumps(str(v))) for v in values]
+
+
 class _CaseFile:
-    """The MCAP file of one case, open for writing under its ``.part`` name."""
+    """The MCAP file of one case, open for writing under its ``.part`` name. The rows and events
+    are kept as they come (one tuple per row) and written at finish, in one pass."""
 
     def __init__(self, out_dir: Path, info: CaseInfo, compression: CompressionType,
                  chunk_size: int) -> None:
         self.info = info
         self.final_path = out_dir / f"{info.case}.mcap"
         self.part_path = temp_path(self.final_path)
-        self.rows = 0
         self._start_ns = int(info.start_time_ns)
         if self._start_ns < 0:
             raise ValueError(f"start_time_ns must be >= 0, got {self._start_ns}")
         self._scene_period_ns = scene_period_ns(SCENE_RATE, info.Ts)
-        self._next_scene_ns = 0
         self._fields = info.logged_fields
-        self._coerce = [(f.name, _COERCE[f.kind]) for f in self._fields]
+        self._names = tuple(f.name for f in self._fields)
+        self._get = operator.itemgetter(*self._names)
+        self._rows: list[tuple] = []
+        self._events: list[tuple[int, str, str]] = []
         self._file: IO[bytes] = open(self.part_path, "wb")
         try:
-            self._writer = Writer(self._file, chunk_size=chunk_size, compression=compression)
-            self._writer.start(profile="", library=f"gsmpc {gsmpc_version} (mcap-python)")
+            self._writer = McapFileWriter(self._file, compression=compression, chunk_size=chunk_size,
+                                          library=f"gsmpc {gsmpc_version} (mcap-python)")
             self._open_channels()
             self._write_case_metadata()
             self._build_messages()
@@ -189,11 +374,14 @@ class _CaseFile:
             self._file.close()
             raise
 
+    @property
+    def rows(self) -> int:
+        return len(self._rows)
+
     # -- setup ---------------------------------------------------------------------------------
 
     def _open_channels(self) -> None:
         w = self._writer
-        self._seq: dict[int, int] = {}
 
         def proto_channel(topic: str, cls: Any) -> int:
             schema_id = register_schema(w, cls)
@@ -210,8 +398,6 @@ class _CaseFile:
         self._ch_state = w.register_channel(topic=TOPIC_STATE,
                                             message_encoding=MessageEncoding.JSON,
                                             schema_id=state_schema)
-        for ch in (self._ch_tf, self._ch_scene, self._ch_log, self._ch_state):
-            self._seq[ch] = 0
 
     def _write_case_metadata(self) -> None:
         i = self.info
@@ -312,22 +498,12 @@ class _CaseFile:
             "head_diameter": 0.05,
         }
         self._scene = scene
-        self._u_last: float | None = None
 
         self._log = Log(name=f"gsmpc/{self.info.scenario}/{self.info.case}")
 
     # -- writing -------------------------------------------------------------------------------
 
-    def _add(self, channel: int, ns: int, data: bytes) -> None:
-        seq = self._seq[channel]
-        self._seq[channel] = seq + 1
-        self._writer.add_message(channel_id=channel, log_time=ns, data=data, publish_time=ns,
-                                 sequence=seq)
-
     def _set_force(self, u: float) -> None:
-        if u == self._u_last:
-            return
-        self._u_last = u
         arrows = self._force.arrows
         length = abs(u) * FORCE_SCALE if math.isfinite(u) else 0.0
         if length < 1e-6:
@@ -349,54 +525,85 @@ class _CaseFile:
 
     def record(self, row: dict[str, Any]) -> None:
         try:
-            state = {name: conv(row[name]) for name, conv in self._coerce}
+            self._rows.append(self._get(row))
         except KeyError as exc:
-            missing = [f.name for f in self._fields if f.name not in row]
+            missing = [name for name in self._names if name not in row]
             raise KeyError(f"record(): row lacks the field(s) {missing}") from exc
-        t_ns = _to_ns(row["t"])
-        ns = self._start_ns + t_ns
-        x = float(row["x"])
-        theta = float(row["theta"])
-
-        # /tf first, so that every frame exists before a message uses it. world -> cart,
-        # cart -> pole_pivot (rotation about (0, -1, 0) by theta = rotation about +y by -theta:
-        # q = (0, -sin(theta/2), 0, cos(theta/2))), pole_pivot -> pole (constant, (0, 0, l)).
-        tc, tv, tp = self._tf_cart, self._tf_pivot, self._tf_pole
-        _set_stamp(tc.timestamp, ns)
-        _set_stamp(tv.timestamp, ns)
-        _set_stamp(tp.timestamp, ns)
-        tc.translation.x = x
-        half = 0.5 * theta
-        tv.rotation.y = -math.sin(half)
-        tv.rotation.w = math.cos(half)
-        self._add(self._ch_tf, ns, self._tf.SerializeToString())
-
-        # /scene at SCENE_RATE: the entities are frame-locked, so /tf moves them in between.
-        if t_ns >= self._next_scene_ns:
-            self._next_scene_ns = t_ns + self._scene_period_ns
-            self._set_force(float(row["u"]))
-            for e in self._scene.entities:
-                _set_stamp(e.timestamp, ns)
-            self._add(self._ch_scene, ns, self._scene.SerializeToString())
-
-        self._add(self._ch_state, ns,
-                  json.dumps(state, separators=(",", ":"), allow_nan=False).encode())
-        self.rows += 1
 
     def event(self, t: float, text: str, level: str) -> None:
-        ns = self._start_ns + _to_ns(max(0.0, float(t)))
+        # kept with the number of rows before it: written in the order the calls came
+        self._events.append((len(self._rows), self._start_ns + _to_ns(max(0.0, float(t))),
+                             str(text), _LEVELS.get(str(level).lower(), Log.INFO)))
+
+    def _state_texts(self, columns: dict[str, Any]) -> list[bytes]:
+        """The /state messages: every row as JSON, formatted a column at a time."""
+        template = "{" + ",".join(json.dumps(f.name).replace("%", "%%") + ":%s" for f in self._fields) + "}"
+        texts = [_json_texts(f.kind, columns[f.name]) for f in self._fields]
+        return [(template % row).encode() for row in zip(*texts)]
+
+    def _messages(self, columns: dict[str, Any], n: int):
+        """(channel, log_time, data) of the whole case in time order; in one time step: the
+        events logged before the row, /tf, /scene (when due), /state."""
+        t_ns = np.rint(np.asarray(columns["t"], dtype=np.float64) * 1e9)
+        if n and t_ns.min() < 0:
+            raise ValueError(f"MCAP times are unsigned: sim time t = {t_ns.min() * 1e-9!r} s < 0")
+        t_ns = t_ns.astype(np.int64)
+        log_ns = (t_ns + self._start_ns).tolist()
+        t_ns = t_ns.tolist()
+        states = self._state_texts(columns)
+        xs = np.asarray(columns["x"], dtype=np.float64).tolist()
+        half = 0.5 * np.asarray(columns["theta"], dtype=np.float64)
+        qy = (-np.sin(half)).tolist()
+        qw = np.cos(half).tolist()
+        us = np.asarray(columns["u"], dtype=np.float64).tolist()
+        events = self._events
+        e = 0
+        ch_tf, ch_scene, ch_state, ch_log = self._ch_tf, self._ch_scene, self._ch_state, self._ch_log
+        tf, scene, log = self._tf, self._scene, self._log
+        tc, tv, tp = self._tf_cart, self._tf_pivot, self._tf_pole
+        stamps = (tc.timestamp, tv.timestamp, tp.timestamp)
+        cart_t, pivot_r = tc.translation, tv.rotation
+        period, due = self._scene_period_ns, 0
+        for k in range(n):
+            while e < len(events) and events[e][0] <= k:
+                yield ch_log, events[e][1], self._log_bytes(events[e])
+                e += 1
+            ns = log_ns[k]
+            sec, nanos = divmod(ns, 1_000_000_000)
+            for st in stamps:
+                st.seconds = sec
+                st.nanos = nanos
+            cart_t.x = xs[k]
+            pivot_r.y = qy[k]
+            pivot_r.w = qw[k]
+            yield ch_tf, ns, tf.SerializeToString()
+            if t_ns[k] >= due:
+                due = t_ns[k] + period
+                self._set_force(us[k])
+                for ent in scene.entities:
+                    ent.timestamp.seconds = sec
+                    ent.timestamp.nanos = nanos
+                yield ch_scene, ns, scene.SerializeToString()
+            yield ch_state, ns, states[k]
+        for ev in events[e:]:
+            yield ch_log, ev[1], self._log_bytes(ev)
+
+    def _log_bytes(self, ev: tuple[int, int, str, int]) -> bytes:
         msg = self._log
-        _set_stamp(msg.timestamp, ns)
-        msg.level = _LEVELS.get(str(level).lower(), Log.INFO)
-        msg.message = str(text)
-        self._add(self._ch_log, ns, msg.SerializeToString())
+        _set_stamp(msg.timestamp, ev[1])
+        msg.level = ev[3]
+        msg.message = ev[2]
+        return msg.SerializeToString()
 
     def finish(self, metrics: dict[str, Any], interrupted: bool) -> Path:
         """Write the result metadata, the summary and index; rename to the final name."""
         try:
+            n = len(self._rows)
+            columns = dict(zip(self._names, zip(*self._rows))) if n else {name: () for name in self._names}
+            self._writer.add_messages(self._messages(columns, n))
             result = {str(k): _stringify(v) for k, v in metrics.items()}
             result["interrupted"] = "true" if interrupted else "false"
-            result["rows"] = str(self.rows)
+            result["rows"] = str(n)
             self._writer.add_metadata("result", result)
             self._writer.finish()
             self._file.flush()
@@ -419,18 +626,42 @@ class _CaseFile:
 
 
 def verify_mcap(path: Path) -> None:
-    """Raise unless ``path`` is a complete MCAP file: it has its summary, and every message in it
-    can be read back."""
+    """Raise unless ``path`` is a complete MCAP file: it ends with its footer and summary, every
+    chunk the summary indexes is where the index says and decompresses to its recorded size and
+    CRC, and the chunks' message indexes count the summary's messages."""
+    from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
-    with open(path, "rb") as fh:
-        reader = make_reader(fh)
-        summary = reader.get_summary()
-        if summary is None or summary.statistics is None:
-            raise WriteError(f"{path}: no MCAP summary (the file was cut short)")
-        n = sum(1 for _ in reader.iter_messages())
-    if n != summary.statistics.message_count:
-        raise WriteError(f"{path}: {n} messages readable, the summary counts {summary.statistics.message_count}")
+    try:
+        with open(path, "rb") as fh:
+            summary = make_reader(fh).get_summary()
+            if summary is None or summary.statistics is None:
+                raise WriteError(f"{path}: no MCAP summary (the file was cut short)")
+            indexed = 0
+            for k, ci in enumerate(summary.chunk_indexes):
+                fh.seek(ci.chunk_start_offset)
+                record = fh.read(ci.chunk_length)
+                opcode, _, _, _, size, crc, name_len = _CHUNK_HEAD.unpack_from(record)
+                name = record[_CHUNK_HEAD.size:_CHUNK_HEAD.size + name_len].decode()
+                (data_len,) = struct.unpack_from("<Q", record, _CHUNK_HEAD.size + name_len)
+                data = record[_CHUNK_HEAD.size + name_len + 8:]
+                if opcode != Opcode.CHUNK or len(data) != data_len or name != ci.compression:
+                    raise WriteError(f"{path}: chunk {k} is not where the summary says")
+                raw = _decompress(name, data, size)
+                if len(raw) != size or zlib.crc32(raw) != crc:
+                    raise WriteError(f"{path}: chunk {k} does not match its CRC")
+                # each channel's index: a 9-byte record header, 6 bytes, 16 bytes per message
+                indexed += (ci.message_index_length - 15 * len(ci.message_index_offsets)) // 16
+    except (McapError, struct.error, ValueError) as exc:
+        raise WriteError(f"{path}: not a complete MCAP file ({exc})") from exc
+    if indexed != summary.statistics.message_count:
+        raise WriteError(f"{path}: the chunks index {indexed} messages, the summary counts "
+                         f"{summary.statistics.message_count}")
+
+
+#: A Chunk record's head: opcode, record length, start and end times, uncompressed size and
+#: CRC, and the length of the compression's name.
+_CHUNK_HEAD = struct.Struct("<BQQQQII")
 
 
 class McapSink:
