@@ -152,8 +152,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float,
                     help=f"simulated seconds per case (default: the scenario's, 30; at most {MAX_DURATION:g})")
     for name, spec in SINKS.items():
-        if spec.optional:
+        if spec.optional and spec.default:
             ap.add_argument(f"--no-{name}", action="store_true", help=f"do not write {spec.help}")
+        elif spec.optional:
+            ap.add_argument(f"--{name}", action="store_true", help=f"also write {spec.help}")
     ap.add_argument("--rerun-connect", metavar="URL",
                     help="also stream to a running Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
     ap.add_argument("--jobs", default="auto",
@@ -211,7 +213,7 @@ def _check_url(url: str) -> str:
 def parse_options(argv: Sequence[str] | None = None):
     """(scenarios, RunOptions, list_only, check, quiet, notes). Exits 2 on bad input."""
     from .control.mpc import MPCSettings
-    from .study.runner import RunOptions, default_sinks
+    from .study.runner import RunOptions
 
     ap = build_parser()
     a = ap.parse_args(argv)
@@ -280,7 +282,9 @@ def parse_options(argv: Sequence[str] | None = None):
         _check_out(a.out)
     except (BadInput, ScenarioFileError, UnknownScenario, ValueError) as e:
         ap.error(str(e))
-    sinks = tuple(n for n in default_sinks() if not getattr(a, f"no_{n.replace('-', '_')}", False))
+    sinks = tuple(n for n, spec in SINKS.items()
+                  if (spec.default and not getattr(a, f"no_{n.replace('-', '_')}", False))
+                  or (not spec.default and spec.optional and getattr(a, n.replace("-", "_"), False)))
     opts = RunOptions(out=a.out, plant=a.plant, config=config, seed=a.seed, duration=a.duration,
                       cases=(a.case,) if a.case else None, sinks=sinks, rerun_connect=url, jobs=jobs,
                       timings=a.timings)

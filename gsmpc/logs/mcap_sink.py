@@ -20,6 +20,8 @@ topic      schema                      content
                                        SCENE_RATE (10 Hz), frame-locked
 /log       foxglove.Log                one line per event() (controller switch, disturbance ...)
 /state     JSON (jsonschema)           every logged field of the run's row, one per step
+/video     foxglove.CompressedVideo    with --video only: the rendered plant (gsmpc.logs.video),
+                                       H.264 Annex B, one frame per message at its sim time
 =========  ==========================  =========================================================
 
 The /scene messages repeat all entities at SCENE_RATE: Foxglove restores only the latest message
@@ -67,13 +69,16 @@ from .records import CaseInfo
 from .scene import ARROW_OFFSET, COLORS, FORCE_SCALE, GEOMETRY
 
 __all__ = ["McapRecorder", "McapSink", "state_json_schema", "verify_mcap", "TOPIC_TF", "TOPIC_SCENE",
-           "TOPIC_LOG", "TOPIC_STATE",
+           "TOPIC_LOG", "TOPIC_STATE", "TOPIC_VIDEO",
            "SCENE_RATE", "scene_period_ns", "FRAME_WORLD", "FRAME_CART", "FRAME_PIVOT", "FRAME_POLE"]
 
 TOPIC_TF = "/tf"
 TOPIC_SCENE = "/scene"
 TOPIC_LOG = "/log"
 TOPIC_STATE = "/state"
+TOPIC_VIDEO = "/video"
+#: frame_id of the /video frames: the MJCF camera they are drawn from.
+FRAME_VIDEO = "camera_track"
 
 FRAME_WORLD, FRAME_CART, FRAME_PIVOT, FRAME_POLE = "world", "cart", "pole_pivot", "pole"
 
@@ -362,7 +367,8 @@ class _CaseFile:
         self._names = tuple(f.name for f in self._fields)
         self._get = operator.itemgetter(*self._names)
         self._rows: list[tuple] = []
-        self._events: list[tuple[int, str, str]] = []
+        self._events: list[tuple[int, int, str, int]] = []
+        self._video: list[tuple[int, bytes]] = []  # (sim time [ns], H.264 access unit)
         self._file: IO[bytes] = open(self.part_path, "wb")
         try:
             self._writer = McapFileWriter(self._file, compression=compression, chunk_size=chunk_size,
@@ -535,13 +541,36 @@ class _CaseFile:
         self._events.append((len(self._rows), self._start_ns + _to_ns(max(0.0, float(t))),
                              str(text), _LEVELS.get(str(level).lower(), Log.INFO)))
 
+    def add_video(self, path: Path) -> None:
+        """The frames of a case's MP4 (gsmpc.logs.video) as /video messages at their sim times."""
+        from .video import annexb_frames
+
+        self._video = [(int(round(t * 1e9)), data) for t, data, _ in annexb_frames(path)]
+
+    def _video_messages(self):
+        """(sim time [ns], channel, data) of the /video messages, in time order."""
+        if not self._video:
+            return []
+        from foxglove_schemas_protobuf.CompressedVideo_pb2 import CompressedVideo
+
+        schema_id = register_schema(self._writer, CompressedVideo)
+        ch = self._writer.register_channel(topic=TOPIC_VIDEO, message_encoding=MessageEncoding.Protobuf,
+                                           schema_id=schema_id)
+        msg = CompressedVideo(frame_id=FRAME_VIDEO, format="h264")
+        out = []
+        for t_ns, data in self._video:
+            _set_stamp(msg.timestamp, self._start_ns + t_ns)
+            msg.data = data
+            out.append((t_ns, ch, msg.SerializeToString()))
+        return out
+
     def _state_texts(self, columns: dict[str, Any]) -> list[bytes]:
         """The /state messages: every row as JSON, formatted a column at a time."""
         template = "{" + ",".join(json.dumps(f.name).replace("%", "%%") + ":%s" for f in self._fields) + "}"
         texts = [_json_texts(f.kind, columns[f.name]) for f in self._fields]
         return [(template % row).encode() for row in zip(*texts)]
 
-    def _messages(self, columns: dict[str, Any], n: int):
+    def _messages(self, columns: dict[str, Any], n: int, video: list):
         """(channel, log_time, data) of the whole case in time order; in one time step: the
         events logged before the row, /tf, /scene (when due), /state."""
         t_ns = np.rint(np.asarray(columns["t"], dtype=np.float64) * 1e9)
@@ -558,6 +587,7 @@ class _CaseFile:
         us = np.asarray(columns["u"], dtype=np.float64).tolist()
         events = self._events
         e = 0
+        v = 0
         ch_tf, ch_scene, ch_state, ch_log = self._ch_tf, self._ch_scene, self._ch_state, self._ch_log
         tf, scene, log = self._tf, self._scene, self._log
         tc, tv, tp = self._tf_cart, self._tf_pivot, self._tf_pole
@@ -585,8 +615,13 @@ class _CaseFile:
                     ent.timestamp.nanos = nanos
                 yield ch_scene, ns, scene.SerializeToString()
             yield ch_state, ns, states[k]
+            while v < len(video) and video[v][0] <= t_ns[k]:
+                yield video[v][1], self._start_ns + video[v][0], video[v][2]
+                v += 1
         for ev in events[e:]:
             yield ch_log, ev[1], self._log_bytes(ev)
+        for t, ch, data in video[v:]:
+            yield ch, self._start_ns + t, data
 
     def _log_bytes(self, ev: tuple[int, int, str, int]) -> bytes:
         msg = self._log
@@ -600,7 +635,8 @@ class _CaseFile:
         try:
             n = len(self._rows)
             columns = dict(zip(self._names, zip(*self._rows))) if n else {name: () for name in self._names}
-            self._writer.add_messages(self._messages(columns, n))
+            video = self._video_messages()  # registers /video before the chunks
+            self._writer.add_messages(self._messages(columns, n, video))
             result = {str(k): _stringify(v) for k, v in metrics.items()}
             result["interrupted"] = "true" if interrupted else "false"
             result["rows"] = str(n)
@@ -684,6 +720,9 @@ class McapSink:
         self._rec.event(t, text, level)
 
     def finish(self, result: Any) -> list[Path]:
+        for path in getattr(result, "files", ()):
+            if Path(path).suffix == ".mp4":  # the case's video (gsmpc.logs.video), finished before
+                self._rec.add_video(Path(path))
         n = len(self._rec.paths)
         self._rec.end_case(result.metrics, interrupted=result.interrupted)
         self._rec.close()
@@ -732,6 +771,10 @@ class McapRecorder:
 
     def event(self, t: float, text: str, level: str = "info") -> None:
         self._current().event(t, text, level)
+
+    def add_video(self, path: Path) -> None:
+        """Put the frames of the case's MP4 into its /video channel (written at end_case)."""
+        self._current().add_video(path)
 
     def end_case(self, metrics: dict[str, Any], interrupted: bool = False) -> None:
         case = self._case

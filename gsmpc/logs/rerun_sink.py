@@ -5,6 +5,8 @@ Entity paths (timeline ``sim_time``, a duration in seconds of simulation time):
 * ``cases/<case>/<field>``: ``rr.Scalars`` for every numeric, integer or boolean field of
   ``gsmpc.records.FIELDS`` (x, theta, u, controller, f_m, ...; booleans as 0/1), each with a static
   ``rr.SeriesLines`` naming the series after the case and colouring it by case.
+* ``video/<case>`` (with ``--video``): the case's MP4 as ``rr.AssetVideo`` with a
+  ``VideoFrameReference`` per frame on sim_time; the blueprint then opens on a video tab.
 * ``cases/<case>/events``: ``rr.TextLog`` at each event() (controller switch, disturbance start or
   end) and at the end of the case (its metrics, or that it was interrupted).
 * ``world/<case>``: one 3D scene per case, case k (A, B, C, D) shifted by k * 1 m along y; the
@@ -172,6 +174,7 @@ class RerunRecorder:
         self._case: _Case | None = None
         self._closed = False
         self._blueprint_cases: tuple[str, ...] = _DEFAULT_CASES
+        self._video_cases: tuple[str, ...] = ()
 
         self._file: rr.RecordingStream | None = None
         if self.path is not None:
@@ -231,10 +234,16 @@ class RerunRecorder:
             for field, title in PLOTTED_FIELDS
         ]
         views = [self.case_view(c) for c in cases]
+        scene: rrb.Container = rrb.Grid(*views, grid_columns=2 if len(views) > 1 else 1, name="3D")
+        if self._video_cases:
+            videos = [rrb.Spatial2DView(name=f"case {c} (video)", origin=f"/video/{c}")
+                      for c in self._video_cases]
+            scene = rrb.Tabs(rrb.Grid(*videos, grid_columns=2 if len(videos) > 1 else 1, name="video"),
+                             scene, active_tab=0)
         return rrb.Blueprint(
             rrb.Horizontal(
                 rrb.Vertical(
-                    rrb.Grid(*views, grid_columns=2 if len(views) > 1 else 1),
+                    scene,
                     rrb.TextLogView(name="events", origin="/"),
                     row_shares=[3, 1],
                 ),
@@ -354,6 +363,24 @@ class RerunRecorder:
         if self._live is not None:
             self._send_rows(case, [self._live], 0)
             case.live_sent = case.rows
+
+    def log_video(self, path: Path) -> None:
+        """The rendered video of the case in progress (an MP4 from gsmpc.logs.video, frame k at
+        sim time k / rate): ``video/<case>`` holds the MP4 as ``rr.AssetVideo`` and a
+        ``VideoFrameReference`` per frame on the sim_time timeline; the blueprint gets a video tab."""
+        case = self._case
+        if case is None:
+            raise RuntimeError("RerunRecorder: no case in progress (call begin_case first)")
+        asset = rr.AssetVideo(path=str(path))
+        ns = np.asarray(asset.read_frame_timestamps_nanos(), dtype=np.int64)
+        entity = f"video/{case.name}"
+        for s in self._streams():
+            s.log(entity, asset, static=True)
+            s.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=ns * 1e-9)],
+                           columns=rr.VideoFrameReference.columns_nanos(ns))
+        if case.name not in self._video_cases:
+            self._video_cases += (case.name,)
+            self._send_blueprint()
 
     def event(self, t: float, text: str, level: str = "info") -> None:
         path = f"cases/{self._case.name}/events" if self._case is not None else "events"
@@ -520,6 +547,9 @@ def replay(rec: RerunRecorder, res: Any) -> None:
     for ev in res.events:
         rec.event(*ev)
     rec.record_columns(res.trace)
+    for path in getattr(res, "files", ()):
+        if Path(path).suffix == ".mp4":  # the case's rendered video (gsmpc.logs.video)
+            rec.log_video(Path(path))
     rec.end_case(res.metrics, interrupted=res.interrupted)
 
 

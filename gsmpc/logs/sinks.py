@@ -21,7 +21,7 @@ class SinkSpec:
     scope: str  # CASE or SCENARIO
     target: str  # "module:factory", imported on first use; factory(SinkContext) -> sink
     help: str
-    optional: bool = True  # a --no-NAME flag switches it off
+    optional: bool = True  # a --no-NAME flag switches it off (--NAME switches it on when not default)
     default: bool = True  # on unless switched off
 
 
@@ -38,6 +38,7 @@ class SinkContext:
 
 SINKS: dict[str, SinkSpec] = {
     "csv": SinkSpec(CASE, "gsmpc.logs.csv_sink:CsvSink", "A.csv ... D.csv, one row per control step", optional=False),
+    "video": SinkSpec(CASE, "gsmpc.logs.video:VideoSink", "A.mp4 ... D.mp4, the plant rendered by MuJoCo (EGL or OSMesa)", default=False),
     "mcap": SinkSpec(CASE, "gsmpc.logs.mcap_sink:McapSink", "A.mcap ... D.mcap for Foxglove"),
     "rerun": SinkSpec(SCENARIO, "gsmpc.logs.rerun_sink:RerunFileSink", "NAME.rrd, the cases side by side in Rerun"),
     "rerun-live": SinkSpec(CASE, "gsmpc.logs.rerun_sink:RerunLiveSink",
