@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -52,7 +53,13 @@ def _bob_mask(img: np.ndarray) -> np.ndarray:
 
 @pytest.mark.parametrize("x, theta", [(0.0, 0.0), (1.3, 0.3), (-7.45, -0.25)])
 def test_a_frame_shows_the_cart_at_x_and_the_pole_at_theta(renderer, x, theta):
-    img = renderer.render(x, theta)
+    img = renderer.render(x, theta, f"x = {x:g} m   theta = {theta:g} rad")
+    keep = os.environ.get("GSMPC_SCREENSHOTS")
+    if keep and x == 1.3:
+        from PIL import Image
+
+        Path(keep).mkdir(parents=True, exist_ok=True)
+        Image.fromarray(img).save(Path(keep) / "video-frame.png")
     assert img.shape == (renderer.height, renderer.width, 3) and img.dtype == np.uint8
     assert img.std() > 10 and len(np.unique(img.reshape(-1, 3), axis=0)) > 50  # not blank
     # the cart's pixels sit where its centre (x, 0, 0) projects through the camera

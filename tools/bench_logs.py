@@ -12,7 +12,8 @@ What is timed: the cases are run once with no log sink (the CSV only, which the 
 writes), then each sink is fed the finished cases the way the study feeds it: the MCAP sink per
 case (begin, record() per row with the events between, finish), the Rerun file sink per scenario
 (write() of the four cases), the video sink per case. "Per row" is the whole time (finish and
-file writes included) divided by the rows. The best of ``--repeat`` runs is reported.
+file writes and the fsync included) divided by the rows, as wall time and as this process's
+CPU time (which a loaded machine inflates less). The best of ``--repeat`` runs is reported.
 """
 
 from __future__ import annotations
@@ -79,22 +80,36 @@ def feed_case(sink, res, rows) -> None:
     sink.finish(res)
 
 
-def time_case_sink(make, results, all_rows, repeat: int, profile: bool = False) -> float:
-    """Best wall time [s] of feeding every case to a fresh sink from ``make()``."""
-    best = float("inf")
+def timed(fn, repeat: int, profile: bool = False) -> tuple[float, float]:
+    """Best (wall time, CPU time of this process) [s] of ``fn()`` over ``repeat`` runs. On a
+    loaded machine the wall time counts the waits for a core; the CPU time mostly does not."""
+    best_wall = best_cpu = float("inf")
     for _ in range(repeat):
         prof = cProfile.Profile() if profile else None
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         if prof:
             prof.enable()
-        for res, rows in zip(results, all_rows):
-            feed_case(make(), res, rows)
+        fn()
         if prof:
             prof.disable()
-        best = min(best, time.perf_counter() - t0)
+        best_wall = min(best_wall, time.perf_counter() - t0)
+        best_cpu = min(best_cpu, time.process_time() - c0)
         if prof:
             pstats.Stats(prof).sort_stats("cumulative").print_stats(25)
-    return best
+    return best_wall, best_cpu
+
+
+def time_case_sink(make, results, all_rows, repeat: int, profile: bool = False) -> tuple[float, float]:
+    """Best (wall, CPU) time [s] of feeding every case to a fresh sink from ``make()``."""
+    def run():
+        for res, rows in zip(results, all_rows):
+            feed_case(make(), res, rows)
+    return timed(run, repeat, profile)
+
+
+def verdict(wall_us: float, cpu_us: float, goal: float) -> str:
+    return (f"{wall_us:6.2f} us per row wall, {cpu_us:6.2f} us CPU   goal <= {goal:g}: "
+            f"{'PASS' if wall_us <= goal else 'MISS'} (wall), {'PASS' if cpu_us <= goal else 'MISS'} (CPU)")
 
 
 def main(argv=None) -> int:
@@ -123,28 +138,17 @@ def main(argv=None) -> int:
 
         out = tmp / "mcap"
         out.mkdir()
-        t = time_case_sink(lambda: McapSink(out), results, all_rows, a.repeat, a.profile == "mcap")
-        mcap_us = t / n_rows * 1e6
+        wall, cpu = time_case_sink(lambda: McapSink(out), results, all_rows, a.repeat, a.profile == "mcap")
         size = sum(p.stat().st_size for p in out.glob("*.mcap"))
-        print(f"MCAP : {mcap_us:6.2f} us per row  ({t * 1e3:.1f} ms, {size / 1e6:.2f} MB)   "
-              f"goal <= {MCAP_GOAL_US:g}: {'PASS' if mcap_us <= MCAP_GOAL_US else 'MISS'}")
+        print(f"MCAP : {verdict(wall / n_rows * 1e6, cpu / n_rows * 1e6, MCAP_GOAL_US)}  "
+              f"({wall * 1e3:.1f} ms, {size / 1e6:.2f} MB for {len(results)} files)")
 
         run = ScenarioRun(scenario, results, "mujoco", {}, "gsmpc", 0, results[0].info.duration, False)
-        best = float("inf")
-        for _ in range(a.repeat):
-            out = tmp / f"rrd{_}"
-            prof = cProfile.Profile() if a.profile == "rerun" else None
-            t0 = time.perf_counter()
-            if prof:
-                prof.enable()
-            RerunFileSink(out).write(run)
-            if prof:
-                prof.disable()
-                pstats.Stats(prof).sort_stats("cumulative").print_stats(25)
-            best = min(best, time.perf_counter() - t0)
-        rerun_us = best / n_rows * 1e6
-        print(f"Rerun: {rerun_us:6.2f} us per row  ({best * 1e3:.1f} ms)   "
-              f"goal <= {RERUN_GOAL_US:g}: {'PASS' if rerun_us <= RERUN_GOAL_US else 'MISS'}")
+        out = tmp / "rrd"
+        wall, cpu = timed(lambda: RerunFileSink(out).write(run), a.repeat, a.profile == "rerun")
+        size = (out / f"{a.scenario}.rrd").stat().st_size
+        print(f"Rerun: {verdict(wall / n_rows * 1e6, cpu / n_rows * 1e6, RERUN_GOAL_US)}  "
+              f"({wall * 1e3:.1f} ms, {size / 1e6:.2f} MB)")
 
         if a.video:
             from gsmpc.logs.video import FRAME_RATE, FRAME_SIZE, VideoSink
@@ -158,7 +162,7 @@ def main(argv=None) -> int:
                 sinks.append(s)
                 return s
 
-            t = time_case_sink(make, results, all_rows, 1, a.profile == "video")
+            t, _ = time_case_sink(make, results, all_rows, 1, a.profile == "video")
             frames = sum(s.frames for s in sinks)
             render = sum(s.render_seconds for s in sinks)
             encode = sum(s.encode_seconds for s in sinks)

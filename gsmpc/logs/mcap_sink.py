@@ -735,7 +735,7 @@ class McapSink:
 class McapRecorder:
     """Writes one MCAP file per case at ``out_dir/<case>.mcap`` (see the module docstring).
 
-    Implements ``gsmpc.records.Recorder``. ``close()`` is idempotent; a case still open at close()
+    Implements the recorder interface (begin_case, record, event, end_case, close). ``close()`` is idempotent; a case still open at close()
     is finished as interrupted. ``paths`` lists the files completed so far.
     """
 

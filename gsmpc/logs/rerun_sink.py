@@ -3,10 +3,11 @@
 Entity paths (timeline ``sim_time``, a duration in seconds of simulation time):
 
 * ``cases/<case>/<field>``: ``rr.Scalars`` for every numeric, integer or boolean field of
-  ``gsmpc.records.FIELDS`` (x, theta, u, controller, f_m, ...; booleans as 0/1), each with a static
+  the run's fields (``CaseInfo.logged_fields``: x, theta, u, controller, f_m, ...; booleans as 0/1), each with a static
   ``rr.SeriesLines`` naming the series after the case and colouring it by case.
 * ``video/<case>`` (with ``--video``): the case's MP4 as ``rr.AssetVideo`` with a
-  ``VideoFrameReference`` per frame on sim_time; the blueprint then opens on a video tab.
+  ``VideoFrameReference`` per frame on sim_time; the blueprint then has a "video" tab beside
+  the "3D" one.
 * ``cases/<case>/events``: ``rr.TextLog`` at each event() (controller switch, disturbance start or
   end) and at the end of the case (its metrics, or that it was interrupted).
 * ``world/<case>``: one 3D scene per case, case k (A, B, C, D) shifted by k * 1 m along y; the
@@ -61,10 +62,10 @@ PLOTTED_FIELDS = (("x", "x [m]"), ("theta", "theta [rad]"), ("u", "u [N]"),
                   ("controller", "controller index"))
 
 #: The case views' camera: distance from the cart along -y [m], height of the eye above the
-#: point it looks at [m], and that point's height above the pivot [m]. 3.5 m frames the 1 m
+#: point it looks at [m], and that point's height above the pivot [m]. 2.5 m frames the 1 m
 #: pole, the cart and a 1 m force arrow (100 N) with room for a swing, in a quarter of a window.
-CAMERA_DISTANCE = 3.5
-CAMERA_HEIGHT = 0.8
+CAMERA_DISTANCE = 2.5
+CAMERA_HEIGHT = 0.6
 CAMERA_TARGET_HEIGHT = 0.4
 
 _CASE_COLORS = CASE_COLORS
@@ -153,7 +154,7 @@ class _Case:
 class RerunRecorder:
     """Writes one Rerun recording per scenario to ``path`` (see the module docstring).
 
-    Implements ``gsmpc.records.Recorder``. ``connect_url`` (e.g. ``DEFAULT_CONNECT_URL``, or just
+    Implements the recorder interface (begin_case, record, event, end_case, close). ``connect_url`` (e.g. ``DEFAULT_CONNECT_URL``, or just
     a port) also streams to a running viewer. ``close()`` is idempotent and finishes the file,
     including a case still in progress.
     """
@@ -238,8 +239,8 @@ class RerunRecorder:
         if self._video_cases:
             videos = [rrb.Spatial2DView(name=f"case {c} (video)", origin=f"/video/{c}")
                       for c in self._video_cases]
-            scene = rrb.Tabs(rrb.Grid(*videos, grid_columns=2 if len(videos) > 1 else 1, name="video"),
-                             scene, active_tab=0)
+            scene = rrb.Tabs(scene, rrb.Grid(*videos, grid_columns=2 if len(videos) > 1 else 1, name="video"),
+                             active_tab=0)
         return rrb.Blueprint(
             rrb.Horizontal(
                 rrb.Vertical(
@@ -367,7 +368,8 @@ class RerunRecorder:
     def log_video(self, path: Path) -> None:
         """The rendered video of the case in progress (an MP4 from gsmpc.logs.video, frame k at
         sim time k / rate): ``video/<case>`` holds the MP4 as ``rr.AssetVideo`` and a
-        ``VideoFrameReference`` per frame on the sim_time timeline; the blueprint gets a video tab."""
+        ``VideoFrameReference`` per frame on the sim_time timeline; the blueprint gets a "video"
+        tab beside the "3D" one."""
         case = self._case
         if case is None:
             raise RuntimeError("RerunRecorder: no case in progress (call begin_case first)")
