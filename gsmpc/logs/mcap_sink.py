@@ -1,22 +1,32 @@
 """MCAP log writer for Foxglove: one file per case, ``<out_dir>/<case>.mcap``.
 
-Channels (``log_time`` = ``publish_time`` = simulation time t in ns; the timestamps inside the
-protobuf messages carry the same instant):
+Channels. ``log_time`` = ``publish_time`` = the run's wall-clock start (``CaseInfo.start_time_ns``,
+also in the ``case`` metadata) + the simulation time t, in ns since the Unix epoch, so that a
+viewer's clock shows when the run was made; the timestamps inside the protobuf messages carry the
+same instant, and the simulation time itself is the ``t`` of every /state row. In one time step
+the messages come in the order /tf, /scene, /state, so that the frames exist before the scene
+uses them.
 
 =========  ==========================  =========================================================
 topic      schema                      content
 =========  ==========================  =========================================================
-/tf        foxglove.FrameTransforms    world -> cart (translation (x, 0, 0)) and cart -> pole
-                                       (rotation about the hinge axis (0, -1, 0) by theta)
+/tf        foxglove.FrameTransforms    world -> cart (translation (x, 0, 0)), cart -> pole_pivot
+                                       (rotation about the hinge axis (0, -1, 0) by theta) and
+                                       pole_pivot -> pole (translation (0, 0, l): the pole frame
+                                       sits at the pole's centre of mass); every control step
 /scene     foxglove.SceneUpdate        rail and x_d marker (frame world), cart (frame cart),
                                        pole and bob (frame pole), force arrow for u (frame cart,
-                                       1 m per 100 N); every entity in every message
+                                       1 m per 100 N); every entity in every message, at
+                                       SCENE_RATE (10 Hz), frame-locked
 /log       foxglove.Log                one line per event() (controller switch, disturbance ...)
 /state     JSON (jsonschema)           every logged field of the run's row, one per step
+/video     foxglove.CompressedVideo    with --video only: the rendered plant (gsmpc.logs.video),
+                                       H.264 Annex B, one frame per message at its sim time
 =========  ==========================  =========================================================
 
-The /scene messages repeat all entities at the control rate: Foxglove restores only the latest
-message of a topic when it seeks, so an entity sent once at t = 0 would vanish after a seek.
+The /scene messages repeat all entities at SCENE_RATE: Foxglove restores only the latest message
+of a topic when it seeks, so an entity sent once at t = 0 would vanish after a seek. Between two
+scenes the frame-locked entities follow /tf, which comes at every step.
 
 Metadata records: ``case`` (scenario, case, plant, controller, seed, x_d, duration, Ts, operating
 angles, l), ``settings`` (the controller settings), ``versions`` (package versions), and at
@@ -32,16 +42,25 @@ from __future__ import annotations
 
 import json
 import math
+import operator
 import os
+import struct
 import sys
+import zlib
 from pathlib import Path
 from typing import IO, Any
 
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+import numpy as np
+import zstandard
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Metadata, MetadataIndex,
+                          Schema, Statistics, SummaryOffset)
 from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import CompressionType, Writer
+from mcap.writer import MCAP0_MAGIC, CompressionType
 from mcap_protobuf.schema import register_schema
 
 from .. import __version__ as gsmpc_version
@@ -50,12 +69,30 @@ from .records import CaseInfo, RecorderSink
 from .scene import ARROW_OFFSET, COLORS, FORCE_SCALE, GEOMETRY
 
 __all__ = ["McapRecorder", "McapSink", "state_json_schema", "verify_mcap", "TOPIC_TF", "TOPIC_SCENE",
-           "TOPIC_LOG", "TOPIC_STATE"]
+           "TOPIC_LOG", "TOPIC_STATE", "TOPIC_VIDEO",
+           "SCENE_RATE", "scene_period_ns", "FRAME_WORLD", "FRAME_CART", "FRAME_PIVOT", "FRAME_POLE"]
 
 TOPIC_TF = "/tf"
 TOPIC_SCENE = "/scene"
 TOPIC_LOG = "/log"
 TOPIC_STATE = "/state"
+TOPIC_VIDEO = "/video"
+#: frame_id of the /video frames: the MJCF camera they are drawn from.
+FRAME_VIDEO = "camera_track"
+
+FRAME_WORLD, FRAME_CART, FRAME_PIVOT, FRAME_POLE = "world", "cart", "pole_pivot", "pole"
+
+#: Rate of the /scene messages [Hz]. The scene's entities are frame-locked to the frames that
+#: /tf moves at every control step, so the cart and pole move at the control rate whatever this
+#: rate is; only the force arrow's length follows u at this rate. 10 Hz keeps the arrow smooth
+#: to the eye and a seek in Foxglove finds a scene at most 0.1 s back, at a fifth of the cost of
+#: a scene per 50 Hz step.
+SCENE_RATE = 10.0
+
+
+def scene_period_ns(rate: float, Ts: float) -> int:
+    """The interval between two /scene messages [ns]: 1/rate, but never below one control step."""
+    return max(int(round(1e9 / float(rate))), int(round(float(Ts) * 1e9)))
 
 _LEVELS = {
     "debug": Log.DEBUG,
@@ -107,27 +144,6 @@ def _set_stamp(stamp: Any, ns: int) -> None:
     stamp.seconds, stamp.nanos = divmod(ns, 1_000_000_000)
 
 
-def _json_number(v: Any) -> float | None:
-    v = float(v)
-    return v if math.isfinite(v) else None
-
-
-def _json_integer(v: Any) -> int:
-    return int(v)
-
-
-def _json_boolean(v: Any) -> bool:
-    return bool(v)
-
-
-def _json_string(v: Any) -> str:
-    return str(v)
-
-
-_COERCE = {"number": _json_number, "integer": _json_integer, "boolean": _json_boolean,
-           "string": _json_string}
-
-
 def _stringify(value: Any) -> str:
     if isinstance(value, str):
         return value
@@ -139,21 +155,224 @@ def _stringify(value: Any) -> str:
     return str(value)
 
 
+class McapFileWriter:
+    """A minimal MCAP writer for files written in one go: schemas, channels and metadata go
+    straight into the data section; messages are added in batches (``add_messages``) and packed
+    into zstd/lz4 chunks with their message indexes; ``finish`` writes the summary (schemas,
+    channels, statistics, chunk and metadata indexes, summary offsets) and the footer.
+
+    The mcap package's Writer builds a record object per message (about 7 us per message here);
+    this one packs a message's record header with one ``struct.pack``. The records follow the
+    MCAP specification, and the mcap package's reader and the official TypeScript reader read
+    the files (tests/test_mcap_log.py, tests/test_viewers.py). ``register_schema`` and
+    ``register_channel`` have the signatures of mcap's Writer, so ``mcap_protobuf``'s
+    ``register_schema(writer, cls)`` works with it.
+    """
+
+    def __init__(self, stream: IO[bytes], *, compression: CompressionType, chunk_size: int,
+                 library: str) -> None:
+        self._stream = stream
+        self._compression = compression
+        self._chunk_size = int(chunk_size)
+        self._schemas: list[Schema] = []
+        self._channels: list[Channel] = []
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._metadata_indexes: list[MetadataIndex] = []
+        self._counts: dict[int, int] = {}
+        self._n = 0
+        self._t_min: int | None = None
+        self._t_max = 0
+        stream.write(MCAP0_MAGIC)
+        self._write_record(Header(profile="", library=library))
+
+    def _write_record(self, record: Any) -> tuple[int, int]:
+        b = RecordBuilder()
+        record.write(b)
+        data = b.end()
+        start = self._stream.tell()
+        self._stream.write(data)
+        return start, len(data)
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        schema = Schema(id=len(self._schemas) + 1, data=data, encoding=encoding, name=name)
+        self._schemas.append(schema)
+        self._write_record(schema)
+        return schema.id
+
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int,
+                         metadata: dict[str, str] | None = None) -> int:
+        channel = Channel(id=len(self._channels) + 1, topic=topic, message_encoding=message_encoding,
+                          metadata=dict(metadata or {}), schema_id=schema_id)
+        self._channels.append(channel)
+        self._counts[channel.id] = 0
+        self._write_record(channel)
+        return channel.id
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        offset, length = self._write_record(Metadata(name=name, metadata=data))
+        self._metadata_indexes.append(MetadataIndex(offset=offset, length=length, name=name))
+
+    def add_messages(self, messages) -> None:
+        """Write ``messages``, an iterable of (channel id, log time [ns], data), in that order;
+        publish_time = log_time and the sequence numbers count per channel."""
+        pack = _MESSAGE_HEADER.pack
+        opcode = Opcode.MESSAGE
+        counts = self._counts
+        parts: list[bytes] = []
+        index: dict[int, list[int]] = {}
+        size = 0
+        t_lo, t_hi = None, 0
+        for ch, ns, data in messages:
+            seq = counts[ch]
+            counts[ch] = seq + 1
+            entry = index.get(ch)
+            if entry is None:
+                entry = index[ch] = []
+            entry += (ns, size)
+            head = pack(opcode, 22 + len(data), ch, seq, ns, ns)
+            parts.append(head)
+            parts.append(data)
+            size += 31 + len(data)
+            if t_lo is None or ns < t_lo:
+                t_lo = ns
+            if ns > t_hi:
+                t_hi = ns
+            if size >= self._chunk_size:
+                self._write_chunk(parts, index, size, t_lo, t_hi)
+                parts, index, size, t_lo, t_hi = [], {}, 0, None, 0
+        if parts:
+            self._write_chunk(parts, index, size, t_lo, t_hi)
+
+    def _write_chunk(self, parts: list[bytes], index: dict[int, list[int]], size: int,
+                     t_lo: int, t_hi: int) -> None:
+        raw = b"".join(parts)
+        kind, data = _compress(self._compression, raw)
+        start, length = self._write_record(Chunk(
+            compression=kind, data=data, message_start_time=t_lo, message_end_time=t_hi,
+            uncompressed_crc=zlib.crc32(raw), uncompressed_size=len(raw)))
+        offsets: dict[int, int] = {}
+        index_start = self._stream.tell()
+        for ch in sorted(index):
+            entries = index[ch]
+            offsets[ch] = self._stream.tell()
+            self._stream.write(struct.pack("<BQHI", Opcode.MESSAGE_INDEX, 6 + 8 * len(entries), ch,
+                                           8 * len(entries)))
+            self._stream.write(np.asarray(entries, dtype="<u8").tobytes())
+            n = len(entries) // 2
+            self._n += n
+        self._chunk_indexes.append(ChunkIndex(
+            message_start_time=t_lo, message_end_time=t_hi, chunk_start_offset=start,
+            chunk_length=length, message_index_offsets=offsets,
+            message_index_length=self._stream.tell() - index_start, compression=kind,
+            compressed_size=len(data), uncompressed_size=len(raw)))
+        self._t_min = t_lo if self._t_min is None else min(self._t_min, t_lo)
+        self._t_max = max(self._t_max, t_hi)
+
+    @property
+    def message_count(self) -> int:
+        return self._n
+
+    def finish(self) -> None:
+        self._write_record(DataEnd(data_section_crc=0))
+        summary_start = self._stream.tell()
+        b = RecordBuilder()
+        offsets: list[SummaryOffset] = []
+
+        def group(opcode: int, records) -> None:
+            start = b.count
+            for r in records:
+                r.write(b)
+            if b.count > start:
+                offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + start,
+                                             group_length=b.count - start))
+
+        group(Opcode.SCHEMA, self._schemas)
+        group(Opcode.CHANNEL, self._channels)
+        group(Opcode.STATISTICS, [Statistics(
+            attachment_count=0, channel_count=len(self._channels),
+            channel_message_counts={ch: n for ch, n in self._counts.items() if n},
+            chunk_count=len(self._chunk_indexes), message_count=self._n,
+            message_end_time=self._t_max, message_start_time=self._t_min or 0,
+            metadata_count=len(self._metadata_indexes), schema_count=len(self._schemas))])
+        group(Opcode.CHUNK_INDEX, self._chunk_indexes)
+        group(Opcode.METADATA_INDEX, self._metadata_indexes)
+        summary_offset_start = summary_start + b.count
+        for o in offsets:
+            o.write(b)
+        summary = b.end()
+        crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start),
+                         zlib.crc32(summary))
+        self._stream.write(summary)
+        self._write_record(Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
+                                  summary_crc=crc))
+        self._stream.write(MCAP0_MAGIC)
+
+
+def _compress(compression: CompressionType, raw: bytes) -> tuple[str, bytes]:
+    """(the chunk's compression name, the compressed bytes)."""
+    if compression == CompressionType.ZSTD:
+        return "zstd", zstandard.compress(raw)
+    if compression == CompressionType.LZ4:
+        import lz4.frame
+
+        return "lz4", lz4.frame.compress(raw)
+    return "", raw
+
+
+def _decompress(kind: str, data: bytes, size: int) -> bytes:
+    if kind == "zstd":
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+    if kind == "lz4":
+        import lz4.frame
+
+        return lz4.frame.decompress(data)
+    return data
+
+
+#: A Message record's header: opcode, record length, channel id, sequence, log_time, publish_time.
+_MESSAGE_HEADER = struct.Struct("<BQHIQQ")
+
+
+def _json_texts(kind: str, values: Any) -> list[str]:
+    """One column of /state rows as JSON texts (NaN and infinities as null)."""
+    if kind == "number":
+        a = np.asarray(values, dtype=np.float64)
+        out = list(map(float.__repr__, a.tolist()))
+        if not np.isfinite(a).all():
+            for k in np.flatnonzero(~np.isfinite(a)).tolist():
+                out[k] = "null"
+        return out
+    if kind == "integer":
+        return list(map(str, np.asarray(values).astype(np.int64).tolist()))
+    if kind == "boolean":
+        return ["true" if v else "false" for v in np.asarray(values).astype(bool).tolist()]
+    cache: dict[Any, str] = {}
+    return [cache[v] if v in cache else cache.setdefault(v, json.dumps(str(v))) for v in values]
+
+
 class _CaseFile:
-    """The MCAP file of one case, open for writing under its ``.part`` name."""
+    """The MCAP file of one case, open for writing under its ``.part`` name. The rows and events
+    are kept as they come (one tuple per row) and written at finish, in one pass."""
 
     def __init__(self, out_dir: Path, info: CaseInfo, compression: CompressionType,
                  chunk_size: int) -> None:
         self.info = info
         self.final_path = out_dir / f"{info.case}.mcap"
         self.part_path = temp_path(self.final_path)
-        self.rows = 0
+        self._start_ns = int(info.start_time_ns)
+        if self._start_ns < 0:
+            raise ValueError(f"start_time_ns must be >= 0, got {self._start_ns}")
+        self._scene_period_ns = scene_period_ns(SCENE_RATE, info.Ts)
         self._fields = info.logged_fields
-        self._coerce = [(f.name, _COERCE[f.kind]) for f in self._fields]
+        self._names = tuple(f.name for f in self._fields)
+        self._get = operator.itemgetter(*self._names)
+        self._rows: list[tuple] = []
+        self._events: list[tuple[int, int, str, int]] = []
+        self._video: list[tuple[int, bytes]] = []  # (sim time [ns], H.264 access unit)
         self._file: IO[bytes] = open(self.part_path, "wb")
         try:
-            self._writer = Writer(self._file, chunk_size=chunk_size, compression=compression)
-            self._writer.start(profile="", library=f"gsmpc {gsmpc_version} (mcap-python)")
+            self._writer = McapFileWriter(self._file, compression=compression, chunk_size=chunk_size,
+                                          library=f"gsmpc {gsmpc_version} (mcap-python)")
             self._open_channels()
             self._write_case_metadata()
             self._build_messages()
@@ -161,11 +380,14 @@ class _CaseFile:
             self._file.close()
             raise
 
+    @property
+    def rows(self) -> int:
+        return len(self._rows)
+
     # -- setup ---------------------------------------------------------------------------------
 
     def _open_channels(self) -> None:
         w = self._writer
-        self._seq: dict[int, int] = {}
 
         def proto_channel(topic: str, cls: Any) -> int:
             schema_id = register_schema(w, cls)
@@ -182,8 +404,6 @@ class _CaseFile:
         self._ch_state = w.register_channel(topic=TOPIC_STATE,
                                             message_encoding=MessageEncoding.JSON,
                                             schema_id=state_schema)
-        for ch in (self._ch_tf, self._ch_scene, self._ch_log, self._ch_state):
-            self._seq[ch] = 0
 
     def _write_case_metadata(self) -> None:
         i = self.info
@@ -211,10 +431,15 @@ class _CaseFile:
         x_d = float(self.info.x_d)
 
         tf = FrameTransforms()
-        self._tf_cart = tf.transforms.add(parent_frame_id="world", child_frame_id="cart")
+        self._tf_cart = tf.transforms.add(parent_frame_id=FRAME_WORLD, child_frame_id=FRAME_CART)
         self._tf_cart.rotation.w = 1.0
-        self._tf_pole = tf.transforms.add(parent_frame_id="cart", child_frame_id="pole")
+        self._tf_pivot = tf.transforms.add(parent_frame_id=FRAME_CART, child_frame_id=FRAME_PIVOT)
+        self._tf_pivot.rotation.w = 1.0
+        # The pole frame sits at the pole's centre of mass, l up the pole from the pivot: the
+        # frame labels of cart and pole then stand apart in a viewer.
+        self._tf_pole = tf.transforms.add(parent_frame_id=FRAME_PIVOT, child_frame_id=FRAME_POLE)
         self._tf_pole.rotation.w = 1.0
+        self._tf_pole.translation.z = l
         self._tf = tf
 
         scene = SceneUpdate()
@@ -261,14 +486,14 @@ class _CaseFile:
 
         pole = entity("pole", "pole")
         cyl = pole.cylinders.add()
-        cyl.pose.position.z = l  # the pole runs from the pivot (0, 0, 0) to (0, 0, 2 l)
+        # the pole frame is at the centre of mass: the pole runs from (0, 0, -l) (the pivot) to (0, 0, l)
         cyl.pose.orientation.w = 1.0
         cyl.size.x = cyl.size.y = 2 * GEOMETRY.pole_radius
         cyl.size.z = 2 * l
         cyl.bottom_scale = cyl.top_scale = 1.0
         color(cyl, *COLORS["pole"])
         sph = pole.spheres.add()
-        sph.pose.position.z = l  # the point mass
+        # the point mass, at the frame's origin
         sph.pose.orientation.w = 1.0
         sph.size.x = sph.size.y = sph.size.z = 2 * GEOMETRY.bob_radius
         color(sph, *COLORS["bob"])
@@ -279,22 +504,12 @@ class _CaseFile:
             "head_diameter": 0.05,
         }
         self._scene = scene
-        self._u_last: float | None = None
 
         self._log = Log(name=f"gsmpc/{self.info.scenario}/{self.info.case}")
 
     # -- writing -------------------------------------------------------------------------------
 
-    def _add(self, channel: int, ns: int, data: bytes) -> None:
-        seq = self._seq[channel]
-        self._seq[channel] = seq + 1
-        self._writer.add_message(channel_id=channel, log_time=ns, data=data, publish_time=ns,
-                                 sequence=seq)
-
     def _set_force(self, u: float) -> None:
-        if u == self._u_last:
-            return
-        self._u_last = u
         arrows = self._force.arrows
         length = abs(u) * FORCE_SCALE if math.isfinite(u) else 0.0
         if length < 1e-6:
@@ -316,49 +531,115 @@ class _CaseFile:
 
     def record(self, row: dict[str, Any]) -> None:
         try:
-            state = {name: conv(row[name]) for name, conv in self._coerce}
+            self._rows.append(self._get(row))
         except KeyError as exc:
-            missing = [f.name for f in self._fields if f.name not in row]
+            missing = [name for name in self._names if name not in row]
             raise KeyError(f"record(): row lacks the field(s) {missing}") from exc
-        ns = _to_ns(row["t"])
-        x = float(row["x"])
-        theta = float(row["theta"])
-
-        self._add(self._ch_state, ns,
-                  json.dumps(state, separators=(",", ":"), allow_nan=False).encode())
-
-        # /tf: world -> cart, cart -> pole. Rotation about (0, -1, 0) by theta is the rotation
-        # about +y by -theta: q = (0, -sin(theta/2), 0, cos(theta/2)).
-        tc, tp = self._tf_cart, self._tf_pole
-        _set_stamp(tc.timestamp, ns)
-        _set_stamp(tp.timestamp, ns)
-        tc.translation.x = x
-        half = 0.5 * theta
-        tp.rotation.y = -math.sin(half)
-        tp.rotation.w = math.cos(half)
-        self._add(self._ch_tf, ns, self._tf.SerializeToString())
-
-        # /scene: all entities, the arrow updated.
-        self._set_force(float(row["u"]))
-        for e in self._scene.entities:
-            _set_stamp(e.timestamp, ns)
-        self._add(self._ch_scene, ns, self._scene.SerializeToString())
-        self.rows += 1
 
     def event(self, t: float, text: str, level: str) -> None:
-        ns = _to_ns(max(0.0, float(t)))
+        # kept with the number of rows before it: written in the order the calls came
+        self._events.append((len(self._rows), self._start_ns + _to_ns(max(0.0, float(t))),
+                             str(text), _LEVELS.get(str(level).lower(), Log.INFO)))
+
+    def add_video(self, path: Path) -> None:
+        """The frames of a case's MP4 (gsmpc.logs.video) as /video messages at their sim times."""
+        from .video import annexb_frames
+
+        self._video = [(int(round(t * 1e9)), data) for t, data, _ in annexb_frames(path)]
+
+    def _video_messages(self):
+        """(sim time [ns], channel, data) of the /video messages, in time order."""
+        if not self._video:
+            return []
+        from foxglove_schemas_protobuf.CompressedVideo_pb2 import CompressedVideo
+
+        schema_id = register_schema(self._writer, CompressedVideo)
+        ch = self._writer.register_channel(topic=TOPIC_VIDEO, message_encoding=MessageEncoding.Protobuf,
+                                           schema_id=schema_id)
+        msg = CompressedVideo(frame_id=FRAME_VIDEO, format="h264")
+        out = []
+        for t_ns, data in self._video:
+            _set_stamp(msg.timestamp, self._start_ns + t_ns)
+            msg.data = data
+            out.append((t_ns, ch, msg.SerializeToString()))
+        return out
+
+    def _state_texts(self, columns: dict[str, Any]) -> list[bytes]:
+        """The /state messages: every row as JSON, formatted a column at a time."""
+        template = "{" + ",".join(json.dumps(f.name).replace("%", "%%") + ":%s" for f in self._fields) + "}"
+        texts = [_json_texts(f.kind, columns[f.name]) for f in self._fields]
+        return [(template % row).encode() for row in zip(*texts)]
+
+    def _messages(self, columns: dict[str, Any], n: int, video: list):
+        """(channel, log_time, data) of the whole case in time order; in one time step: the
+        events logged before the row, /tf, /scene (when due), /state."""
+        t_ns = np.rint(np.asarray(columns["t"], dtype=np.float64) * 1e9)
+        if n and t_ns.min() < 0:
+            raise ValueError(f"MCAP times are unsigned: sim time t = {t_ns.min() * 1e-9!r} s < 0")
+        t_ns = t_ns.astype(np.int64)
+        log_ns = (t_ns + self._start_ns).tolist()
+        t_ns = t_ns.tolist()
+        states = self._state_texts(columns)
+        xs = np.asarray(columns["x"], dtype=np.float64).tolist()
+        half = 0.5 * np.asarray(columns["theta"], dtype=np.float64)
+        qy = (-np.sin(half)).tolist()
+        qw = np.cos(half).tolist()
+        us = np.asarray(columns["u"], dtype=np.float64).tolist()
+        events = self._events
+        e = 0
+        v = 0
+        ch_tf, ch_scene, ch_state, ch_log = self._ch_tf, self._ch_scene, self._ch_state, self._ch_log
+        tf, scene, log = self._tf, self._scene, self._log
+        tc, tv, tp = self._tf_cart, self._tf_pivot, self._tf_pole
+        stamps = (tc.timestamp, tv.timestamp, tp.timestamp)
+        cart_t, pivot_r = tc.translation, tv.rotation
+        period, due = self._scene_period_ns, 0
+        for k in range(n):
+            while e < len(events) and events[e][0] <= k:
+                yield ch_log, events[e][1], self._log_bytes(events[e])
+                e += 1
+            ns = log_ns[k]
+            sec, nanos = divmod(ns, 1_000_000_000)
+            for st in stamps:
+                st.seconds = sec
+                st.nanos = nanos
+            cart_t.x = xs[k]
+            pivot_r.y = qy[k]
+            pivot_r.w = qw[k]
+            yield ch_tf, ns, tf.SerializeToString()
+            if t_ns[k] >= due:
+                due = t_ns[k] + period
+                self._set_force(us[k])
+                for ent in scene.entities:
+                    ent.timestamp.seconds = sec
+                    ent.timestamp.nanos = nanos
+                yield ch_scene, ns, scene.SerializeToString()
+            yield ch_state, ns, states[k]
+            while v < len(video) and video[v][0] <= t_ns[k]:
+                yield video[v][1], self._start_ns + video[v][0], video[v][2]
+                v += 1
+        for ev in events[e:]:
+            yield ch_log, ev[1], self._log_bytes(ev)
+        for t, ch, data in video[v:]:
+            yield ch, self._start_ns + t, data
+
+    def _log_bytes(self, ev: tuple[int, int, str, int]) -> bytes:
         msg = self._log
-        _set_stamp(msg.timestamp, ns)
-        msg.level = _LEVELS.get(str(level).lower(), Log.INFO)
-        msg.message = str(text)
-        self._add(self._ch_log, ns, msg.SerializeToString())
+        _set_stamp(msg.timestamp, ev[1])
+        msg.level = ev[3]
+        msg.message = ev[2]
+        return msg.SerializeToString()
 
     def finish(self, metrics: dict[str, Any], interrupted: bool) -> Path:
         """Write the result metadata, the summary and index; rename to the final name."""
         try:
+            n = len(self._rows)
+            columns = dict(zip(self._names, zip(*self._rows))) if n else {name: () for name in self._names}
+            video = self._video_messages()  # registers /video before the chunks
+            self._writer.add_messages(self._messages(columns, n, video))
             result = {str(k): _stringify(v) for k, v in metrics.items()}
             result["interrupted"] = "true" if interrupted else "false"
-            result["rows"] = str(self.rows)
+            result["rows"] = str(n)
             self._writer.add_metadata("result", result)
             self._writer.finish()
             self._file.flush()
@@ -381,18 +662,42 @@ class _CaseFile:
 
 
 def verify_mcap(path: Path) -> None:
-    """Raise unless ``path`` is a complete MCAP file: it has its summary, and every message in it
-    can be read back."""
+    """Raise unless ``path`` is a complete MCAP file: it ends with its footer and summary, every
+    chunk the summary indexes is where the index says and decompresses to its recorded size and
+    CRC, and the chunks' message indexes count the summary's messages."""
+    from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
-    with open(path, "rb") as fh:
-        reader = make_reader(fh)
-        summary = reader.get_summary()
-        if summary is None or summary.statistics is None:
-            raise WriteError(f"{path}: no MCAP summary (the file was cut short)")
-        n = sum(1 for _ in reader.iter_messages())
-    if n != summary.statistics.message_count:
-        raise WriteError(f"{path}: {n} messages readable, the summary counts {summary.statistics.message_count}")
+    try:
+        with open(path, "rb") as fh:
+            summary = make_reader(fh).get_summary()
+            if summary is None or summary.statistics is None:
+                raise WriteError(f"{path}: no MCAP summary (the file was cut short)")
+            indexed = 0
+            for k, ci in enumerate(summary.chunk_indexes):
+                fh.seek(ci.chunk_start_offset)
+                record = fh.read(ci.chunk_length)
+                opcode, _, _, _, size, crc, name_len = _CHUNK_HEAD.unpack_from(record)
+                name = record[_CHUNK_HEAD.size:_CHUNK_HEAD.size + name_len].decode()
+                (data_len,) = struct.unpack_from("<Q", record, _CHUNK_HEAD.size + name_len)
+                data = record[_CHUNK_HEAD.size + name_len + 8:]
+                if opcode != Opcode.CHUNK or len(data) != data_len or name != ci.compression:
+                    raise WriteError(f"{path}: chunk {k} is not where the summary says")
+                raw = _decompress(name, data, size)
+                if len(raw) != size or zlib.crc32(raw) != crc:
+                    raise WriteError(f"{path}: chunk {k} does not match its CRC")
+                # each channel's index: a 9-byte record header, 6 bytes, 16 bytes per message
+                indexed += (ci.message_index_length - 15 * len(ci.message_index_offsets)) // 16
+    except (McapError, struct.error, ValueError) as exc:
+        raise WriteError(f"{path}: not a complete MCAP file ({exc})") from exc
+    if indexed != summary.statistics.message_count:
+        raise WriteError(f"{path}: the chunks index {indexed} messages, the summary counts "
+                         f"{summary.statistics.message_count}")
+
+
+#: A Chunk record's head: opcode, record length, start and end times, uncompressed size and
+#: CRC, and the length of the compression's name.
+_CHUNK_HEAD = struct.Struct("<BQQQQII")
 
 
 class McapSink(RecorderSink):
@@ -410,11 +715,17 @@ class McapSink(RecorderSink):
         self.target = str(self.recorder.out_dir / f"{info.case}.mcap")
         super().begin(info)
 
+    def finish(self, result: Any) -> list[Path]:
+        for path in getattr(result, "files", ()):
+            if Path(path).suffix == ".mp4":  # the case's video (gsmpc.logs.video), finished before
+                self.recorder.add_video(Path(path))
+        return super().finish(result)
+
 
 class McapRecorder:
     """Writes one MCAP file per case at ``out_dir/<case>.mcap`` (see the module docstring).
 
-    Implements ``gsmpc.records.Recorder``. ``close()`` is idempotent; a case still open at close()
+    Implements the recorder interface (begin_case, record, event, end_case, close). ``close()`` is idempotent; a case still open at close()
     is finished as interrupted. ``paths`` lists the files completed so far.
     """
 
@@ -450,6 +761,10 @@ class McapRecorder:
 
     def event(self, t: float, text: str, level: str = "info") -> None:
         self._current().event(t, text, level)
+
+    def add_video(self, path: Path) -> None:
+        """Put the frames of the case's MP4 into its /video channel (written at end_case)."""
+        self._current().add_video(path)
 
     def end_case(self, metrics: dict[str, Any], interrupted: bool = False) -> None:
         case = self._case
