@@ -26,6 +26,7 @@ CONTROLLERS: dict[str, tuple[str, str]] = {
     "gsmpc": ("gsmpc.control.gsmpc:GSMPC", "the paper's seven scheduled MPCs (eq. 26)"),
     "single": ("gsmpc.control.gsmpc:SingleMPC", "one MPC at theta = 0, the same tuning"),
     "lqr": ("gsmpc.control.lqr:LQR", "a saturated LQR at theta = 0 behind the same governor"),
+    "tracking": ("gsmpc.control.tracking:Tracking", "a near-time-optimal plan tracked by a TV-LQR, then GSMPC"),
 }
 
 

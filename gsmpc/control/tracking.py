@@ -1,0 +1,216 @@
+"""A planned-move controller: a near-time-optimal plan per step target, tracked by a time-varying
+LQR, handed over to the paper's GSMPC when the plan is spent or the state is far from it."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..logs.records import CONTROLLER_FIELD, Field
+from ..model.dynamics import jacobians
+from ..model.params import PARAMS, Params
+from .base import Controller, ControllerConfig, Decision
+from .gsmpc import GSMPC
+from .mpc import dlqr
+from .trajectory import Plan, PlanCache, PlanSettings
+
+__all__ = ["TrackingSettings", "Tracking", "TRACKING_FIELDS", "TrackingGains", "tracking_gains", "TRACKER",
+           "zoh_series", "ZOH_TERMS"]
+
+#: The ``controller`` index while the plan is tracked; GSMPC's MPC i is reported as 1 + i.
+TRACKER = 0
+
+
+@dataclass(frozen=True)
+class TrackingSettings:
+    """Tuning of the plan tracker (none of it is the paper's).
+
+    plan            PlanSettings of the planner (its Ts is replaced by the controller's)
+    q               TV-LQR state weights on the plan error [x, x_dot, theta, theta_dot]
+                    [1/m^2, s^2/m^2, 1/rad^2, s^2/rad^2]
+    r               TV-LQR input weight [1/N^2]
+    max_x_error     hand over to GSMPC when |x - x_ref| exceeds this [m] ...
+    max_theta_error ... or |theta - theta_ref| exceeds this [rad]
+    rest_speed      a new step target is planned only from near rest: |x_dot| below this [m/s] ...
+    rest_theta      ... and |theta| below this [rad]; otherwise GSMPC takes the step
+
+    Why these values: q and r were chosen on the ODE plant with +-10 % on M, m and eta (the
+    robustness goal of the study; docs/comparison.md): the position and angle weights keep the
+    tracking error of the 20 m move within a few cm and degrees with the 10 N force reserve, and
+    r = 1e-3 is the LQR baseline's. The hand-over thresholds are several times the largest
+    tracking error seen with +-10 % parameter errors, so they fire only on a real departure
+    (a hit, a wrong plan), not on model error.
+    """
+
+    plan: PlanSettings = field(default_factory=PlanSettings)
+    q: tuple[float, float, float, float] = (100.0, 1.0, 100.0, 1.0)
+    r: float = 1e-3  # [1/N^2]
+    max_x_error: float = 0.5  # [m]
+    max_theta_error: float = math.radians(15.0)  # [rad]
+    rest_speed: float = 0.05  # [m/s]
+    rest_theta: float = math.radians(1.0)  # [rad]
+
+
+@dataclass(frozen=True)
+class TrackingGains:
+    """The plan with its time-varying LQR: u_k = u_ff_k - K_k (X - X_ref_k) for k < n."""
+
+    plan: Plan
+    K: np.ndarray  # (n, 4)
+
+
+#: Terms of the series in ``zoh_series``: with ||A Ts|| < 1 along the plans (Ts = 0.02 s) the
+#: 14th term is below 1e-16 of the first.
+ZOH_TERMS = 14
+
+
+def zoh_series(A, B, Ts: float, terms: int = ZOH_TERMS) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order hold by the power series Ad = sum (A Ts)^k / k!, Bd = sum A^k Ts^(k+1) / (k+1)! B.
+    The same result as gsmpc.model.linearize.zoh (tests compare them) without scipy's expm,
+    whose LAPACK calls took ~20 ms on a 5 x 5 matrix with multithreaded BLAS on a busy machine
+    (against 0.1 ms here), and the TV-LQR needs one per plan step."""
+    n = A.shape[0]
+    Ad, P, G = np.eye(n), np.eye(n), np.eye(n) * Ts
+    for k in range(1, terms):
+        P = P @ A * (Ts / k)
+        Ad = Ad + P
+        G = G + P * (Ts / (k + 1))
+    return Ad, G @ B
+
+
+def tracking_gains(plan: Plan, s: TrackingSettings = TrackingSettings(), p: Params = PARAMS) -> TrackingGains:
+    """TV-LQR along the plan: the ZOH of eq. 14's Jacobians at each planned (X_k, u_k), and the
+    backward Riccati recursion from the upright LQR's P at the target. Every gain is the LQR of its
+    own model along the move: no single prestabilizing gain is used anywhere on it."""
+    Q, R = np.diag(s.q), np.array([[s.r]])
+    A0, B0 = jacobians(np.zeros(4), np.zeros(3), p)
+    Ad, Bd = zoh_series(A0, B0[:, :1], plan.Ts)
+    _, P = dlqr(Ad, Bd, Q, R)
+    K = np.zeros((plan.n, 4))
+    for k in range(plan.n - 1, -1, -1):
+        A, B = jacobians(plan.X[k], np.array([plan.u[k], 0.0, 0.0]), p)
+        Ad, Bd = zoh_series(A, B[:, :1], plan.Ts)
+        Kk = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
+        P = Q + Ad.T @ P @ (Ad - Bd @ Kk)
+        P = (P + P.T) / 2
+        K[k] = Kk[0]
+    return TrackingGains(plan, K)
+
+
+TRACKING_FIELDS: tuple[Field, ...] = (
+    CONTROLLER_FIELD,
+    Field("mode", "", "string", "'plan' while the plan is tracked, 'gsmpc' after the hand-over"),
+    Field("plan_step", "", "integer", "step k of the plan being tracked (-1 after the hand-over)"),
+    Field("x_target", "m", "number", "the plan's x_ref(t), or GSMPC's governed target"),
+    Field("theta_ref", "rad", "number", "the plan's theta_ref(t) (0 after the hand-over)"),
+    Field("u_ff", "N", "number", "the plan's feedforward input (0 after the hand-over)"),
+    Field("theta_i", "rad", "number", "operating angle of GSMPC's active MPC (nan while tracking)"),
+    Field("qp_status", "", "string", "GSMPC's QP status, or 'plan' while tracking"),
+    Field("solve_time", "s", "number", "wall time of the controller step (planning excluded)", wall_clock=True),
+    Field("qp_iter", "", "integer", "GSMPC's QP iterations (0 while tracking)"),
+    Field("fallback", "", "boolean", "true when u is not this step's QP solution (GSMPC)"),
+    Field("plan_time", "s", "number", "wall time spent planning in this step (cache lookup included)",
+          wall_clock=True),
+)
+
+
+class Tracking(Controller):
+    """Plan (through the on-disk cache) at each new step target, track with the TV-LQR, and hand
+    over to GSMPC (the same config's bank) when the plan is spent or the error passes the
+    TrackingSettings thresholds. The hand-over is bumpless: GSMPC's Δu cost starts from the last
+    applied input. Plans and gains are also kept in memory per distance."""
+
+    FIELDS = TRACKING_FIELDS
+
+    def __init__(self, config: ControllerConfig | None = None, p: Params = PARAMS,
+                 settings: TrackingSettings = TrackingSettings(), cache: PlanCache | None = None):
+        super().__init__(config, p)
+        self.Ts = self.config.mpc.Ts
+        plan = settings.plan if settings.plan.Ts == self.Ts else \
+            PlanSettings(**{**settings.plan.__dict__, "Ts": self.Ts})
+        self.settings = TrackingSettings(**{**settings.__dict__, "plan": plan})
+        self.cache = cache if cache is not None else PlanCache()
+        self.gsmpc = GSMPC(self.config, p)
+        self.u_max = self.config.mpc.u_max
+        self._gains: dict[float, TrackingGains] = {}
+        self.plan_times: list[tuple[float, float, bool]] = []  # (distance, wall time [s], from disk)
+        self.reset()
+
+    def reset(self) -> None:
+        self.gsmpc.reset()
+        self._target: float | None = None
+        self._track: TrackingGains | None = None
+        self._x0 = 0.0
+        self._k = 0
+        self.u_prev = 0.0
+        self._u_fb = 0.0  # the feedback part of the last tracked input [N]
+
+    def gains_for(self, distance: float) -> TrackingGains:
+        """The plan and gains of a move (memory, then the disk cache, then the planner)."""
+        g = self._gains.get(distance)
+        if g is None:
+            t0 = time.perf_counter()
+            plan = self.cache.get(distance, self.params, self.settings.plan)
+            g = self._gains[distance] = tracking_gains(plan, self.settings, self.params)
+            self.plan_times.append((distance, time.perf_counter() - t0, plan.cached))
+        return g
+
+    def _new_target(self, X, x_d: float) -> float:
+        """A new step target: plan it if the plant is near rest. Returns the planning time [s]."""
+        self._target = x_d
+        self._track = None
+        s = self.settings
+        if abs(X[1]) > s.rest_speed or abs(X[2]) > s.rest_theta:
+            return 0.0
+        t0 = time.perf_counter()
+        self._track = self.gains_for(round(float(x_d - X[0]), 9))
+        self._x0, self._k = float(X[0]), 0
+        return time.perf_counter() - t0
+
+    def step(self, X, x_d: float) -> Decision:
+        plan_time = self._new_target(X, x_d) if x_d != self._target else 0.0
+        t0 = time.perf_counter()
+        tr, k = self._track, self._k
+        if tr is not None and k < tr.plan.n:
+            Xr = tr.plan.X[k]
+            e0, e1, e2, e3 = X[0] - self._x0 - Xr[0], X[1] - Xr[1], X[2] - Xr[2], X[3] - Xr[3]
+            s = self.settings
+            if abs(e0) <= s.max_x_error and abs(e2) <= s.max_theta_error:
+                K = tr.K[k]
+                u_ff = float(tr.plan.u[k])
+                u = u_ff - (K[0] * e0 + K[1] * e1 + K[2] * e2 + K[3] * e3)
+                u = max(-self.u_max, min(self.u_max, u))
+                self._k = k + 1
+                self.u_prev = u
+                self._u_fb = u - u_ff
+                return Decision(u, {"controller": TRACKER, "mode": "plan", "plan_step": k,
+                                    "x_target": self._x0 + float(Xr[0]), "theta_ref": float(Xr[2]),
+                                    "u_ff": u_ff, "theta_i": math.nan, "qp_status": "plan",
+                                    "solve_time": time.perf_counter() - t0, "qp_iter": 0, "fallback": False,
+                                    "plan_time": plan_time})
+        event = None
+        if tr is not None:  # hand over
+            why = "the plan is spent" if k >= tr.plan.n else f"the state left the plan at step {k}"
+            event = f"tracking -> GSMPC ({why})"
+            self._track = None
+            # Bumpless: GSMPC's Δu cost starts from the input the tracker would apply now. Mid-
+            # plan that is the last applied u; at the plan's end the feedforward has ended (the
+            # planned input after the move is 0), so it is the last feedback part.
+            self.gsmpc.u_prev = self._u_fb if k >= tr.plan.n else self.u_prev
+        d = self.gsmpc.step(X, x_d)
+        self.u_prev = d.u
+        g = d.diagnostics
+        diag = {"controller": 1 + g["controller"], "mode": "gsmpc", "plan_step": -1, "x_target": g["x_target"],
+                "theta_ref": 0.0, "u_ff": 0.0, "theta_i": g["theta_i"], "qp_status": g["qp_status"],
+                "solve_time": time.perf_counter() - t0, "qp_iter": g["qp_iter"], "fallback": g["fallback"],
+                "plan_time": plan_time}
+        return Decision(d.u, diag, event or d.event)
+
+    def info(self) -> dict:
+        s = self.settings
+        return {"operating_angles": self.gsmpc.info()["operating_angles"], "tracker_index": TRACKER,
+                "force_reserve": s.plan.force_reserve, "theta_limit": s.plan.theta_limit, "q": list(s.q), "r": s.r,
+                "max_x_error": s.max_x_error, "max_theta_error": s.max_theta_error}

@@ -1,0 +1,102 @@
+"""The planned-move controller: a short closed loop (default suite), the 24 cases and the
++-10 % plant errors (slow suite)."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("casadi", reason="the tracking controller plans with CasADi (pip install 'gsmpc[plan]')")
+
+from gsmpc.control import Controller, ControllerConfig  # noqa: E402
+from gsmpc.control.tracking import TRACKER, Tracking, zoh_series  # noqa: E402
+from gsmpc.control.trajectory import CACHE_ENV  # noqa: E402
+from gsmpc.model.dynamics import jacobians  # noqa: E402
+from gsmpc.model.linearize import zoh  # noqa: E402
+from gsmpc.plant import OdePlant  # noqa: E402
+from gsmpc.study.disturbances import Zero  # noqa: E402
+from gsmpc.study.loop import closed_loop, run_case  # noqa: E402
+from gsmpc.study.scenarios import SCENARIOS, get_scenario, load_scenarios  # noqa: E402
+
+DATA = Path(__file__).parent / "data"
+#: The study's goals for this controller (issue 9) [rad].
+PEAK_THETA_GOAL = math.radians(62.0)
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path / "plans"))
+    return tmp_path / "plans"
+
+
+def test_zoh_series_is_the_zoh():
+    A, B = jacobians(np.array([0.0, 8.0, 0.9, 3.0]), np.array([90.0, 0.0, 0.0]))
+    for a, b in zip(zoh_series(A, B, 0.02), zoh(A, B, 0.02)):
+        assert np.allclose(a, b, rtol=0, atol=1e-13)
+
+
+def test_tracking_moves_1m_near_the_limit_and_hands_over(cache):
+    ctrl = Controller(ControllerConfig(kind="tracking"))
+    assert isinstance(ctrl, Tracking)
+    res = run_case(get_scenario("pulse_xd1"), "A", OdePlant(), ctrl, duration=4.0)
+    tr = res.trace
+    names = [f.name for f in ctrl.FIELDS]
+    assert names[0] == "controller" and set(names) <= set(tr)
+    assert np.all(np.abs(tr["u"]) <= 100.0)
+    assert res.metrics["peak_theta"] <= PEAK_THETA_GOAL
+    assert res.metrics["settle_time"] <= 0.8  # the 2.16 s of GSMPC is not near the limit
+    plan = tr["mode"] == "plan"
+    assert plan[0] and not plan[-1] and np.all(tr["controller"][plan] == TRACKER)
+    k = int(np.argmin(plan))  # first GSMPC step
+    assert np.all(~plan[k:]) and np.all(tr["controller"][k:] >= 1)
+    assert any("tracking -> GSMPC (the plan is spent)" in text for _, text in res.events)
+    assert abs(tr["u"][k] - tr["u"][k - 1] + tr["u_ff"][k - 1]) < 5.0  # no bump past the feedforward's end
+    assert len(list(cache.glob("*.npz"))) == 1  # the plan went to the cache
+    again = run_case(get_scenario("pulse_xd1"), "A", OdePlant(), Controller(ControllerConfig(kind="tracking")),
+                     duration=1.0)
+    assert again.trace["plan_time"][0] < tr["plan_time"][0]  # warm cache: no planning
+    assert np.array_equal(again.trace["u"], tr["u"][: len(again.trace["u"])])
+
+
+def test_decision_keys_are_the_fields(cache):
+    ctrl = Controller(ControllerConfig(kind="tracking"))
+    X = np.zeros(4)
+    for x_d in (0.5, 0.5):
+        d = ctrl.step(X, x_d)
+        assert list(d.diagnostics) == [f.name for f in ctrl.FIELDS]
+
+
+def test_not_at_rest_goes_straight_to_gsmpc(cache):
+    ctrl = Controller(ControllerConfig(kind="tracking"))
+    tr = closed_loop(OdePlant(), ctrl, 0.0, Zero(), Zero(), 3.0, X0=(0.0, 0.0, math.radians(5.0), 0.0)).arrays()
+    assert np.all(tr["mode"] == "gsmpc") and np.all(tr["controller"] >= 1)
+    assert abs(tr["theta"][-1]) < math.radians(0.5)
+    assert not list(cache.glob("*.npz"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_tracking_passes_the_24_cases(name, cache):
+    from gsmpc.plant import MujocoPlant
+
+    sc = SCENARIOS[name]
+    ctrl = Controller(ControllerConfig(kind="tracking"))
+    goal = {1.0: 0.8, 20.0: 3.0, 40.0: 5.2}[sc.x_d]
+    for case in "ABCD":
+        r = run_case(sc, case, MujocoPlant(), ctrl)
+        assert r.passed, (name, case, r.failures)
+        assert r.metrics["peak_u"] <= 100.0 and r.metrics["peak_theta"] <= PEAK_THETA_GOAL
+        if case == "A":
+            assert r.metrics["settle_time"] <= goal, (name, r.metrics["settle_time"])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(load_scenarios(DATA / "tracking_robust.toml")))
+def test_tracking_survives_10_percent_plant_errors(name, cache):
+    from gsmpc.plant import MujocoPlant
+
+    sc = load_scenarios(DATA / "tracking_robust.toml")[name]
+    r = run_case(sc, "D", MujocoPlant(sc.plant_params), Controller(ControllerConfig(kind="tracking")))
+    assert r.passed, (name, r.failures)
+    assert r.metrics["peak_theta"] <= PEAK_THETA_GOAL
