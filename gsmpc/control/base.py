@@ -27,6 +27,7 @@ CONTROLLERS: dict[str, tuple[str, str]] = {
     "single": ("gsmpc.control.gsmpc:SingleMPC", "one MPC at theta = 0, the same tuning"),
     "lqr": ("gsmpc.control.lqr:LQR", "a saturated LQR at theta = 0 behind the same governor"),
     "tracking": ("gsmpc.control.tracking:Tracking", "a near-time-optimal plan tracked by a TV-LQR, then GSMPC"),
+    "nmpc": ("gsmpc.control.nmpc:NMPC", "a nonlinear MPC on eq. 14 (CasADi + IPOPT)"),
 }
 
 

@@ -125,6 +125,9 @@ class Tracking(Controller):
 
     FIELDS = TRACKING_FIELDS
 
+    def __new__(cls, config: ControllerConfig | None = None, p: Params = PARAMS, **settings):
+        return super().__new__(cls, config, p)  # the settings keywords are __init__'s
+
     def __init__(self, config: ControllerConfig | None = None, p: Params = PARAMS,
                  settings: TrackingSettings = TrackingSettings(), cache: PlanCache | None = None):
         super().__init__(config, p)
