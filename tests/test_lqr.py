@@ -29,3 +29,12 @@ def test_lqr_makes_a_governed_5m_step():
     late = tr["t"] >= 7.0
     assert np.abs(tr["x"][late] - 5.0).max() < 0.02
     assert np.abs(tr["theta"][late]).max() < math.radians(0.5)
+
+
+def test_lqr_decision_keys_are_its_fields():
+    ctrl = Controller(ControllerConfig(kind="lqr"))
+    d = ctrl.step(np.zeros(4), 10.0)
+    assert list(d.diagnostics) == [f.name for f in ctrl.FIELDS]
+    assert d.diagnostics["x_target"] == 3.0  # the governor's lead
+    assert d.u == max(-100.0, min(100.0, d.diagnostics["u_lqr"]))
+    assert d.diagnostics["u_lqr"] == -ctrl.K[0] * (0.0 - 3.0)

@@ -19,6 +19,8 @@ def test_nmpc_makes_a_1m_step():
     assert isinstance(ctrl, NMPC) and ctrl.Ts == NMPCSettings().Ts
     tr = closed_loop(OdePlant(), ctrl, 1.0, Zero(), Zero(), 3.0).arrays()
     assert {f.name for f in ctrl.FIELDS} <= set(tr)
+    ctrl.reset()
+    assert list(ctrl.step(np.zeros(4), 1.0).diagnostics) == [f.name for f in ctrl.FIELDS]
     assert np.all(np.abs(tr["u"]) <= 100.0)
     assert not tr["fallback"].any()
     assert tr["x"].min() < -0.01  # the non-minimum-phase start: it backs up to tip the pole forward

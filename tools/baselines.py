@@ -51,7 +51,8 @@ CONTROLLERS = {
 }
 SOLVER = "daqp"
 FIGURE_CASE = ("pulse_xd20", "A")
-FIGURE_SPAN = 14.0  # [s] of the figure case kept and drawn (GSMPC settles at 7.4 s)
+FIGURE_SPAN = 14.0  # [s] of the figure case kept in the JSON
+FIGURE_XLIM = 9.0  # [s] drawn: GSMPC, the slowest that holds the pole, settles at 7.4 s
 
 #: The time-optimal limit: the planner with no force reserve and the pole kept above the
 #: horizontal (|theta| <= 85 deg; unbounded, the 40 m move swings the pole over the top).
@@ -150,7 +151,7 @@ def table(results: dict, lim: dict) -> list[str]:
                    f"| {s['peak_u']:.1f} | {s['step_med'] * 1e6:.0f} | {s['step_p95'] * 1e6:.0f} |")
     if lim:
         d = [lim[str(x)] for x in (1.0, 20.0, 40.0)]
-        out.append("| time-optimal limit (|u| ≤ 100 N, |θ| ≤ 85°): minimum time / earliest band entry | - | - | "
+        out.append("| time-optimal limit (\\|u\\| ≤ 100 N, \\|θ\\| ≤ 85°): minimum time (band entry on the 0.02 s grid) | - | - | "
                    + " / ".join(f"{v['t_min']:.2f} ({v['band_entry']:.2f})" for v in d)
                    + f" | {max(v['peak_theta_deg'] for v in d):.1f} | 100.0 | - | - |")
     return out
@@ -176,8 +177,12 @@ def render(data: dict) -> None:
              "the largest per-case p95 (tracking: planning excluded, it happens before the first step's clock; "
              "see the planning table).", ""]
     lines += table(results, lim)
-    lines += ["", "Machines and loads of the runs: " + "; ".join(
-        f"{k}: {v['machine']}, {v['jobs']} job(s), {v['wall_time']:.0f} s" for k, v in results.items()), ""]
+    lines += ["", "Peak θ is over all 24 cases; after a fall the run goes on and the pole swings down "
+              "(the single MPC's figure). Runs: " + (next(iter(results.values()))["machine"].split(", load")[0]
+                                                   if results else "") + "; " + "; ".join(
+        f"{k} {v['wall_time']:.0f} s with {v['jobs']} job(s) (load {v['machine'].split('load average ')[1]})"
+        for k, v in results.items()) + ". The machine was shared with other work: the step times are "
+        "inflated and comparable only with each other.", ""]
     if lim:
         lines += ["Planning cost of `tracking` (its default plans: 10 N force reserve, |θ| ≤ 55°, on the Ts = "
                   "0.02 s grid; cold = plan and store, warm = read from the disk cache; the in-memory TV-LQR "
@@ -207,11 +212,17 @@ def figure(results: dict, lim: dict) -> None:
         tr = results.get(key, {}).get("trace")
         if not tr:
             continue
-        t = np.asarray(tr["t"])
+        t, th = np.asarray(tr["t"]), np.asarray(tr["theta"])
         sel = t <= FIGURE_SPAN
-        axes[0].plot(t[sel], np.asarray(tr["x"])[sel], label=title, lw=1.2)
-        axes[1].plot(t[sel], np.degrees(np.asarray(tr["theta"])[sel]), lw=1.2)
-        axes[2].plot(t[sel], np.asarray(tr["u"])[sel], lw=1.0)
+        fell = np.flatnonzero(np.abs(th) >= CRITERIA.fall_angle)
+        if len(fell):  # drawn up to the fall, marked there
+            sel &= t <= t[fell[0]]
+            title += f" (fell at {t[fell[0]]:.2f} s)"
+        line, = axes[0].plot(t[sel], np.asarray(tr["x"])[sel], label=title, lw=1.2)
+        axes[1].plot(t[sel], np.degrees(th[sel]), lw=1.2, color=line.get_color())
+        axes[2].plot(t[sel], np.asarray(tr["u"])[sel], lw=1.0, color=line.get_color())
+        if len(fell):
+            axes[1].plot(t[fell[0]], np.degrees(th[fell[0]]), "x", color=line.get_color(), ms=8)
     v = lim.get("20.0")
     if v:
         X = np.asarray(v["limit_X"])
@@ -227,6 +238,7 @@ def figure(results: dict, lim: dict) -> None:
     axes[1].set_ylabel("θ [deg]")
     axes[2].set_ylabel("u [N]")
     axes[2].set_xlabel("t [s]")
+    axes[2].set_xlim(0.0, FIGURE_XLIM)
     axes[0].legend(fontsize=8, loc="lower right")
     axes[0].set_title("pulse_xd20, case A (no disturbance before 8 s): x_d = 20 m; dotted: minimum time")
     fig.tight_layout()
