@@ -174,8 +174,8 @@ def render(data: dict) -> None:
              f"shipped settings of each controller, linear MPCs on {SOLVER.upper()}). \"settle\" is case A of "
              "the pulse scenarios; falls counts cases where |θ| reached 90°. Step times are the wall time of "
              "`controller.step` measured by the loop: the median over the 24 cases of each case's median, and "
-             "the largest per-case p95 (tracking: planning excluded, it happens before the first step's clock; "
-             "see the planning table).", ""]
+             "the largest per-case p95 (tracking: a case's first step includes fetching the plan, one sample "
+             "of 1500 that moves neither figure; the planning table gives that cost).", ""]
     lines += table(results, lim)
     lines += ["", "Peak θ is over all 24 cases; after a fall the run goes on and the pole swings down "
               "(the single MPC's figure). Runs: " + (next(iter(results.values()))["machine"].split(", load")[0]
