@@ -10,12 +10,12 @@ import pytest
 pytest.importorskip("casadi", reason="the tracking controller plans with CasADi (pip install 'gsmpc[plan]')")
 
 from gsmpc.control import Controller, ControllerConfig  # noqa: E402
-from gsmpc.control.tracking import TRACKER, Tracking, zoh_series  # noqa: E402
+from gsmpc.control.tracking import TRACKER, Tracking, TrackingSettings, zoh_series  # noqa: E402
 from gsmpc.control.trajectory import CACHE_ENV  # noqa: E402
 from gsmpc.model.dynamics import jacobians  # noqa: E402
 from gsmpc.model.linearize import zoh  # noqa: E402
 from gsmpc.plant import OdePlant  # noqa: E402
-from gsmpc.study.disturbances import Zero  # noqa: E402
+from gsmpc.study.disturbances import TriangularPulse, Zero  # noqa: E402
 from gsmpc.study.loop import closed_loop, run_case  # noqa: E402
 from gsmpc.study.scenarios import SCENARIOS, get_scenario, load_scenarios  # noqa: E402
 
@@ -73,6 +73,33 @@ def test_not_at_rest_goes_straight_to_gsmpc(cache):
     assert np.all(tr["mode"] == "gsmpc") and np.all(tr["controller"] >= 1)
     assert abs(tr["theta"][-1]) < math.radians(0.5)
     assert not list(cache.glob("*.npz"))
+
+
+def _shoved(ctrl, peak):
+    """The 1 m move with a shove of ``peak`` [N] on the cart (f_M, along -x) over 0.1-0.3 s."""
+    events = []
+    hit = TriangularPulse(0.1, 0.2, 0.3, peak)
+    tr = closed_loop(OdePlant(), ctrl, 1.0, Zero(), hit, 6.0, on_event=lambda t, e: events.append(e)).arrays()
+    late = tr["t"] >= 5.0
+    assert np.abs(tr["x"][late] - 1.0).max() < 0.02 and np.abs(tr["theta"][late]).max() < math.radians(1.0)
+    assert np.abs(tr["theta"]).max() < PEAK_THETA_GOAL
+    return tr, events
+
+
+def test_the_tracker_absorbs_a_shove_during_the_move(cache):
+    tr, events = _shoved(Controller(ControllerConfig(kind="tracking")), 60.0)
+    assert np.abs(tr["theta"] - tr["theta_ref"])[tr["mode"] == "plan"].max() > math.radians(20.0)  # a real hit
+    assert any("the plan is spent" in e for e in events)
+
+
+def test_leaving_the_plan_hands_over_to_gsmpc(cache):
+    ctrl = Tracking(ControllerConfig(kind="tracking"), settings=TrackingSettings(max_theta_error=math.radians(25.0)))
+    tr, events = _shoved(ctrl, 40.0)
+    plan = tr["mode"] == "plan"
+    k = int(np.argmin(plan))
+    assert 0 < k < 31 and np.all(~plan[k:])  # left before the plan's 31 steps were spent
+    assert any("the state left the plan" in e for e in events)
+    assert abs(tr["u"][k] - tr["u"][k - 1]) < 50.0  # GSMPC starts from the applied input
 
 
 @pytest.mark.slow

@@ -37,19 +37,22 @@ class TrackingSettings:
     rest_speed      a new step target is planned only from near rest: |x_dot| below this [m/s] ...
     rest_theta      ... and |theta| below this [rad]; otherwise GSMPC takes the step
 
-    Why these values: q and r were chosen on the ODE plant with +-10 % on M, m and eta (the
-    robustness goal of the study; docs/comparison.md): the position and angle weights keep the
-    tracking error of the 20 m move within a few cm and degrees with the 10 N force reserve, and
-    r = 1e-3 is the LQR baseline's. The hand-over thresholds are several times the largest
-    tracking error seen with +-10 % parameter errors, so they fire only on a real departure
-    (a hit, a wrong plan), not on model error.
+    Why these values: q and r are a first choice, not tuned further because they met every goal:
+    heavy weights on position and angle, light ones on the rates, r = 1e-3 as the LQR baseline's.
+    With +-10 % on M, m and eta (the study's robustness goal) they keep the 20 m move within
+    0.09 m and 1.4 deg of the plan with the 10 N force reserve. The hand-over thresholds are far above the largest tracking
+    error of the 24 cases and of +-10 % on M, m, eta (1.4 deg, 0.09 m), so they fire only on a
+    real departure. They are wide because GSMPC is the worse catcher mid-move: a 40 N, 0.2 s shove
+    on the cart 0.1 s into the 1 m move left the plan by 15 deg, and GSMPC, handed a cart at 6 m/s
+    and a pole at -26 deg, dropped it; with 60 deg the TV-LQR kept it and absorbed a 60 N shove
+    too. The same shoves at speed on the 20 m move (90 N of 100 N in use) drop the pole either way.
     """
 
     plan: PlanSettings = field(default_factory=PlanSettings)
     q: tuple[float, float, float, float] = (100.0, 1.0, 100.0, 1.0)
     r: float = 1e-3  # [1/N^2]
-    max_x_error: float = 0.5  # [m]
-    max_theta_error: float = math.radians(15.0)  # [rad]
+    max_x_error: float = 1.0  # [m]
+    max_theta_error: float = math.radians(60.0)  # [rad]
     rest_speed: float = 0.05  # [m/s]
     rest_theta: float = math.radians(1.0)  # [rad]
 
