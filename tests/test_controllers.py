@@ -20,11 +20,12 @@ FAST = MPCSettings(horizon=10)
 
 # -- registry and configuration -------------------------------------------------------------------
 
-def test_registry_names_the_two_controllers():
-    assert list(CONTROLLERS) == ["gsmpc", "single"]
+def test_registry_names_the_controllers():
+    assert list(CONTROLLERS)[:2] == ["gsmpc", "single"]  # the paper's two come first
     assert controller_class("gsmpc") is GSMPC and controller_class("single") is SingleMPC
-    with pytest.raises(ValueError, match="unknown controller 'lqr'; valid controllers: gsmpc, single"):
-        controller_class("lqr")
+    valid = ", ".join(CONTROLLERS)
+    with pytest.raises(ValueError, match=f"unknown controller 'pid'; valid controllers: {valid}"):
+        controller_class("pid")
 
 
 def test_the_front_door_builds_the_registered_class():
@@ -71,7 +72,7 @@ def test_config_accepts_edge_values(kw):
 
 
 @pytest.mark.parametrize("kw, needle", [
-    (dict(kind="lqr"), "unknown controller 'lqr'"),
+    (dict(kind="pid"), "unknown controller 'pid'"),
     (dict(model="exact"), "unknown model kind 'exact'"),
     (dict(governor=0.0), "governor lead"), (dict(governor=-1.0), "governor lead"),
     (dict(governor=True), "governor lead"), (dict(governor="3"), "governor lead"),
