@@ -40,6 +40,7 @@ only the ``.part`` file.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import operator
@@ -61,7 +62,7 @@ from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, M
                           Schema, Statistics, SummaryOffset)
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import MCAP0_MAGIC, CompressionType
-from mcap_protobuf.schema import register_schema
+from mcap_protobuf.schema import build_file_descriptor_set
 
 from .. import __version__ as gsmpc_version
 from .files import WriteError, commit, discard, temp_path
@@ -308,10 +309,28 @@ class McapFileWriter:
         self._stream.write(MCAP0_MAGIC)
 
 
+@functools.lru_cache(maxsize=None)
+def _descriptor_set(cls: Any) -> bytes:
+    """The serialized FileDescriptorSet of a protobuf message class (built once per process)."""
+    return build_file_descriptor_set(message_class=cls).SerializeToString()
+
+
+def register_schema(writer: Any, cls: Any) -> int:
+    """Register a protobuf message class's schema with an MCAP writer; returns its id."""
+    return writer.register_schema(name=cls.DESCRIPTOR.full_name, encoding=SchemaEncoding.Protobuf,
+                                  data=_descriptor_set(cls))
+
+
+#: zstd level of the chunks: 1, the fastest; the logs' numbers compress about as well as at the
+#: library's default 3 (the files grow by a few per cent) for half the time.
+ZSTD_LEVEL = 1
+_ZSTD = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
+
+
 def _compress(compression: CompressionType, raw: bytes) -> tuple[str, bytes]:
     """(the chunk's compression name, the compressed bytes)."""
     if compression == CompressionType.ZSTD:
-        return "zstd", zstandard.compress(raw)
+        return "zstd", _ZSTD.compress(raw)
     if compression == CompressionType.LZ4:
         import lz4.frame
 
@@ -328,6 +347,82 @@ def _decompress(kind: str, data: bytes, size: int) -> bytes:
         return lz4.frame.decompress(data)
     return data
 
+
+class FrameTransformsLayout:
+    """A foxglove.FrameTransforms of fixed transforms (parent, child) encoded for many rows at once.
+
+    Every field is written, zeros included, and the Timestamp's seconds and nanos as 5-byte
+    varints (padded with continuation bits, which every protobuf parser reads as the same value),
+    so each message has the same length and the variable bytes the same offsets: the messages of
+    a whole case are a numpy array filled a column at a time. ``encode`` gives what protobuf's
+    own SerializeToString gives after parsing (tests/test_mcap_log.py decodes them with it, and
+    tests/test_viewers.py with protobufjs).
+    """
+
+    def __init__(self, frames: tuple[tuple[str, str], ...]) -> None:
+        self.frames = frames
+        buf = bytearray()
+        self.offsets: list[dict[str, int]] = []
+        for parent, child in frames:
+            body = bytearray()
+            at: dict[str, int] = {}
+            body += b"\x0a\x0c\x08"  # timestamp (12 bytes): seconds
+            at["seconds"] = len(body)
+            body += b"\x80\x80\x80\x80\x00\x10"  # 5-byte varint, then nanos
+            at["nanos"] = len(body)
+            body += b"\x80\x80\x80\x80\x00"
+            for tag, text in ((0x12, parent), (0x1A, child)):
+                raw = text.encode()
+                body += bytes((tag, len(raw))) + raw
+            body += b"\x22\x1b"  # translation: x, y, z doubles
+            for name, tag in (("tx", 0x09), ("ty", 0x11), ("tz", 0x19)):
+                body += bytes((tag,))
+                at[name] = len(body)
+                body += b"\x00" * 8
+            body += b"\x2a\x24"  # rotation: x, y, z, w doubles
+            for name, tag in (("qx", 0x09), ("qy", 0x11), ("qz", 0x19), ("qw", 0x21)):
+                body += bytes((tag,))
+                at[name] = len(body)
+                body += b"\x00" * 8
+            if len(body) > 127:
+                raise ValueError("frame names too long for the fixed layout")
+            buf += bytes((0x0A, len(body)))
+            self.offsets.append({k: v + len(buf) for k, v in at.items()})
+            buf += body
+        self.template = bytes(buf)
+
+    @staticmethod
+    def _varint5(values: np.ndarray) -> np.ndarray:
+        """(n, 5) uint8: each value < 2**35 as a 5-byte varint."""
+        v = values.astype(np.uint64)
+        out = np.empty((v.size, 5), dtype=np.uint8)
+        for k in range(5):
+            out[:, k] = ((v >> np.uint64(7 * k)) & np.uint64(0x7F)).astype(np.uint8)
+        out[:, :4] |= 0x80
+        return out
+
+    def encode(self, stamp_ns: np.ndarray, values: list[dict[str, np.ndarray]]) -> list[bytes]:
+        """One message per row: ``stamp_ns`` [ns since the epoch] for every transform, and per
+        transform the arrays (or scalars) of tx, ty, tz, qx, qy, qz, qw."""
+        n = len(stamp_ns)
+        size = len(self.template)
+        arr = np.tile(np.frombuffer(self.template, dtype=np.uint8), (n, 1))
+        ns = np.asarray(stamp_ns, dtype=np.int64)
+        sec, nanos = self._varint5(ns // 1_000_000_000), self._varint5(ns % 1_000_000_000)
+        if n and int(ns.max()) // 1_000_000_000 >= 2**35:
+            raise ValueError("timestamps beyond the year 3058 do not fit the fixed layout")
+        for at, vals in zip(self.offsets, values):
+            arr[:, at["seconds"]:at["seconds"] + 5] = sec
+            arr[:, at["nanos"]:at["nanos"] + 5] = nanos
+            for name, v in vals.items():
+                col = np.broadcast_to(np.asarray(v, dtype="<f8"), (n,))
+                arr[:, at[name]:at[name] + 8] = np.ascontiguousarray(col).view(np.uint8).reshape(n, 8)
+        blob = arr.tobytes()
+        return [blob[k:k + size] for k in range(0, n * size, size)]
+
+
+_TF_LAYOUT = FrameTransformsLayout(((FRAME_WORLD, FRAME_CART), (FRAME_CART, FRAME_PIVOT),
+                                    (FRAME_PIVOT, FRAME_POLE)))
 
 #: A Message record's header: opcode, record length, channel id, sequence, log_time, publish_time.
 _MESSAGE_HEADER = struct.Struct("<BQHIQQ")
@@ -429,18 +524,6 @@ class _CaseFile:
     def _build_messages(self) -> None:
         l = float(self.info.pole_half_length)
         x_d = float(self.info.x_d)
-
-        tf = FrameTransforms()
-        self._tf_cart = tf.transforms.add(parent_frame_id=FRAME_WORLD, child_frame_id=FRAME_CART)
-        self._tf_cart.rotation.w = 1.0
-        self._tf_pivot = tf.transforms.add(parent_frame_id=FRAME_CART, child_frame_id=FRAME_PIVOT)
-        self._tf_pivot.rotation.w = 1.0
-        # The pole frame sits at the pole's centre of mass, l up the pole from the pivot: the
-        # frame labels of cart and pole then stand apart in a viewer.
-        self._tf_pole = tf.transforms.add(parent_frame_id=FRAME_PIVOT, child_frame_id=FRAME_POLE)
-        self._tf_pole.rotation.w = 1.0
-        self._tf_pole.translation.z = l
-        self._tf = tf
 
         scene = SceneUpdate()
 
@@ -578,36 +661,35 @@ class _CaseFile:
             raise ValueError(f"MCAP times are unsigned: sim time t = {t_ns.min() * 1e-9!r} s < 0")
         t_ns = t_ns.astype(np.int64)
         log_ns = (t_ns + self._start_ns).tolist()
-        t_ns = t_ns.tolist()
         states = self._state_texts(columns)
-        xs = np.asarray(columns["x"], dtype=np.float64).tolist()
+        # /tf: world -> cart, cart -> pole_pivot (rotation about (0, -1, 0) by theta = rotation
+        # about +y by -theta: q = (0, -sin(theta/2), 0, cos(theta/2))), pole_pivot -> pole
+        # (constant, (0, 0, l)): the pole frame sits at the pole's centre of mass, so the frame
+        # labels of cart and pole stand apart in a viewer.
         half = 0.5 * np.asarray(columns["theta"], dtype=np.float64)
-        qy = (-np.sin(half)).tolist()
-        qw = np.cos(half).tolist()
+        l = float(self.info.pole_half_length)
+        tfs = _TF_LAYOUT.encode(t_ns + self._start_ns, [
+            {"tx": np.asarray(columns["x"], dtype=np.float64), "ty": 0.0, "tz": 0.0,
+             "qx": 0.0, "qy": 0.0, "qz": 0.0, "qw": 1.0},
+            {"tx": 0.0, "ty": 0.0, "tz": 0.0, "qx": 0.0, "qy": -np.sin(half), "qz": 0.0, "qw": np.cos(half)},
+            {"tx": 0.0, "ty": 0.0, "tz": l, "qx": 0.0, "qy": 0.0, "qz": 0.0, "qw": 1.0},
+        ])
         us = np.asarray(columns["u"], dtype=np.float64).tolist()
         events = self._events
         e = 0
         v = 0
         ch_tf, ch_scene, ch_state, ch_log = self._ch_tf, self._ch_scene, self._ch_state, self._ch_log
-        tf, scene, log = self._tf, self._scene, self._log
-        tc, tv, tp = self._tf_cart, self._tf_pivot, self._tf_pole
-        stamps = (tc.timestamp, tv.timestamp, tp.timestamp)
-        cart_t, pivot_r = tc.translation, tv.rotation
+        scene = self._scene
+        t_ns = t_ns.tolist()
         period, due = self._scene_period_ns, 0
         for k in range(n):
             while e < len(events) and events[e][0] <= k:
                 yield ch_log, events[e][1], self._log_bytes(events[e])
                 e += 1
             ns = log_ns[k]
-            sec, nanos = divmod(ns, 1_000_000_000)
-            for st in stamps:
-                st.seconds = sec
-                st.nanos = nanos
-            cart_t.x = xs[k]
-            pivot_r.y = qy[k]
-            pivot_r.w = qw[k]
-            yield ch_tf, ns, tf.SerializeToString()
+            yield ch_tf, ns, tfs[k]
             if t_ns[k] >= due:
+                sec, nanos = divmod(ns, 1_000_000_000)
                 due = t_ns[k] + period
                 self._set_force(us[k])
                 for ent in scene.entities:
@@ -712,6 +794,7 @@ class McapSink:
 
     def begin(self, info: CaseInfo) -> None:
         self._rec.begin_case(info)
+        self.record = self._rec.current_record()  # one call per row, straight to the case file
 
     def record(self, row: dict[str, Any]) -> None:
         self._rec.record(row)
@@ -720,6 +803,7 @@ class McapSink:
         self._rec.event(t, text, level)
 
     def finish(self, result: Any) -> list[Path]:
+        self.__dict__.pop("record", None)  # the bound record() of begin() ends with the case
         for path in getattr(result, "files", ()):
             if Path(path).suffix == ".mp4":  # the case's video (gsmpc.logs.video), finished before
                 self._rec.add_video(Path(path))
@@ -729,6 +813,7 @@ class McapSink:
         return self._rec.paths[n:]
 
     def abort(self) -> None:
+        self.__dict__.pop("record", None)
         self._rec.abandon()
 
 
@@ -768,6 +853,10 @@ class McapRecorder:
 
     def record(self, row: dict[str, Any]) -> None:
         self._current().record(row)
+
+    def current_record(self):
+        """The record() of the case in progress, bound (valid until its end_case)."""
+        return self._current().record
 
     def event(self, t: float, text: str, level: str = "info") -> None:
         self._current().event(t, text, level)
