@@ -285,6 +285,13 @@ def parse_options(argv: Sequence[str] | None = None):
     sinks = tuple(n for n, spec in SINKS.items()
                   if (spec.default and not getattr(a, f"no_{n.replace('-', '_')}", False))
                   or (not spec.default and spec.optional and getattr(a, n.replace("-", "_"), False)))
+    if "video" in sinks:
+        from .logs.video import VideoError, check_video
+
+        try:
+            check_video()
+        except VideoError as e:
+            ap.error(f"--video: {e}")
     opts = RunOptions(out=a.out, plant=a.plant, config=config, seed=a.seed, duration=a.duration,
                       cases=(a.case,) if a.case else None, sinks=sinks, rerun_connect=url, jobs=jobs,
                       timings=a.timings)

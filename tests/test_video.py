@@ -180,3 +180,17 @@ def test_the_cli_switches_the_video_on_only_when_asked(tmp_path):
     assert "video" in opts.sinks and opts.sinks.index("video") < opts.sinks.index("mcap")
     _, opts, *_ = parse_options(["--scenario", "pulse_xd1", "--out", str(tmp_path)])
     assert "video" not in opts.sinks
+
+
+def test_video_without_headless_opengl_is_a_clear_error(tmp_path, monkeypatch, capsys):
+    import gsmpc.logs.video as video
+    from gsmpc.cli import parse_options
+
+    def no_gl(width, height):
+        raise video.VideoError("no headless OpenGL for MuJoCo's renderer (egl: missing)")
+
+    monkeypatch.setattr(video, "_gl_context", no_gl)
+    with pytest.raises(SystemExit) as exc:
+        parse_options(["--scenario", "pulse_xd1", "--out", str(tmp_path), "--video"])
+    assert exc.value.code == 2
+    assert "--video: no headless OpenGL" in capsys.readouterr().err

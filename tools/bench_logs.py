@@ -167,7 +167,7 @@ def main(argv=None) -> int:
             render = sum(s.render_seconds for s in sinks)
             encode = sum(s.encode_seconds for s in sinks)
             print(f"video: {FRAME_SIZE[0]}x{FRAME_SIZE[1]} at {FRAME_RATE:g} fps, {frames} frames, "
-                  f"backend MUJOCO_GL={os.environ.get('MUJOCO_GL', 'default')}: "
+                  f"OpenGL {sinks[0].backend if sinks else '?'}: "
                   f"{t / frames * 1e3:.2f} ms per frame in all (render {render / frames * 1e3:.2f} ms, "
                   f"encode {encode / frames * 1e3:.2f} ms), {t / n_rows * 1e6:.1f} us per row")
     print(f"end: {load()}")

@@ -27,7 +27,7 @@ import numpy as np
 from .files import WriteError, commit, discard, temp_path
 from .records import CaseInfo
 
-__all__ = ["VideoSink", "FrameRenderer", "VideoError", "FRAME_RATE", "FRAME_SIZE", "CAMERA", "CRF",
+__all__ = ["VideoSink", "FrameRenderer", "VideoError", "check_video", "FRAME_RATE", "FRAME_SIZE", "CAMERA", "CRF",
            "H264_ENCODERS", "annexb_frames", "video_path", "gl_backends"]
 
 #: Frames per second [1/s]. 25 divides the 50 Hz control rate, so every frame shows a row
@@ -141,6 +141,18 @@ class FrameRenderer:
             ctx.free()
 
 
+def check_video() -> None:
+    """Raise VideoError, naming what to install, unless a video can be made here: PyAV with an
+    H.264 encoder, and a headless OpenGL context (created and freed at once)."""
+    try:
+        import av  # noqa: F401
+    except ImportError:
+        raise VideoError("needs PyAV: pip install 'gsmpc[video]'") from None
+    _encoder()
+    _, ctx = _gl_context(16, 16)
+    ctx.free()
+
+
 def _encoder() -> str:
     import av
 
@@ -161,6 +173,7 @@ class VideoSink:
         self.out_dir = Path(out_dir)
         self.rate, self.size = int(rate), tuple(map(int, size))
         self.frames = 0
+        self.backend = ""  # the headless OpenGL used ("egl" or "osmesa"), once begun
         self.render_seconds = 0.0  # time spent rendering [s]
         self.encode_seconds = 0.0  # time spent encoding and writing [s]
         self._renderer: FrameRenderer | None = None
@@ -174,6 +187,7 @@ class VideoSink:
         self.final_path = video_path(self.out_dir, info.case)
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self._renderer = FrameRenderer(info.pole_half_length, self.size)
+        self.backend = self._renderer.backend
         self._part = temp_path(self.final_path)
         self._container = av.open(str(self._part), mode="w", format="mp4")
         stream = self._container.add_stream(_encoder(), rate=self.rate)
