@@ -206,3 +206,29 @@ def test_unknown_case_is_named():
 def test_module_names_what_it_exports():
     for name in dist.__all__:
         assert hasattr(dist, name)
+
+
+def test_scalar_time_gives_a_python_float_and_arrays_give_float_arrays():
+    kinds = [Zero("f_m"), TriangularPulse(1.0, 2.0, 3.0, 4.0), HeldGaussian(1.0, duration=5.0), Step(2.0, 1.0)]
+    for d in kinds:
+        assert type(d(1.5)) is float, d
+        v = d(np.arange(4))  # integer times
+        assert isinstance(v, np.ndarray) and v.dtype == float and v.shape == (4,), d
+    assert Step(2.0, 1.0)(np.arange(4)).tolist() == [0.0, 2.0, 2.0, 2.0]
+
+
+def test_step_tolerance_is_inclusive():
+    assert Step(2.5, 10.0)(10.0 - 1e-9) == 2.5  # k * dt rounding just below t_start still pushes
+
+
+def test_noise_defaults():
+    n = HeldGaussian(1.0, seed=4)
+    assert n.name == "f" and n.hold == GAUSS_HOLD
+    assert len(n.samples) == int(np.ceil(60.0 / GAUSS_HOLD)) + 2  # a 60 s span by default
+    np.testing.assert_array_equal(n.samples, np.random.default_rng([4, 0]).standard_normal(len(n.samples)))
+
+
+def test_unnamed_disturbances_are_called_f():
+    assert Zero().describe() == "no f"
+    assert TriangularPulse(0.0, 1.0, 2.0, 3.0).events()[1] == (2.0, "f pulse ends")
+    assert Step(1.0).events() == [(0.0, "f constant push 1 N from 0 s")]

@@ -484,6 +484,7 @@ def pulse_xd1_case_a():
     return run_case(SCENARIOS["pulse_xd1"], "A", MujocoPlant(), Controller())  # the full 30 s
 
 
+@pytest.mark.study_run
 def test_pulse_xd1_case_a_passes_on_mujoco(pulse_xd1_case_a):
     r = pulse_xd1_case_a
     assert r.passed and r.failures == []
@@ -495,6 +496,7 @@ def test_pulse_xd1_case_a_passes_on_mujoco(pulse_xd1_case_a):
     assert np.all(r.trace["f_m"] == 0.0) and np.all(r.trace["f_M"] == 0.0)
 
 
+@pytest.mark.study_run
 def test_the_same_run_fails_a_deadline_it_misses(pulse_xd1_case_a):
     m = pulse_xd1_case_a.metrics
     assert check_case(m, "A", False, m["settle_time"]) != []  # settled at, not before

@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 
 from gsmpc.control.mpc import LinearMPC, MPCSettings
-from gsmpc.control.schedule import GainSchedule, nearest_index
-from gsmpc.model.linearize import OPERATING_ANGLES, linearize
+from gsmpc.control.schedule import GainSchedule, build_gsmpc, build_single, nearest_index
+from gsmpc.model.linearize import OPERATING_ANGLES, ModelKind, linearize
+from gsmpc.model.params import Params
 
 
 class FakeMPC:
@@ -165,9 +166,10 @@ def test_zero_hysteresis_is_allowed_and_infinite_is_not():
     assert GainSchedule([0.0, 1.0], [object(), object()], 0.0).hysteresis == 0.0
     with pytest.raises(ValueError, match="hysteresis"):
         GainSchedule([0.0, 1.0], [object(), object()], float("inf"))
-    with pytest.raises(ValueError, match="non-empty"):
+    msg = r"^GainSchedule.points must be a non-empty 1-D array of angles \[rad\]$"
+    with pytest.raises(ValueError, match=msg):
         GainSchedule([], [])
-    with pytest.raises(ValueError, match="non-empty"):
+    with pytest.raises(ValueError, match=msg):
         GainSchedule([[0.0, 1.0]], [object()])
 
 
@@ -182,6 +184,8 @@ def test_zero_hysteresis_is_allowed_and_infinite_is_not():
     ((-0.9, -0.8, -0.6), -0.7, 2),
     ((-0.9, -0.8, -0.2), -0.5, 2),
     ((0.1, 0.2, 0.7), 0.15000000000000002, 1),
+    ((-0.9, 0.1, 0.2, 0.3), -0.39999999999999997, 0),  # back one, to the first point
+    ((-0.9, -0.8, -0.7, 0.5), -0.09999999999999996, 2),  # back one, from the fourth
 ])
 def test_nearest_corrections_agree_with_the_rule(points, theta, expected):
     s = bank(points)
@@ -195,11 +199,37 @@ def test_nearest_on_the_papers_grid_at_pi_over_4():
     assert s.nearest(np.pi / 4) == nearest_index(np.pi / 4, OPERATING_ANGLES)
 
 
-def test_unsorted_points_use_the_plain_rule():
+def test_unsorted_points_use_the_plain_rule(rng):
     pts = (1.0, 0.0, 2.0)
     s = bank(pts)
     for th, i in ((0.1, 1), (0.9, 0), (1.9, 2), (0.5, 0)):  # 0.5: a tie, to the lower index 0
         assert s.nearest(th) == i
+    pts = (2.0, -1.0, 0.5, 3.0, -2.0)
+    s = bank(pts)
+    for th in rng.uniform(-4, 4, 300):
+        assert s.nearest(th) == nearest_index(th, pts), th
+
+
+def test_points_are_floats():
+    s = GainSchedule([0, 1], [object(), object()])
+    assert s.points.dtype == float and s.points.tolist() == [0.0, 1.0]
+    assert build_gsmpc(MPCSettings(horizon=3), angles=[0, 1]).points.dtype == float
+
+
+def test_builders_pass_their_arguments_on():
+    st = MPCSettings(horizon=4)
+    p = Params(M=2.0, m=0.5, l=0.7)
+    g = build_gsmpc(st, "paper", angles=[-0.5, 0.0, 0.5], p=p, hysteresis=0.1)
+    assert g.points.tolist() == [-0.5, 0.0, 0.5] and g.hysteresis == 0.1
+    for a, c in zip(g.points, g.controllers):
+        assert c.settings == st and c.model.kind is ModelKind.PAPER
+        np.testing.assert_array_equal(c.model.A, linearize(a, st.Ts, "paper", p).A)
+    single = build_single(st, "delta", p)
+    assert single.points.tolist() == [0.0] and single.hysteresis == 0.0 and len(single.controllers) == 1
+    c = single.controllers[0]
+    assert c.settings == st and c.model.kind is ModelKind.DELTA
+    np.testing.assert_array_equal(c.model.A, linearize(0.0, st.Ts, "delta", p).A)
+    assert build_gsmpc(st).points.tolist() == OPERATING_ANGLES.tolist()
 
 
 def test_nearest_of_a_single_point_and_the_ends():

@@ -64,8 +64,10 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
 #: What the scratch copy needs: the package, the MJCF, the tests and the configuration.
 COPY = ("gsmpc", "models", "tests", "pyproject.toml")
 
-#: Extra pytest arguments of every run: quiet, no cache files, stop at the first failure.
-PYTEST_ARGS = ["-q", "-x", "-p", "no:cacheprovider", "-m", "not slow"]
+#: Extra pytest arguments of every run: quiet, no cache files, stop at the first failure, and
+#: without the full 30 s study runs of the fast suite (seconds per mutant; the module's synthetic
+#: tests are the ones meant to catch its mutants). As [tool.mutmut]'s pytest_add_cli_args.
+PYTEST_ARGS = ["-q", "-x", "-p", "no:cacheprovider", "-m", "not slow and not study_run"]
 
 
 @dataclass
