@@ -803,7 +803,6 @@ class McapSink(RecorderSink):
         for path in getattr(result, "files", ()):
             if Path(path).suffix == ".mp4":  # the case's video (gsmpc.logs.video), finished before
                 self.recorder.add_video(Path(path))
-        self.__dict__.pop("record", None)
         return super().finish(result)
 
     def abort(self) -> None:
