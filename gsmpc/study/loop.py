@@ -108,7 +108,7 @@ def closed_loop(plant: Plant, controller: Controller, x_d: float, f_m: Disturban
     plant.reset(np.asarray(X0, dtype=float))
     controller.reset()
     for k in range(n_ctrl):
-        if stop is not None and stop.is_set():
+        if k and stop is not None and stop.is_set():  # a started case records at least its first step
             trace.stopped = True
             break
         t, i0 = k * Ts, k * n_hold

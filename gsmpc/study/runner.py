@@ -47,11 +47,13 @@ STEP_COST = {"osqp": (120e-6, 1.8), "daqp": (12e-6, 0.45)}  # [CPU s per step at
 SINK_ROW_COST = {"csv": 60e-6, "mcap": 240e-6}  # [CPU s per row]
 
 
-#: Per-scenario sinks written in a process beside the run, started with it so that their imports
-#: overlap the cases, and run while the other per-scenario sinks write: the figure (matplotlib
-#: costs ~0.3 s to import and ~0.6 s to draw a scenario, the whole of a short run's simulation).
+#: Per-scenario sinks written each in its own process beside the run, started with it so that
+#: their imports overlap the cases, and writing side by side when a scenario is done: the figure
+#: (matplotlib costs ~0.3 s to import and ~0.6 s to draw a scenario) and the Rerun recording
+#: (~0.2 s to import the SDK); for a short run each is as long as the whole simulation.
 #: name -> modules that process imports at its start.
-BACKGROUND_SINKS: dict[str, tuple[str, ...]] = {"figure": ("gsmpc.logs.figure", "matplotlib.pyplot")}
+BACKGROUND_SINKS: dict[str, tuple[str, ...]] = {"figure": ("gsmpc.logs.figure", "matplotlib.pyplot"),
+                                                "rerun": ("gsmpc.logs.rerun_sink",)}
 
 
 def default_sinks() -> tuple[str, ...]:
@@ -238,8 +240,7 @@ def run_study(scenarios: Sequence[Scenario], opts: RunOptions, stop: StopToken |
     jobs = opts.jobs or auto_jobs(len(units), work_estimate(simulated, opts))
     jobs = max(1, min(jobs, len(units)))
     rec_ids = {sc.name: str(uuid.uuid4()) for sc in scenarios}
-    background = [n for n in opts.sinks if n in BACKGROUND_SINKS]
-    bg = background_worker(tuple(m for n in background for m in BACKGROUND_SINKS[n])) if background else None
+    bg = {n: background_worker(BACKGROUND_SINKS[n]) for n in opts.sinks if n in BACKGROUND_SINKS}
     start_ns = time.time_ns()
     stages = {sc.name: stage_dir(Path(opts.out) / sc.name) for sc in scenarios}
     done: dict[tuple[str, str], CaseResult] = {}
@@ -276,8 +277,8 @@ def run_study(scenarios: Sequence[Scenario], opts: RunOptions, stop: StopToken |
             if sc.name in stages:
                 finish(sc)
     finally:
-        if bg is not None:
-            bg.shutdown(wait=False, cancel_futures=True)
+        for ex in bg.values():
+            ex.shutdown(wait=False, cancel_futures=True)
         for st in stages.values():
             remove_stage(st)
     results = [done[(sc.name, c)] for sc, c in units if (sc.name, c) in done]
@@ -305,7 +306,7 @@ def _write_background(name: str, ctx: SinkContext, run: ScenarioRun) -> None:
 
 
 def _write_scenario(sc: Scenario, results: list[CaseResult], opts: RunOptions, stage: Path,
-                    recording_id: str, start_ns: int, bg: cf.Executor | None = None) -> None:
+                    recording_id: str, start_ns: int, bg: dict[str, cf.Executor] | None = None) -> None:
     duration = results[0].info.duration if results[0].info else sc.duration
     requested = sc.duration if opts.duration is None else opts.duration
     meta: dict[str, Any] = {"versions": package_versions(), "start_time_ns": start_ns}
@@ -318,7 +319,8 @@ def _write_scenario(sc: Scenario, results: list[CaseResult], opts: RunOptions, s
                       any(r.interrupted for r in results), meta)
     ctx = SinkContext(stage, sc.name, recording_id, opts.rerun_connect)
     names = [n for n in opts.sinks if SINKS[n].scope == SCENARIO]
-    aside = {n: bg.submit(_write_background, n, ctx, run) for n in names if n in BACKGROUND_SINKS and bg is not None}
+    bg = bg or {}
+    aside = {n: bg[n].submit(_write_background, n, ctx, run) for n in names if n in bg}
     for name in names:
         if name not in aside:
             make_sink(name, ctx).write(run)

@@ -41,12 +41,13 @@ class Plan:
     paper_duration: float | None
     heavy_all_p: bool  # cvxpy / do-mpc at every p (else only p = 40)
     scaling_duration: float
+    ab_rounds: int  # before/after comparison: rounds of each side, interleaved
 
 
-QUICK = Plan(True, 9.0, 2, 1, 10, 1, 1, 1, 2.0, False, 3.0)
+QUICK = Plan(True, 9.0, 2, 1, 10, 1, 1, 1, 2.0, False, 3.0, 1)
 #: The full run: closed loops of 9 s (three square-wave half periods: the older bench's quick mode
 #: uses the same, so that a --baseline comparison is like for like), more passes and repeats.
-FULL = Plan(False, 9.0, 4, 1, 20, 3, 2, 2, None, False, 9.0)
+FULL = Plan(False, 9.0, 3, 1, 20, 2, 2, 2, None, False, 6.0, 2)
 
 
 def run(plan: Plan, sections, profile: bool, baseline: Path | None, scaling_png: Path | None) -> dict:
@@ -88,7 +89,7 @@ def run(plan: Plan, sections, profile: bool, baseline: Path | None, scaling_png:
         for t in doc["throughput"].values():
             throughput.throughput_ratios(t, floor)
     if baseline is not None:
-        from .baseline import compare, run_baseline
+        from .baseline import compare, interleaved, run_baseline
 
         stage("the older checkout's bench (--quick --skip-paper)")
         old = run_baseline(baseline, quick=True)  # the older bench in its quick mode: 9 s loops, as ours
@@ -98,6 +99,12 @@ def run(plan: Plan, sections, profile: bool, baseline: Path | None, scaling_png:
             doc["baseline"] = {"latency": old.get("latency"), "throughput": old.get("throughput"),
                                "machine": old.get("machine"), "bench_wall_s": old.get("bench_wall_s")}
             doc["baseline_comparison"] = compare(doc, old)
+        stage(f"before/after interleaved: {plan.ab_rounds} rounds each side")
+        ab = interleaved(baseline, plan.ab_rounds)
+        if "error" in ab:
+            doc["ab_error"] = ab["error"]
+        else:
+            doc["ab"] = ab
     if "main" in sections:
         doc["main_command"] = {}
         for solver in ("daqp", "osqp") if has_daqp else ("osqp",):

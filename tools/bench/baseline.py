@@ -14,7 +14,7 @@ from pathlib import Path
 
 from .common import ns
 
-__all__ = ["run_baseline", "compare"]
+__all__ = ["run_baseline", "compare", "interleaved"]
 
 
 def run_baseline(checkout: Path, quick: bool) -> dict:
@@ -57,3 +57,32 @@ def compare(new: dict, old: dict) -> list[dict]:
     for r in rows:
         r["ratio"] = r["new"] / r["old"] if r["old"] and r["new"] else None
     return rows
+
+
+def interleaved(checkout: Path, rounds: int) -> dict:
+    """``tools.bench.ab`` run alternately with the older checkout and with this one on PYTHONPATH
+    (``rounds`` times each, old first), from a temporary folder; per figure the minimum over the
+    rounds of each side, and now/before."""
+    from .common import REPO
+
+    sides = {"old": str(Path(checkout).resolve()), "new": str(REPO)}
+    got: dict[str, list[dict]] = {"old": [], "new": []}
+    with tempfile.TemporaryDirectory(prefix="gsmpc-bench-ab-") as tmp:
+        for r in range(rounds):
+            for side, root in sides.items():
+                out = Path(tmp) / f"{side}{r}.json"
+                env = dict(os.environ, PYTHONPATH=root)  # gsmpc from that side; ab.py run as a file
+                p = subprocess.run([sys.executable, str(Path(__file__).with_name("ab.py")), str(out)], cwd=tmp,
+                                   env=env, capture_output=True, text=True)
+                if p.returncode:
+                    return {"error": p.stderr[-2000:]}
+                got[side].append(json.loads(out.read_text()))
+    rows = []
+    for key in ("latency_us", "throughput_s"):
+        for name in got["new"][0][key]:
+            old = min(d[key][name] for d in got["old"])
+            new = min(d[key][name] for d in got["new"])
+            rows.append({"figure": f"{'Controller.step median [us]' if key == 'latency_us' else 'run_case pulse_xd20 D, logs off [s]'}"
+                                   f", {name}", "old": old, "new": new, "ratio": new / old,
+                         "old_runs": [d[key][name] for d in got["old"]], "new_runs": [d[key][name] for d in got["new"]]})
+    return {"rounds": rounds, "rows": rows}

@@ -89,7 +89,10 @@ def goals(doc) -> list[dict]:
     for k, a in doc.get("jobs", {}).get("auto", {}).items():
         add(f"#14.1 --jobs auto picks the faster of 1 and 2 ({k})", a["auto_jobs"], a["faster"],
             a["auto_jobs"] == a["faster"], f"estimated work {a['work_cpu_s']:.2f} CPU s")
-    for r in doc.get("baseline_comparison", []):
+    for r in (doc.get("ab") or {}).get("rows", []):
+        add(f"#8 no worse than before (interleaved): {r['figure']}", r["ratio"], NO_WORSE_NOISE,
+            r["ratio"] <= NO_WORSE_NOISE, f"before {r['old']:.3f}, now {r['new']:.3f}")
+    for r in [] if doc.get("ab") else doc.get("baseline_comparison", []):
         if r["ratio"] is not None:
             add(f"#8 no worse than before: {r['figure']}", r["ratio"], NO_WORSE_NOISE, r["ratio"] <= NO_WORSE_NOISE,
                 f"before {r['old']:.3f}, now {r['new']:.3f}")
@@ -200,7 +203,14 @@ def report(doc) -> str:
         out.append(fmt_table(["figure", "before", "now", "now/before"],
                              [[r["figure"], _f(r["old"], 3), _f(r["new"], 3), _f(r["ratio"], 2)] for r in cmp_rows]))
         out.append("")
-    elif doc.get("baseline_error"):
+    ab = doc.get("ab")
+    if ab:
+        out.append(f"7b. Before/after, interleaved in this run ({ab['rounds']} rounds each side, old first; minimum of "
+                   "each side)")
+        out.append(fmt_table(["figure", "before", "now", "now/before"],
+                             [[r["figure"], _f(r["old"], 3), _f(r["new"], 3), _f(r["ratio"], 2)] for r in ab["rows"]]))
+        out.append("")
+    if doc.get("baseline_error"):
         out.append(f"7. The older checkout's bench failed: {doc['baseline_error'][-400:]}")
     out.append("Goals (ratios from this run)")
     out.append(fmt_table(["", "goal", "value", "limit", "detail"],
