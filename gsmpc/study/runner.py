@@ -48,12 +48,12 @@ SINK_ROW_COST = {"csv": 60e-6, "mcap": 240e-6}  # [CPU s per row]
 
 
 #: Per-scenario sinks written each in its own process beside the run, started with it so that
-#: their imports overlap the cases, and writing side by side when a scenario is done: the figure
-#: (matplotlib costs ~0.3 s to import and ~0.6 s to draw a scenario) and the Rerun recording
-#: (~0.2 s to import the SDK); for a short run each is as long as the whole simulation.
+#: their imports overlap the cases, and writing while the other per-scenario sinks write: the
+#: figure (matplotlib costs ~0.3 s to import and ~0.6 s to draw a scenario, as long as a short
+#: run's whole simulation). The Rerun recording stays in this process: for its ~0.2 s another
+#: process was no measurable gain on two loaded cores, and one more start beside two workers.
 #: name -> modules that process imports at its start.
-BACKGROUND_SINKS: dict[str, tuple[str, ...]] = {"figure": ("gsmpc.logs.figure", "matplotlib.pyplot"),
-                                                "rerun": ("gsmpc.logs.rerun_sink",)}
+BACKGROUND_SINKS: dict[str, tuple[str, ...]] = {"figure": ("gsmpc.logs.figure", "matplotlib.pyplot")}
 
 
 def default_sinks() -> tuple[str, ...]:
