@@ -14,6 +14,7 @@ from typing import Sequence
 from urllib.parse import urlsplit
 
 from .control.base import CONTROLLERS, ControllerConfig
+from .control.estimator import DEFAULT_ESTIMATOR, ESTIMATORS
 from .control.governor import GOVERNOR_LEAD
 from .logs.files import WriteError
 from .logs.sinks import SINKS
@@ -21,13 +22,18 @@ from .model.linearize import ModelKind
 from .plant import PLANTS
 from .study.loop import CaseResult, StopToken
 from .study.scenarios import (CASES, MAX_DURATION, SCENARIOS, Scenario, ScenarioFileError, UnknownScenario,
-                              get_scenario, load_scenarios)
+                              all_shipped, get_scenario, load_scenarios)
 
 __all__ = ["main", "build_parser", "parse_options", "summary_table", "EXIT_BAD_INPUT", "EXIT_FAILED_CHECK"]
 
 EXIT_BAD_INPUT = 2  # a bad option, value or file (argparse's own code)
 EXIT_FAILED_CHECK = 1  # --check: a case failed the study's criteria; also a file that could not be written
 STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
+
+
+#: Headings of the shipped scenario files in --list.
+LIST_TITLES = {"paper.toml": ": the paper's six (--scenario all)",
+               "beyond.toml": ": constant pushes and real sensors (docs/estimation.md)"}
 
 
 class BadInput(Exception):
@@ -131,8 +137,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run the paper's scenarios (or your own): gain-scheduled MPC of a cart-inverted pendulum "
                     "on MuJoCo.",
     )
-    ap.add_argument("--scenario", help=f"one of: {', '.join(SCENARIOS)}, or 'all' (with --scenario-file: "
-                                       "one of the file's, or all of them)")
+    ap.add_argument("--scenario", help=f"one of: {', '.join(SCENARIOS)}, or 'all' (the paper's six), or a "
+                                       "scenario beyond the paper's (see --list); with --scenario-file: "
+                                       "one of the file's, or all of them")
     ap.add_argument("--scenario-file", type=Path, metavar="FILE",
                     help="a TOML file of [[scenario]] tables (docs/scenarios.md)")
     ap.add_argument("--list", action="store_true", help="list the scenarios and exit")
@@ -146,6 +153,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "or delta (A_i (X - X_o) + B_i U)")
     ap.add_argument("--governor", default=str(GOVERNOR_LEAD),
                     help=f"reference-governor lead in m, or 'none' for the plain step (default: {GOVERNOR_LEAD})")
+    ap.add_argument("--estimator", choices=list(ESTIMATORS), default=DEFAULT_ESTIMATOR,
+                    help="; ".join(f"{k}: {h}" for k, (_, h) in ESTIMATORS.items()))
     ap.add_argument("--qp-solver", choices=["osqp", "daqp"], default="osqp",
                     help="QP backend of every MPC (default: osqp; daqp needs pip install 'gsmpc[daqp]')")
     ap.add_argument("--seed", type=int, help="noise seed (default: the scenario's, 0)")
@@ -217,11 +226,13 @@ def parse_options(argv: Sequence[str] | None = None):
     a = ap.parse_args(argv)
     notes: list[str] = []
     try:
-        pool: dict[str, Scenario] = dict(SCENARIOS)
+        pool: dict[str, Scenario] = all_shipped()
         if a.scenario_file is not None:
             pool = load_scenarios(a.scenario_file)
         if a.list:
             return (list(pool.values()), None, True, False, a.quiet, notes)
+        if a.scenario_file is None and a.scenario == "all":  # 'all' is the paper's six
+            pool = dict(SCENARIOS)
         if not a.scenario:
             if a.scenario_file is not None:
                 a.scenario = "all"
@@ -277,13 +288,21 @@ def parse_options(argv: Sequence[str] | None = None):
         for sc in scenarios:
             if a.case and a.case not in sc.cases and a.scenario_file is not None:
                 raise BadInput(f"--case {a.case}: scenario {sc.name!r} has cases {', '.join(sc.cases)}")
+            try:
+                sc.sensor.delay_steps(Ts)
+            except ValueError as e:
+                raise BadInput(f"scenario {sc.name!r}: {e}") from None
+            if a.estimator == "none" and not sc.sensor.full:
+                raise BadInput(f"--estimator none: scenario {sc.name!r} measures only {list(sc.sensor.measure)}; "
+                               "the controller needs the full state, so an estimator must run "
+                               f"(one of: {', '.join(k for k in ESTIMATORS if k != 'none')})")
         _check_out(a.out)
     except (BadInput, ScenarioFileError, UnknownScenario, ValueError) as e:
         ap.error(str(e))
     sinks = tuple(n for n in default_sinks() if not getattr(a, f"no_{n.replace('-', '_')}", False))
     opts = RunOptions(out=a.out, plant=a.plant, config=config, seed=a.seed, duration=a.duration,
                       cases=(a.case,) if a.case else None, sinks=sinks, rerun_connect=url, jobs=jobs,
-                      timings=a.timings)
+                      timings=a.timings, estimator=a.estimator)
     return scenarios, opts, False, a.check, a.quiet, notes
 
 
@@ -329,11 +348,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         groups: dict[str, list[Scenario]] = {}
         for s in scenarios:
             groups.setdefault(s.source or "paper.toml", []).append(s)
-        for source, items in groups.items():
+        for n, (source, items) in enumerate(groups.items()):
             if len(groups) > 1 or source != "paper.toml":
-                print(f"# {source}")
+                print(f"{chr(10) if n else ''}# {source}{LIST_TITLES.get(source, '')}")
+            width = max(12, *(len(s.name) for s in items))
             for s in items:
-                print(f"{s.name:12s} {s.description}")
+                print(f"{s.name:{width}s} {s.description}")
         return 0
     for n in notes:
         err.print(f"note: {n}", markup=False)

@@ -34,8 +34,13 @@ def test_unknown_scenario_lists_the_valid_ones():
 
 def test_list_prints_one_line_each(capsys):
     assert main(["--list"]) == 0
-    lines = capsys.readouterr().out.strip().splitlines()
-    assert len(lines) == 6 and [ln.split()[0] for ln in lines] == NAMES
+    out = capsys.readouterr().out
+    paper, beyond = out.strip().split("\n\n")
+    lines = paper.splitlines()
+    assert lines[0].startswith("# paper.toml") and [ln.split()[0] for ln in lines[1:]] == NAMES
+    lines = beyond.splitlines()
+    assert lines[0].startswith("# beyond.toml") and "push_xd1" in [ln.split()[0] for ln in lines[1:]]
+    assert not set(NAMES) & {ln.split()[0] for ln in lines[1:]}
 
 
 @pytest.mark.parametrize(

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from gsmpc.control.estimator import ESTIMATE_FIELDS
 from gsmpc.control.gsmpc import SCHEDULE_FIELDS
 from gsmpc.logs.records import csv_columns, record_fields
 from gsmpc.study.scenarios import get_scenario
@@ -28,7 +29,8 @@ def test_short_run_of_each_family(tmp_path, name, duration, capsys):
     with open(d / "D.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert list(rows[0].keys())[: len(CONTRACT)] == CONTRACT
-    assert tuple(rows[0].keys()) == csv_columns(record_fields(SCHEDULE_FIELDS))
+    # the default run has the estimator on: its estimate follows the diagnostics
+    assert tuple(rows[0].keys()) == csv_columns(record_fields(SCHEDULE_FIELDS, ESTIMATE_FIELDS))
     Ts = float(rows[1]["t"]) - float(rows[0]["t"])
     assert len(rows) == round(duration / Ts)
     t = np.array([float(r["t"]) for r in rows])

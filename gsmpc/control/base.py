@@ -1,6 +1,7 @@
 """The controller protocol and registry: what every controller of the study is, and how it is named.
 
-A controller has ``Ts`` [s], ``reset()`` and ``step(X, x_d) -> Decision``. Its ``FIELDS`` name the
+A controller has ``Ts`` [s], ``reset()`` and ``step(X, x_d) -> Decision`` (and ``step(X, x_d, d)``
+when it uses the estimated input disturbances d, ``USES_DISTURBANCE``; the loop calls ``decide``). Its ``FIELDS`` name the
 diagnostics its decisions carry (``CONTROLLER_FIELD`` first); the logs record them. Adding a
 controller is one module with a ``Controller`` subclass plus one line in ``CONTROLLERS``: the
 CLI's ``--controller`` choices, the logs and the metadata follow from these.
@@ -97,6 +98,9 @@ class Controller:
     """
 
     FIELDS: ClassVar[tuple[Field, ...]] = (CONTROLLER_FIELD,)
+    #: True when ``step`` takes a third argument d = [d_cart, d_pole] [N], the estimated constant
+    #: input disturbances (gsmpc.control.estimator), and uses it to be offset-free.
+    USES_DISTURBANCE: ClassVar[bool] = False
     Ts: float
     config: ControllerConfig
 
@@ -123,6 +127,13 @@ class Controller:
     def step(self, X, x_d: float) -> Decision:
         """The input for measured state X = [x, x_dot, theta, theta_dot] and target x_d [m]."""
         raise NotImplementedError
+
+    def decide(self, X, x_d: float, d=None) -> "Decision":
+        """``step(X, x_d)``, handing the estimated disturbances d to a controller that uses them
+        (USES_DISTURBANCE); d None: no estimate (the exact state of today's loop)."""
+        if d is None or not self.USES_DISTURBANCE:
+            return self.step(X, x_d)
+        return self.step(X, x_d, d)
 
     def info(self) -> dict[str, Any]:
         return {}

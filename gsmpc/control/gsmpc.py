@@ -28,9 +28,11 @@ SCHEDULE_FIELDS: tuple[Field, ...] = (
 
 
 class GSMPC(Controller):
-    """measure -> govern -> schedule -> solve; remembers the last applied u (for the Δu cost)."""
+    """measure -> govern -> schedule -> solve; remembers the last applied u (for the Δu cost).
+    With an estimate of the input disturbances d, every MPC predicts with it (offset-free)."""
 
     FIELDS = SCHEDULE_FIELDS
+    USES_DISTURBANCE = True  # its MPCs predict with the estimated input disturbances (offset-free)
 
     def __init__(self, config: ControllerConfig | None = None, p: Params = PARAMS):
         super().__init__(config, p)
@@ -49,9 +51,9 @@ class GSMPC(Controller):
         self.u_prev = 0.0
         self._active = None
 
-    def step(self, X, x_d: float) -> Decision:
+    def step(self, X, x_d: float, d=None) -> Decision:
         x_target = governed_target(X[0], x_d, self.config.governor)
-        i, res = self.schedule.step(X, x_target, self.u_prev)
+        i, res = self.schedule.step(X, x_target, self.u_prev, d)
         self.u_prev = res.u
         theta_i = self._points[i]
         event = None

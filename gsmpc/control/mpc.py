@@ -15,9 +15,16 @@ sequences is the same (the map v -> u is triangular with unit diagonal), so the 
 same problem's optimum, but the predictions now use the stable Ad - Bu K and H stays well
 conditioned. The input bounds become p general constraints on v.
 
-Every data vector of the QP is affine in w = [e_0 (4), u_prev, x_t, 1]: q = F w and
+Every data vector of the QP is affine in w = [e_0 (4), u_prev, x_t, 1, d (2)]: q = F w and
 l, u = +-u_max - G w. They are precomputed at construction; a step is two mat-vecs, one OSQP
 update, a warm-started solve.
+
+Offset-free prediction. d = [d_cart, d_pole] [N] are constant input disturbances (signed like
+f_M and f_m) estimated by ``gsmpc.control.estimator``: the model becomes
+X+ = Ad X + Bu u + Bd d + cd with d constant over the horizon, and the reference state moves to
+the model's equilibrium at x_t under d, X_ref = [x_t, 0, theta_s(d), 0] (a pole pushed by f_m
+can only rest leaning, tan theta = -f_m / (m g)). Both are linear in d, so d is two more entries
+of w. Without d (``solve(..., d=None)``) a step computes exactly what it did before d existed.
 """
 
 from __future__ import annotations
@@ -36,7 +43,7 @@ from .qp import QP_SOLVERS, make_qp_solver
 
 _perf_counter = time.perf_counter
 
-__all__ = ["Terminal", "MPCSettings", "MPCResult", "LinearMPC", "MPCSettingsError", "dlqr"]
+__all__ = ["Terminal", "MPCSettings", "MPCResult", "LinearMPC", "MPCSettingsError", "dlqr", "DISTURBANCE_COLUMNS"]
 
 
 class MPCSettingsError(ValueError):
@@ -200,7 +207,11 @@ _W_E = slice(0, 4)  # e_0 = X - X_ref
 _W_UPREV = 4  # previously applied input
 _W_XT = 5  # target position x_t seen by the MPC
 _W_ONE = 6  # constant 1 (model drift)
-_NW = 7
+_W_D = slice(7, 9)  # estimated input disturbances d = [d_cart, d_pole] [N], constant over the horizon
+_NX = 7  # the entries a step without d uses
+_NW = 9
+#: Columns of LinearModel.Bd that d enters through: d_cart like f_M (column 2), d_pole like f_m (1).
+DISTURBANCE_COLUMNS = (2, 1)
 
 
 class LinearMPC:
@@ -236,12 +247,17 @@ class LinearMPC:
         Acl = Ad - np.outer(Bu, K)
 
         # e_{j+1} = Acl e_j + Bu v_j + d(w),  d = (Ad - I) X_ref + cd,  X_ref = [x_t, 0, 0, 0].
+        # With d: X_ref = [x_t, 0, 0, 0] + T d, so e_0 = X - [x_t, 0, 0, 0] - T d.
+        Bdist = mdl.Bd[:, DISTURBANCE_COLUMNS]
+        T = self._target_shift(Ad, Bu, Bdist)
         Dw = np.zeros((4, _NW))
         Dw[:, _W_XT] = (Ad - np.eye(4))[:, 0]
         Dw[:, _W_ONE] = cd
+        Dw[:, _W_D] = Bdist + (Ad - np.eye(4)) @ T
         Phi = np.zeros((p + 1, 4, _NW))  # e_j = Phi_j w + Gam_j v
         Gam = np.zeros((p + 1, 4, p))
         Phi[0][:, _W_E] = np.eye(4)
+        Phi[0][:, _W_D] = -T
         for j in range(p):
             Phi[j + 1] = Acl @ Phi[j] + Dw
             Gam[j + 1] = Acl @ Gam[j]
@@ -287,9 +303,24 @@ class LinearMPC:
         Ml, Mu = -self.G.copy(), -self.G.copy()
         Ml[:, _W_ONE] += self._lo
         Mu[:, _W_ONE] += self._hi
-        self._M = np.ascontiguousarray(np.vstack([self.F, Ml, Mu]))
+        M = np.vstack([self.F, Ml, Mu])
+        self._M = np.ascontiguousarray(M[:, :_NX])  # a step without d uses these columns only
+        self._Md = np.ascontiguousarray(M[:, _W_D])  # ... and these when d is given
         self._nq, self._nc = p, len(self._lo)
-        self._Uw0 = np.ascontiguousarray(Uw[0])  # u_0 = Uw_0 w + v_0 (Uv_0 = e_0)
+        self._Uw0 = np.ascontiguousarray(Uw[0, :_NX])  # u_0 = Uw_0 w + v_0 (Uv_0 = e_0)
+        self._Uw0d = np.ascontiguousarray(Uw[0, _W_D])
+        self.T = T
+
+    @staticmethod
+    def _target_shift(Ad, Bu, Bdist) -> np.ndarray:
+        """T (4 x 2): the model's equilibrium at x_t moves by T d under d. It solves
+        (Ad - I) T_theta + Bu u_s = -Bdist for the lean theta_s and the input u_s per unit d
+        (consistent: the equilibrium exists), and only theta moves (x_dot = theta_dot = 0)."""
+        lhs = np.column_stack([(Ad - np.eye(4))[:, 2], Bu])
+        sol = np.linalg.lstsq(lhs, -Bdist, rcond=None)[0]  # rows: theta_s, u_s per unit d
+        T = np.zeros((4, 2))
+        T[2] = sol[0]
+        return T
 
     def _setup_solver(self) -> None:
         s = self.settings
@@ -300,29 +331,36 @@ class LinearMPC:
                                  max_iter=s.max_iter, polish=s.polish)
 
     # -- per step -----------------------------------------------------------------------------
-    def qp_vectors(self, X, x_target: float, u_prev: float):
-        """The step's QP data (q, l, u) for state X, target x_t and previous input u_prev."""
-        w = self._w(X, x_target, u_prev)
+    def qp_vectors(self, X, x_target: float, u_prev: float, d=None):
+        """The step's QP data (q, l, u) for state X, target x_t, previous input u_prev and
+        estimated disturbances d = [d_cart, d_pole] [N] (None: zero)."""
+        w = self._w(X, x_target, u_prev, d)
         Gw = self.G @ w
         return self.F @ w, self._lo - Gw, self._hi - Gw, w
 
     @staticmethod
-    def _w(X, x_target, u_prev) -> np.ndarray:
+    def _w(X, x_target, u_prev, d=None) -> np.ndarray:
         X = np.asarray(X, dtype=float)
         if X.shape != (4,) or not np.all(np.isfinite(X)):
             raise ValueError(f"MPC state X must be 4 finite numbers [x, x_dot, theta, theta_dot], got {X!r}")
         if not (np.isfinite(x_target) and np.isfinite(u_prev)):
             raise ValueError(f"MPC x_target and u_prev must be finite, got {x_target!r}, {u_prev!r}")
+        dv = np.zeros(2) if d is None else np.asarray(d, dtype=float)
+        if dv.shape != (2,) or not np.all(np.isfinite(dv)):
+            raise ValueError(f"MPC disturbance d must be 2 finite numbers [d_cart, d_pole] [N], got {d!r}")
         w = np.empty(_NW)
         w[_W_E] = X
         w[0] -= x_target
         w[_W_UPREV] = u_prev
         w[_W_XT] = x_target
         w[_W_ONE] = 1.0
+        w[_W_D] = dv
         return w
 
-    def solve(self, X, x_target: float, u_prev: float = 0.0) -> MPCResult:
-        """One MPC step at measured state X with target x_t; u_prev enters the Δu cost.
+    def solve(self, X, x_target: float, u_prev: float = 0.0, d=None) -> MPCResult:
+        """One MPC step at measured state X with target x_t; u_prev enters the Δu cost; d =
+        [d_cart, d_pole] [N] are the estimated constant input disturbances (None: none, the
+        step of a model without d, bit for bit).
 
         If the QP solver does not report "solved" the result is a *fallback*: the previous plan
         shifted by the steps since it was made (clipped to ±u_max) while it lasts, then the
@@ -334,25 +372,34 @@ class LinearMPC:
             self._w(X, x_target, u_prev)  # raises, naming the bad input
         w = np.array((x - x_target, xd, th, thd, u_prev, x_target, 1.0))
         r = self._M @ w
+        if d is not None:
+            d = np.asarray(d, dtype=float)
+            if d.shape != (2,) or not math.isfinite(d[0] + d[1]):
+                self._w(X, x_target, u_prev, d)  # raises, naming the bad input
+            r += self._Md @ d
         nq, nc = self._nq, self._nc
         v, y, ok, status, iters = self.qp.solve(r[:nq], r[nq:nq + nc], r[nq + nc:])
         u_max = self.settings.u_max
         if ok:
             u = float(self._Uw0 @ w) + float(v[0])
+            if d is not None:
+                u += float(self._Uw0d @ d)
             u = u_max if u > u_max else (-u_max if u < -u_max else u)  # only the solver's residual
-            self._last, self._plan_age, self._last_plan = (w, v), 0, None
+            self._last, self._plan_age, self._last_plan = (w, v, d), 0, None
             self.last_solution = (v, y)
             return MPCResult(u, status, _perf_counter() - t0, iters, False,
-                             make_plan=lambda: self._plan_of(w, v))
-        plan = self._fallback_plan(w)
+                             make_plan=lambda: self._plan_of(w, v, d))
+        plan = self._fallback_plan(w, d)
         return MPCResult(float(plan[0]), f"fallback: {self.qp.name} {status}", _perf_counter() - t0, iters,
                          True, plan)
 
-    def _plan_of(self, w, v) -> np.ndarray:
-        plan = self.Uw @ w + self.Uv @ v
+    def _plan_of(self, w, v, d=None) -> np.ndarray:
+        plan = self.Uw[:, :_NX] @ w + self.Uv @ v
+        if d is not None:
+            plan += self.Uw[:, _W_D] @ d
         return np.clip(plan, -self.settings.u_max, self.settings.u_max, out=plan)
 
-    def _fallback_plan(self, w) -> np.ndarray:
+    def _fallback_plan(self, w, d=None) -> np.ndarray:
         u_max, p = self.settings.u_max, self.settings.horizon
         if self._last_plan is None and self._last is not None:
             self._last_plan = self._plan_of(*self._last)
@@ -360,7 +407,8 @@ class LinearMPC:
             self._plan_age += 1
             plan = np.concatenate([self._last_plan[self._plan_age:], np.zeros(self._plan_age)])
             return np.clip(plan, -u_max, u_max)
-        u = float(np.clip(-self.K[0] @ w[_W_E], -u_max, u_max))
+        e0 = w[_W_E] if d is None else w[_W_E] - self.T @ d
+        u = float(np.clip(-self.K[0] @ e0, -u_max, u_max))
         return np.full(p, u)
 
     def warm_start(self, x, y) -> None:

@@ -77,13 +77,14 @@ class GainSchedule:
                 i = self.active
         return i
 
-    def step(self, X, x_target: float, u_prev: float) -> tuple[int, MPCResult]:
-        """Schedule on theta = X[2], then solve the selected MPC."""
+    def step(self, X, x_target: float, u_prev: float, d=None) -> tuple[int, MPCResult]:
+        """Schedule on theta = X[2], then solve the selected MPC (d: the estimated input
+        disturbances [d_cart, d_pole] [N], or None)."""
         i = self.select(X[2])
         if self.active is not None and i != self.active:
             self._hand_over(self.controllers[self.active], self.controllers[i])
         self.active = i
-        return i, self.controllers[i].solve(X, x_target, u_prev)
+        return i, self.controllers[i].solve(X, x_target, u_prev, d)
 
     @staticmethod
     def _hand_over(old: LinearMPC, new: LinearMPC) -> None:

@@ -48,16 +48,17 @@ CONTROLLER_FIELD = Field("controller", "", "integer",
 CONTRACT_COLUMNS: tuple[str, ...] = tuple(f.name for f in STATE_FIELDS) + (CONTROLLER_FIELD.name,)
 
 
-def record_fields(diagnostics: tuple[Field, ...]) -> tuple[Field, ...]:
-    """The row of a run: STATE_FIELDS, then the controller's diagnostics (CONTROLLER_FIELD first)."""
+def record_fields(diagnostics: tuple[Field, ...], extra: tuple[Field, ...] = ()) -> tuple[Field, ...]:
+    """The row of a run: STATE_FIELDS, then the controller's diagnostics (CONTROLLER_FIELD first),
+    then ``extra`` (the sensor's reading and the estimate, when there are any)."""
     if not diagnostics or diagnostics[0] != CONTROLLER_FIELD:
         raise ValueError("a controller's diagnostics must start with CONTROLLER_FIELD (the contract's "
                          "'controller' column)")
-    names = [f.name for f in STATE_FIELDS + diagnostics]
+    names = [f.name for f in STATE_FIELDS + tuple(diagnostics) + tuple(extra)]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise ValueError(f"diagnostic field names clash with the row's: {dup}")
-    return STATE_FIELDS + tuple(diagnostics)
+    return STATE_FIELDS + tuple(diagnostics) + tuple(extra)
 
 
 def csv_columns(fields: tuple[Field, ...], timings: bool = False) -> tuple[str, ...]:

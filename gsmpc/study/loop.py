@@ -14,13 +14,16 @@ from typing import Any, Callable
 import numpy as np
 
 from ..control.base import Controller
+from ..control.estimator import Estimator, ExactState
 from ..logs.records import CaseInfo, CaseSink, Field, record_fields
 from ..plant import Plant, constant_runs
+from ..plant.sensors import Sensor
 from .disturbances import Disturbance
 from .metrics import CRITERIA, case_metrics, check_case, settle_deadline
 from .scenarios import Scenario
 
-__all__ = ["StopToken", "Trace", "closed_loop", "CaseResult", "run_case", "hold_steps", "control_steps"]
+__all__ = ["StopToken", "Trace", "closed_loop", "CaseResult", "run_case", "hold_steps", "control_steps",
+           "loop_fields"]
 
 _perf_counter = time.perf_counter
 
@@ -88,18 +91,28 @@ def control_steps(duration: float, Ts: float) -> int:
     return n
 
 
+def loop_fields(controller: Controller, estimator: Estimator | None = None) -> tuple[Field, ...]:
+    """The row of a run: the state, the controller's diagnostics, the reading and the estimate."""
+    return record_fields(controller.FIELDS, estimator.fields if estimator is not None else ())
+
+
 def closed_loop(plant: Plant, controller: Controller, x_d: float, f_m: Disturbance, f_M: Disturbance,
                 duration: float, trace: Trace | None = None, *, X0=(0.0, 0.0, 0.0, 0.0),
                 stop: StopToken | None = None, on_row: Callable[[dict], None] | None = None,
-                on_event: Callable[[float, str], None] | None = None, stop_on_fall: bool = False) -> Trace:
-    """The paper's Figure 6, from X0 (the paper's is 0): at each control step measure the state,
-    let the controller decide (govern, schedule, solve), then hold u over Ts on the physics step,
-    applying the disturbances at every physics step. Stops early, at a step boundary, when
+                on_event: Callable[[float, str], None] | None = None, stop_on_fall: bool = False,
+                sensor: Sensor | None = None, estimator: Estimator | None = None) -> Trace:
+    """The paper's Figure 6, from X0 (the paper's is 0): at each control step the sensor reads
+    the state, the estimator turns the reading into the state (and the input disturbances) the
+    controller sees, the controller decides (govern, schedule, solve), then u is held over Ts on
+    the physics step, the disturbances applied at every physics step. Without a sensor or an
+    estimator the controller sees the exact state. Stops early, at a step boundary, when
     ``stop`` is set (``trace.stopped``) or, with ``stop_on_fall``, when the pole falls."""
     dt, Ts = plant.dt, controller.Ts
+    sensor = sensor if sensor is not None else Sensor(Ts=Ts)
+    estimator = estimator if estimator is not None else ExactState(sensor.settings, Ts)
     n_hold, n_ctrl = hold_steps(Ts, dt), control_steps(duration, Ts)
     if trace is None:
-        trace = Trace(n_ctrl, record_fields(controller.FIELDS))
+        trace = Trace(n_ctrl, loop_fields(controller, estimator))
     t_phys = np.arange(n_ctrl * n_hold) * dt
     fm, fM = f_m(t_phys), f_M(t_phys)  # [N] at every physics step
     runs = constant_runs(fm, fM, n_hold)  # ... grouped per control period into constant runs
@@ -107,19 +120,25 @@ def closed_loop(plant: Plant, controller: Controller, x_d: float, f_m: Disturban
     fall = CRITERIA.fall_angle
     plant.reset(np.asarray(X0, dtype=float))
     controller.reset()
+    sensor.reset()
+    estimator.reset()
+    u = 0.0  # the input held over the last period
     for k in range(n_ctrl):
         if stop is not None and stop.is_set():
             trace.stopped = True
             break
         t, i0 = k * Ts, k * n_hold
-        X = plant.state  # measure
+        X = plant.state  # the true state (logged)
+        y = sensor.read(X)  # measure
+        est = estimator.update(y, u)  # estimate
         t0 = _perf_counter()
-        d = controller.step(X, x_d)  # decide
+        d = controller.decide(est.X, x_d, est.d)  # decide
         trace.step_time[k] = _perf_counter() - t0
-        plant.hold(d.u, runs[k])  # u held over Ts; f_m, f_M applied at every physics step
+        u = d.u
+        plant.hold(u, runs[k])  # apply: u held over Ts; f_m, f_M applied at every physics step
 
-        row = {"t": t, "x": X[0], "x_dot": X[1], "theta": X[2], "theta_dot": X[3], "u": d.u,
-               "f_m": fm[i0], "f_M": fM[i0], "x_ref": x_d, **d.diagnostics}
+        row = {"t": t, "x": X[0], "x_dot": X[1], "theta": X[2], "theta_dot": X[3], "u": u,
+               "f_m": fm[i0], "f_M": fM[i0], "x_ref": x_d, **d.diagnostics, **estimator.row(y, est)}
         trace.append(row)
         if on_event is not None:
             while events and events[0][0] <= t + 1e-9:
@@ -160,14 +179,18 @@ def _pulses(f_m: Disturbance, f_M: Disturbance) -> list[tuple[float, float]]:
 def run_case(scenario: Scenario, case: str, plant: Plant, controller: Controller, duration: float | None = None,
              seed: int | None = None, sinks: tuple[CaseSink, ...] = (), info: CaseInfo | None = None,
              stop: StopToken | None = None, progress: Callable[[float], None] | None = None,
-             stop_on_fall: bool = False) -> CaseResult:
+             stop_on_fall: bool = False, estimator: Estimator | None = None) -> CaseResult:
     """One case of one scenario, judged by the study's criteria. Sinks see every row and event;
-    ``info`` (needed when there are sinks) identifies the case in their metadata. A stopped run
-    returns its rows with ``interrupted`` set."""
+    ``info`` (needed when there are sinks) identifies the case in their metadata. The scenario's
+    sensor reads the plant; ``estimator`` (built for that sensor; None: none) feeds the
+    controller. A stopped run returns its rows with ``interrupted`` set."""
     duration = scenario.duration if duration is None else duration
     f_m, f_M = scenario.disturbances(case, seed, duration)
     n_total = control_steps(duration, controller.Ts)
-    trace = Trace(n_total, record_fields(controller.FIELDS))
+    sensor = Sensor(scenario.sensor, controller.Ts, scenario.seed if seed is None else seed)
+    if estimator is None:
+        estimator = ExactState(scenario.sensor, controller.Ts)
+    trace = Trace(n_total, loop_fields(controller, estimator))
     events: list[tuple[float, str]] = []
 
     def on_row(row: dict[str, Any]) -> None:
@@ -188,7 +211,8 @@ def run_case(scenario: Scenario, case: str, plant: Plant, controller: Controller
             s.begin(info)
             started.append(s)
         closed_loop(plant, controller, scenario.x_d, f_m, f_M, duration, trace, X0=scenario.initial, stop=stop,
-                    on_row=on_row if (sinks or progress) else None, on_event=on_event, stop_on_fall=stop_on_fall)
+                    on_row=on_row if (sinks or progress) else None, on_event=on_event, stop_on_fall=stop_on_fall,
+                    sensor=sensor, estimator=estimator)
     except BaseException:
         for s in started:
             s.abort()

@@ -19,12 +19,14 @@ from pathlib import Path
 from typing import Any, Protocol, Sequence
 
 from ..control.base import Controller, ControllerConfig
+from ..control.estimator import DEFAULT_ESTIMATOR, Estimator, make_estimator
 from ..logs.files import remove_stage, stage_dir, swap_in
-from ..logs.records import CaseInfo, record_fields
+from ..logs.records import CaseInfo
 from ..logs.sinks import CASE, SCENARIO, SINKS, SinkContext, make_sink
 from ..model.params import Params
 from ..plant import make_plant
-from .loop import CaseResult, StopToken, control_steps, run_case
+from ..plant.sensors import SensorSettings
+from .loop import CaseResult, StopToken, control_steps, loop_fields, run_case
 from .pool import run_pool, worker_stop
 from .scenarios import Scenario
 
@@ -47,7 +49,8 @@ class RunOptions:
 
     duration None: each scenario's own; cases None: each scenario's own; jobs None: automatic
     (``auto_jobs``); sinks: names in ``gsmpc.logs.sinks.SINKS``; timings: also write the
-    wall-clock diagnostics (solve times) into the CSV and MCAP rows.
+    wall-clock diagnostics (solve times) into the CSV and MCAP rows; estimator: a name in
+    ``gsmpc.control.estimator.ESTIMATORS`` ("none": the controller sees the sensor's reading).
     """
 
     out: Path = Path("runs")
@@ -60,6 +63,7 @@ class RunOptions:
     rerun_connect: str | None = None
     jobs: int | None = None
     timings: bool = False
+    estimator: str = DEFAULT_ESTIMATOR
 
 
 @dataclass
@@ -128,12 +132,15 @@ def _flatten(d: dict, prefix: str = "") -> dict:
 
 
 def case_info(scenario: Scenario, case: str, opts: RunOptions, controller: Controller, duration: float,
-              start_time_ns: int = 0) -> CaseInfo:
+              start_time_ns: int = 0, estimator: Estimator | None = None) -> CaseInfo:
     """The identity of one case for the logs' metadata."""
+    settings = _flatten(opts.config.as_dict())
+    if estimator is not None and estimator.fields:  # only when the run has a sensor or estimator
+        settings.update(_flatten({"estimator": opts.estimator, **estimator.info()}))
     return CaseInfo(scenario.name, case, opts.plant, opts.config.kind,
                     scenario.seed if opts.seed is None else opts.seed, scenario.x_d, duration, controller.Ts,
-                    scenario.plant_params.l, record_fields(controller.FIELDS), controller.info(),
-                    _flatten(opts.config.as_dict()), package_versions(), opts.timings, start_time_ns)
+                    scenario.plant_params.l, loop_fields(controller, estimator), controller.info(),
+                    settings, package_versions(), opts.timings, start_time_ns)
 
 
 class Workshop:
@@ -143,6 +150,7 @@ class Workshop:
     def __init__(self) -> None:
         self._plants: dict[tuple[str, Params], Any] = {}
         self._controllers: dict[ControllerConfig, Controller] = {}
+        self._estimators: dict[tuple, Estimator] = {}
 
     def plant(self, name: str, params: Params):
         key = (name, params)
@@ -154,6 +162,14 @@ class Workshop:
         if config not in self._controllers:
             self._controllers[config] = Controller(config)
         return self._controllers[config]
+
+    def estimator(self, name: str, sensor: SensorSettings, config: ControllerConfig) -> Estimator:
+        """The estimator ``name`` for a sensor and the controller of ``config`` (its Ts, model)."""
+        key = (name, sensor, config)
+        if key not in self._estimators:
+            c = self.controller(config)
+            self._estimators[key] = make_estimator(name, sensor, c.Ts, c.params, config.model)
+        return self._estimators[key]
 
 
 WORKSHOP = Workshop()  # this process's plants and controllers (a cache; it steers nothing)
@@ -181,9 +197,11 @@ def run_unit(scenario: Scenario, case: str, opts: RunOptions, stage: Path, recor
     if opts.rerun_connect and "rerun-live" not in names:
         names.append("rerun-live")
     sinks = tuple(make_sink(n, ctx) for n in names)
-    info = case_info(scenario, case, opts, controller, duration, start_time_ns)
+    estimator = WORKSHOP.estimator(opts.estimator, scenario.sensor, opts.config)
+    info = case_info(scenario, case, opts, controller, duration, start_time_ns, estimator)
     progress = reporter.case_progress if reporter is not None else None
-    return run_case(scenario, case, plant, controller, duration, opts.seed, sinks, info, stop, progress)
+    return run_case(scenario, case, plant, controller, duration, opts.seed, sinks, info, stop, progress,
+                    estimator=estimator)
 
 
 def auto_jobs(n_units: int, simulated: float, cpus: int | None = None) -> int:

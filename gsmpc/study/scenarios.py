@@ -17,10 +17,11 @@ from pathlib import Path
 from typing import Any, Callable, Mapping
 
 from ..model.params import PARAMS, Params
+from ..plant.sensors import ENCODERS, FULL_STATE, MAX_DELAY, SensorSettings
 from .disturbances import DEFAULT_SEED, DISTURBANCES, Disturbance, DisturbanceSpec
 
 __all__ = ["CASES", "Scenario", "SCENARIOS", "SHIPPED_FILES", "get_scenario", "load_scenarios",
-           "parse_scenarios", "shipped_scenarios", "DEFAULT_DURATION", "MAX_DURATION", "UnknownScenario",
+           "parse_scenarios", "shipped_scenarios", "all_shipped", "DEFAULT_DURATION", "MAX_DURATION", "UnknownScenario",
            "ScenarioFileError", "SCENARIO_KEYS", "PLANT_KEYS", "INITIAL_KEYS"]
 
 #: Simulated time per case [s]. The paper's figures are not labelled with a length; 30 s covers
@@ -58,7 +59,8 @@ class Scenario:
 
     plant: parameters of the simulated plant that differ from Table 1 (the controller keeps the
     nominal model); initial: X0; settle_by: case A's settle deadline [s] (None: derived by
-    ``gsmpc.study.metrics.settle_deadline``).
+    ``gsmpc.study.metrics.settle_deadline``); sensor: what is measured, how finely, how noisily
+    and how late (``gsmpc.plant.sensors``; default the exact full state).
     """
 
     name: str
@@ -71,6 +73,7 @@ class Scenario:
     plant: tuple[tuple[str, float], ...] = ()  # (key, value) of PLANT_KEYS
     initial: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # X0 [m, m/s, rad, rad/s]
     settle_by: float | None = None  # [s]
+    sensor: SensorSettings = SensorSettings()  # what the controller side reads (default: exact state)
     figure: str = ""
     text: str = ""  # the file's description, if it gives one
     source: str = field(default="", compare=False)  # the file it came from
@@ -96,6 +99,8 @@ class Scenario:
             extra.append("plant " + ", ".join(f"{k} = {v:g}" for k, v in self.plant))
         if any(self.initial):
             extra.append("X0 = [" + ", ".join(f"{v:g}" for v in self.initial) + "]")
+        if not self.sensor.exact:
+            extra.append(_sensor_text(self.sensor))
         cases = "".join(self.cases)
         cases = "A-D" if cases == "ABCD" else ", ".join(self.cases)
         fig = f" ({self.figure})" if self.figure else ""
@@ -126,6 +131,17 @@ def _spec_text(name: str, spec: DisturbanceSpec) -> str:
     if spec.kind == "step":
         return f"{name} constant {v['value']:g} N from {v.get('t_start', 0.0):g} s"
     return f"{name} {spec.kind}"
+
+
+def _sensor_text(s: SensorSettings) -> str:
+    parts = ["encoders x, theta" if s.measure == ENCODERS else "full state"]
+    if s.x_resolution or s.theta_resolution:
+        parts.append(f"counts {s.x_resolution * 1e3:g} mm, {s.theta_resolution * 180 / math.pi:.3g} deg")
+    if s.x_sigma or s.theta_sigma:
+        parts.append(f"noise {s.x_sigma * 1e3:g} mm, {s.theta_sigma * 180 / math.pi:.3g} deg")
+    if s.delay:
+        parts.append(f"delay {s.delay * 1e3:g} ms")
+    return "sensor " + ", ".join(parts)
 
 
 # -- parsing --------------------------------------------------------------------------------------
@@ -252,6 +268,29 @@ def _disturbance(key: str):
     return parse
 
 
+def _measure(v):
+    if v not in (list(ENCODERS), list(FULL_STATE)):
+        return f"must be {list(ENCODERS)} or the full state {list(FULL_STATE)}, got {v!r}"
+    return None
+
+
+_SENSOR_RULES = {
+    "measure": _measure,
+    "x_resolution": _number(lambda v: 0 <= v <= 1, ">= 0 and <= 1 (an encoder count, in m)"),
+    "theta_resolution": _number(lambda v: 0 <= v <= 0.1, ">= 0 and <= 0.1 (an encoder count, in rad)"),
+    "x_sigma": _number(lambda v: 0 <= v <= 1, ">= 0 and <= 1 (in m)"),
+    "theta_sigma": _number(lambda v: 0 <= v <= 0.1, ">= 0 and <= 0.1 (in rad)"),
+    "delay": _number(lambda v: 0 <= v <= MAX_DELAY, f">= 0 and <= {MAX_DELAY:g} (in s, whole control periods)"),
+}
+
+
+def _sensor(v, err):
+    values = _keys(_table(v, "sensor", err), _SENSOR_RULES, "sensor", err)
+    if "measure" in values:
+        values["measure"] = tuple(values["measure"])
+    return {"sensor": SensorSettings(**values)}
+
+
 def _plant(v, err):
     values = _keys(_table(v, "plant", err), _PLANT_RULES, "plant", err)
     return {"plant": tuple((k, values[k]) for k in PLANT_KEYS if k in values)}
@@ -262,7 +301,8 @@ def _initial(v, err):
     return {"initial": tuple(values.get(k, 0.0) for k in INITIAL_KEYS)}
 
 
-SUBTABLES.update({"f_m": _disturbance("f_m"), "f_M": _disturbance("f_M"), "plant": _plant, "initial": _initial})
+SUBTABLES.update({"f_m": _disturbance("f_m"), "f_M": _disturbance("f_M"), "plant": _plant, "initial": _initial,
+                  "sensor": _sensor})
 
 
 def parse_scenarios(doc: Mapping[str, Any], source: str) -> dict[str, Scenario]:
@@ -324,8 +364,10 @@ def load_scenarios(path) -> dict[str, Scenario]:
     return parse_scenarios(doc, str(path))
 
 
-#: The scenario files shipped in the package: group -> file name beside this module.
-SHIPPED_FILES: dict[str, str] = {"paper": "paper.toml"}
+#: The scenario files shipped in the package: group -> file name beside this module. "paper" is
+#: the paper's six (``SCENARIOS``, what ``--scenario all`` runs); "beyond" the constant pushes and
+#: the sensor cases (docs/estimation.md).
+SHIPPED_FILES: dict[str, str] = {"paper": "paper.toml", "beyond": "beyond.toml"}
 
 
 def shipped_scenarios(group: str) -> dict[str, Scenario]:
@@ -342,8 +384,23 @@ def shipped_scenarios(group: str) -> dict[str, Scenario]:
 SCENARIOS: dict[str, Scenario] = shipped_scenarios("paper")
 
 
+def all_shipped() -> dict[str, Scenario]:
+    """Every shipped scenario by name, file by file in SHIPPED_FILES' order (names are unique
+    across the files)."""
+    out: dict[str, Scenario] = dict(SCENARIOS)
+    for group in SHIPPED_FILES:
+        if group == "paper":
+            continue
+        for name, sc in shipped_scenarios(group).items():
+            if name in out:
+                raise ScenarioFileError(f"{sc.source}: scenario {name!r} is also in {out[name].source}")
+            out[name] = sc
+    return out
+
+
 def get_scenario(name: str, scenarios: Mapping[str, Scenario] | None = None) -> Scenario:
-    pool = SCENARIOS if scenarios is None else scenarios
+    """A scenario by name: of ``scenarios``, or of every shipped file."""
+    pool = all_shipped() if scenarios is None else scenarios
     try:
         return pool[name]
     except KeyError:

@@ -1,0 +1,335 @@
+"""State estimators between the sensors and the controllers, with constant input disturbances.
+
+Every estimator turns a sensor reading y (``gsmpc.plant.sensors``) and the input applied over the
+last control period into an ``Estimate``: the state X = [x, x_dot, theta, theta_dot] and, for the
+filters, the constant input disturbances d = [d_cart, d_pole] [N] (signed like f_M and f_m: > 0
+pushes along -x). A controller with ``USES_DISTURBANCE`` predicts with d, which makes it
+offset-free (``gsmpc.control.mpc``).
+
+``ESTIMATORS`` (the CLI's ``--estimator``):
+
+- ``none``: today's loop, the controller sees the reading itself (the sensor must read the full
+  state); no disturbance estimate.
+- ``kalman``: a Kalman filter on the scheduled linear models of the controller (the same bank,
+  the same nearest-angle rule), each with its steady-state gain from the discrete Riccati
+  equation; the model augmented with d constant. Because the filter and the MPC predict with the
+  same model, whatever that model gets wrong at rest ends in d and the cart rests on target.
+- ``ekf``: an extended Kalman filter on eq. 14 (RK4 prediction, the analytic Jacobians), the same
+  augmentation.
+
+A sensor delay of n control periods is compensated: the filter estimates the state the reading
+is of (n periods old) and predicts it forward through the n inputs applied since.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import asdict, dataclass
+from typing import ClassVar, NamedTuple
+
+import numpy as np
+import scipy.linalg as sla
+
+from ..logs.records import Field
+from ..model.dynamics import f, jacobians
+from ..model.linearize import OPERATING_ANGLES, ModelKind, model_bank
+from ..model.params import PARAMS, Params
+from ..plant.sensors import SensorSettings
+from .mpc import DISTURBANCE_COLUMNS
+from .schedule import nearest_index
+
+__all__ = ["Estimate", "EstimatorSettings", "Estimator", "ExactState", "ScheduledKalman", "ExtendedKalman",
+           "ESTIMATORS", "DEFAULT_ESTIMATOR", "make_estimator", "MEASURE_FIELDS", "ESTIMATE_FIELDS",
+           "augmented", "steady_state_gain"]
+
+N_AUG = 6  # [x, x_dot, theta, theta_dot, d_cart, d_pole]
+
+#: What the loop logs of the reading (when the sensor is not exact) ...
+MEASURE_FIELDS: tuple[Field, ...] = (
+    Field("x_meas", "m", "number", "cart position as the sensor read it (quantized, noisy, delayed)"),
+    Field("theta_meas", "rad", "number", "pole angle as the sensor read it (quantized, noisy, delayed)"),
+)
+#: ... and of the estimate (when an estimator runs).
+ESTIMATE_FIELDS: tuple[Field, ...] = (
+    Field("x_hat", "m", "number", "estimated cart position (what the controller sees)"),
+    Field("x_dot_hat", "m/s", "number", "estimated cart velocity"),
+    Field("theta_hat", "rad", "number", "estimated pole angle"),
+    Field("theta_dot_hat", "rad/s", "number", "estimated pole angular velocity"),
+    Field("d_cart_hat", "N", "number", "estimated constant disturbance on the cart (like f_M, > 0 along -x)"),
+    Field("d_pole_hat", "N", "number", "estimated constant disturbance on the pole (like f_m, > 0 along -x)"),
+)
+
+
+class Estimate(NamedTuple):
+    X: np.ndarray  # [x, x_dot, theta, theta_dot] [m, m/s, rad, rad/s]
+    d: np.ndarray | None  # [d_cart, d_pole] [N]; None: not estimated
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """The filters' covariances, as standard deviations per control period (the paper has no
+    estimator; every value is ours, with its reason).
+
+    ================  ========  ===============================================================
+    setting           default   reason
+    ================  ========  ===============================================================
+    q_position        1e-5      [m, rad] per period: the positions integrate the velocities
+                                exactly; a floor keeps the covariance positive definite
+    q_velocity        1e-3      [m/s, rad/s] per period: what eq. 14 misses of MuJoCo's plant
+                                and a scheduled linear model between its points
+    w_cart            0.1       [N] white force on the cart, one sample per period, beside the
+                                constant d_cart: small, so that the cart's innovations go to
+                                d_cart, which the MPC then cancels (it cut RMS theta under the
+                                paper's cart noise from 0.32 to 0.18 deg, docs/estimation.md)
+    q_d_cart          0.1       [N] per period, a random walk of d_cart: 5 N/s RMS, a push is
+                                taken up within about 0.3 s
+    w_pole            1.0       [N] white force on the pole: larger, so that the pole's
+                                innovations are mostly taken for noise. A wrong d_pole moves
+                                the MPC's rest angle theta_s = -d_pole / (m g) for the whole
+                                horizon; fed the paper's pole noise directly it raised RMS theta
+                                from 0.58 to 1.0 deg (over the study's 1 deg criterion)
+    q_d_pole          0.03      [N] per period, a random walk of d_pole: slow enough for the
+                                noise (RMS theta 0.77 deg), fast enough that the paper's 2 N
+                                pulse is recovered from in time (0.01 is not: 6.5 s)
+    r_floor           1e-6      [m, rad, m/s, rad/s]: an exact reading is still trusted only to
+                                1 micro-unit, so R > 0 and the Riccati equation is regular;
+                                far below any encoder's count
+    ekf_substeps      2         RK4 steps per control period in the EKF's prediction (10 ms:
+                                the plant's fastest mode, 10 1/s, times 0.01 s stays well
+                                inside RK4's accurate range)
+    ================  ========  ===============================================================
+    """
+
+    q_position: float = 1e-5  # [m, rad]
+    q_velocity: float = 1e-3  # [m/s, rad/s]
+    w_cart: float = 0.1  # [N]
+    q_d_cart: float = 0.1  # [N]
+    w_pole: float = 1.0  # [N]
+    q_d_pole: float = 0.03  # [N]
+    r_floor: float = 1e-6
+    ekf_substeps: int = 2
+
+    def __post_init__(self) -> None:
+        for name in ("q_position", "q_velocity", "w_cart", "w_pole", "q_d_cart", "q_d_pole", "r_floor"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"EstimatorSettings.{name} must be a finite number > 0, got {v!r}")
+        if not (isinstance(self.ekf_substeps, int) and self.ekf_substeps >= 1):
+            raise ValueError(f"EstimatorSettings.ekf_substeps must be an integer >= 1, got {self.ekf_substeps!r}")
+
+    def Q(self, Bdist) -> np.ndarray:
+        """Process noise covariance of the augmented state, per control period: the floors, the
+        white forces through the disturbance columns Bdist (4 x 2) of the model, the random walk
+        of d."""
+        s = [self.q_position, self.q_velocity, self.q_position, self.q_velocity, self.q_d_cart, self.q_d_pole]
+        Q = np.diag(np.square(s))
+        G = np.asarray(Bdist, dtype=float)
+        Q[:4, :4] += G @ np.diag([self.w_cart ** 2, self.w_pole ** 2]) @ G.T
+        return Q
+
+    def R(self, sensor: SensorSettings) -> np.ndarray:
+        """Measurement noise covariance of the sensor's reading: its noise and quantization, and
+        the floor."""
+        return np.diag(sensor.variances() + self.r_floor ** 2)
+
+
+def augmented(Ad, Bd, cd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Aa, Ba, ca) of z = [X, d]: X+ = Ad X + Bu u + Bdist d + cd, d+ = d."""
+    Aa = np.eye(N_AUG)
+    Aa[:4, :4] = Ad
+    Aa[:4, 4:] = Bd[:, DISTURBANCE_COLUMNS]
+    Ba = np.zeros(N_AUG)
+    Ba[:4] = Bd[:, 0]
+    ca = np.zeros(N_AUG)
+    ca[:4] = cd
+    return Aa, Ba, ca
+
+
+def steady_state_gain(A, C, Q, R) -> tuple[np.ndarray, np.ndarray]:
+    """(L, P): the Kalman filter's steady-state gain (measurement update, x += L (y - C x)) and
+    its a-priori error covariance P, the solution of the filter's discrete Riccati equation."""
+    P = sla.solve_discrete_are(A.T, C.T, Q, R)
+    L = P @ C.T @ np.linalg.inv(C @ P @ C.T + R)
+    return L, P
+
+
+class Estimator:
+    """Base of the estimators: the delay line of inputs, the first reading, the row it logs.
+
+    Subclasses give ``filter(z, y, u)`` (one period: predict with u, then correct with y) and
+    ``predict(z, u)`` (the mean only, for the delay's forward prediction)."""
+
+    ESTIMATES_DISTURBANCE: ClassVar[bool] = True
+
+    def __init__(self, sensor: SensorSettings, Ts: float, settings: EstimatorSettings = EstimatorSettings()):
+        self.sensor, self.Ts, self.settings = sensor, float(Ts), settings
+        self.n_delay = sensor.delay_steps(Ts)
+        self.idx = list(sensor.indices)
+        self.C = np.eye(N_AUG)[self.idx]
+        self.R = settings.R(sensor)
+        self.fields = (() if sensor.exact else MEASURE_FIELDS) + ESTIMATE_FIELDS
+        self.reset()
+
+    def reset(self) -> None:
+        """A new run: the next reading is the first."""
+        self.z: np.ndarray | None = None  # estimate of the state the readings are of
+        self._inputs: deque = deque([0.0] * self.n_delay, maxlen=self.n_delay + 1)
+
+    def update(self, y, u_last: float) -> Estimate:
+        """The estimate now, from this step's reading y and the input held over the last period."""
+        inputs = self._inputs
+        inputs.append(float(u_last))
+        if self.z is None:  # the first reading: positions (and velocities if read), d = 0
+            self.z = np.zeros(N_AUG)
+            self.z[self.idx] = y
+            self.start()
+        else:
+            self.z = self.filter(self.z, np.asarray(y, dtype=float), inputs[0])
+        z = self.z
+        for u in list(inputs)[1:]:  # the delay: from the reading's time to now
+            z = self.predict(z, u)
+        return Estimate(z[:4], z[4:])
+
+    def start(self) -> None:
+        """Called at the first reading (a filter sets its covariance here)."""
+
+    def filter(self, z, y, u) -> np.ndarray:
+        raise NotImplementedError
+
+    def predict(self, z, u) -> np.ndarray:
+        raise NotImplementedError
+
+    def row(self, y, est: Estimate) -> dict:
+        """This step's logged values (``fields``)."""
+        out = {} if self.sensor.exact else {"x_meas": y[0], "theta_meas": y[self.sensor.measure.index("theta")]}
+        X, d = est.X, est.d
+        out.update(x_hat=X[0], x_dot_hat=X[1], theta_hat=X[2], theta_dot_hat=X[3], d_cart_hat=d[0], d_pole_hat=d[1])
+        return out
+
+    def info(self) -> dict:
+        return {"estimator.sensor": self.sensor.as_dict(), **{f"estimator.{k}": v for k, v in asdict(self.settings).items()}}
+
+
+class ExactState(Estimator):
+    """No estimator: the controller sees the reading itself, as in the paper (which must then
+    be the full state)."""
+
+    ESTIMATES_DISTURBANCE = False
+
+    def __init__(self, sensor: SensorSettings, Ts: float, settings: EstimatorSettings = EstimatorSettings(),
+                 **_):
+        if not sensor.full:
+            raise ValueError(f"--estimator none hands the reading to the controller, which needs the full state; "
+                             f"this sensor measures only {list(sensor.measure)}: use an estimator "
+                             f"({', '.join(k for k in ESTIMATORS if k != 'none')})")
+        self.sensor, self.Ts, self.settings = sensor, float(Ts), settings
+        self.fields = () if sensor.exact else MEASURE_FIELDS
+
+    def reset(self) -> None:
+        pass
+
+    def update(self, y, u_last: float) -> Estimate:
+        return Estimate(y, None)
+
+    def row(self, y, est: Estimate) -> dict:
+        return {} if self.sensor.exact else {"x_meas": y[0], "theta_meas": y[2]}
+
+    def info(self) -> dict:
+        return {} if self.sensor.exact else {"estimator.sensor": self.sensor.as_dict()}
+
+
+class ScheduledKalman(Estimator):
+    """Kalman filter on the controller's scheduled models, each with its steady-state gain; the
+    model and gain of the operating angle nearest the estimated theta predict and correct."""
+
+    def __init__(self, sensor: SensorSettings, Ts: float, settings: EstimatorSettings = EstimatorSettings(),
+                 params: Params = PARAMS, model: ModelKind | str = ModelKind.AFFINE, angles=OPERATING_ANGLES):
+        super().__init__(sensor, Ts, settings)
+        self.points = np.asarray(angles, dtype=float)
+        bank = model_bank(Ts, model, self.points, params)
+        self.models = [augmented(m.Ad, m.Bd, m.cd) for m in bank]
+        self.Qs = [settings.Q(m.Bd[:, DISTURBANCE_COLUMNS]) for m in bank]
+        self.gains = [steady_state_gain(Aa, self.C, Q, self.R) for (Aa, _, _), Q in zip(self.models, self.Qs)]
+
+    def active(self, z) -> int:
+        return nearest_index(z[2], self.points)
+
+    def predict(self, z, u) -> np.ndarray:
+        Aa, Ba, ca = self.models[self.active(z)]
+        return Aa @ z + Ba * u + ca
+
+    def filter(self, z, y, u) -> np.ndarray:
+        z = self.predict(z, u)
+        L, _ = self.gains[self.active(z)]
+        return z + L @ (y - z[self.idx])
+
+
+class ExtendedKalman(Estimator):
+    """Extended Kalman filter on eq. 14 with the constant input disturbances as states."""
+
+    def __init__(self, sensor: SensorSettings, Ts: float, settings: EstimatorSettings = EstimatorSettings(),
+                 params: Params = PARAMS, **_):
+        self.params = params
+        super().__init__(sensor, Ts, settings)
+        # The initial covariance: the steady state of the linear filter at theta = 0.
+        (m0,) = model_bank(Ts, ModelKind.AFFINE, [0.0], params)
+        self.Q = settings.Q(m0.Bd[:, DISTURBANCE_COLUMNS])  # the white forces as at theta = 0
+        _, self.P0 = steady_state_gain(augmented(m0.Ad, m0.Bd, m0.cd)[0], self.C, self.Q, self.R)
+
+    def start(self) -> None:
+        self.P = self.P0.copy()
+
+    def _U(self, z, u) -> np.ndarray:
+        return np.array([u, z[5], z[4]])  # [u, f_m, f_M]: d_pole acts like f_m, d_cart like f_M
+
+    def predict(self, z, u) -> np.ndarray:
+        X, U, p = z[:4], self._U(z, u), self.params
+        n = self.settings.ekf_substeps
+        h = self.Ts / n
+        for _ in range(n):
+            k1 = f(X, U, p)
+            k2 = f(X + 0.5 * h * k1, U, p)
+            k3 = f(X + 0.5 * h * k2, U, p)
+            k4 = f(X + h * k3, U, p)
+            X = X + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return np.concatenate([X, z[4:]])
+
+    def transition(self, z, u) -> np.ndarray:
+        """The Jacobian of one period's prediction at z: the continuous Jacobian, held."""
+        A, B = jacobians(z[:4], self._U(z, u), self.params)
+        Ac = np.zeros((N_AUG, N_AUG))
+        Ac[:4, :4] = A
+        Ac[:4, 4:] = B[:, DISTURBANCE_COLUMNS]
+        return sla.expm(Ac * self.Ts)
+
+    def filter(self, z, y, u) -> np.ndarray:
+        F = self.transition(z, u)
+        z = self.predict(z, u)
+        P = F @ self.P @ F.T + self.Q
+        C, R = self.C, self.R
+        K = np.linalg.solve(C @ P @ C.T + R, C @ P).T
+        IKC = np.eye(N_AUG) - K @ C
+        self.P = IKC @ P @ IKC.T + K @ R @ K.T  # Joseph form: stays symmetric positive definite
+        return z + K @ (y - z[self.idx])
+
+
+#: name -> (class, one line of help): the CLI's --estimator choices.
+ESTIMATORS: dict[str, tuple[type[Estimator], str]] = {
+    "none": (ExactState, "the controller sees the sensor's reading (today's exact state)"),
+    "kalman": (ScheduledKalman, "Kalman filter on the scheduled models + input disturbances (default)"),
+    "ekf": (ExtendedKalman, "extended Kalman filter on eq. 14 + input disturbances"),
+}
+
+#: The shipped default (docs/estimation.md: the comparison behind it).
+DEFAULT_ESTIMATOR = "kalman"
+
+
+def make_estimator(name: str, sensor: SensorSettings = SensorSettings(), Ts: float = 0.02,
+                   params: Params = PARAMS, model: ModelKind | str = ModelKind.AFFINE,
+                   settings: EstimatorSettings = EstimatorSettings()) -> Estimator:
+    """The estimator registered as ``name`` for a sensor, the controller's Ts [s] and model."""
+    try:
+        cls, _ = ESTIMATORS[name]
+    except KeyError:
+        raise ValueError(f"unknown estimator {name!r}; valid estimators: {', '.join(ESTIMATORS)}") from None
+    return cls(sensor, Ts, settings, params=params, model=model)
