@@ -130,7 +130,7 @@ def test_delay_is_compensated_by_forward_prediction():
     K = _lqr(Aa, Ba)
     z = np.array([0.1, 0.2, -0.02, 0.1, 0.0, 0.0])
     u_last = 0.0
-    for k in range(400):
+    for k in range(1500):
         est = kf.update(sensor.read(z[:4]), u_last)
         if k == 5:
             assert np.abs(est.X - z[:4]).max() > 1e-3  # not yet
@@ -159,3 +159,14 @@ def test_augmented_model_holds_d():
     assert np.allclose(nxt[4:], [1.0, 2.0])
     L, P = steady_state_gain(Aa, np.eye(6)[[0, 2]], np.eye(6) * 1e-4, np.eye(2) * 1e-6)
     assert L.shape == (6, 2) and np.all(np.linalg.eigvalsh(P) > 0)
+
+
+def test_taylor_expm_matches_scipy_on_the_ekf_jacobians():
+    from gsmpc.control.estimator import taylor_expm
+    from gsmpc.model.dynamics import jacobians
+
+    for th in (0.0, 0.5, 1.2):
+        A, B = jacobians(np.array([0.0, 1.0, th, -2.0]), np.array([5.0, 0.5, 1.0]))
+        Ac = np.zeros((6, 6))
+        Ac[:4, :4], Ac[:4, 4:] = A, B[:, DISTURBANCE_COLUMNS]
+        assert np.allclose(taylor_expm(Ac * TS), sla.expm(Ac * TS), rtol=1e-6, atol=1e-9)

@@ -292,6 +292,9 @@ def _write_scenario(sc: Scenario, results: list[CaseResult], opts: RunOptions, s
         meta["duration_requested"] = requested
     if sc.source and sc.source != "paper.toml":
         meta["scenario_file"] = sc.source
+    meta["estimator"] = opts.estimator
+    if not sc.sensor.exact:
+        meta["sensor"] = sc.sensor.as_dict()
     run = ScenarioRun(sc, results, opts.plant, opts.config.as_dict(), opts.config.kind,
                       sc.seed if opts.seed is None else opts.seed, duration,
                       any(r.interrupted for r in results), meta)
