@@ -148,3 +148,14 @@ def test_shipped_sensor_scenarios_are_found_by_name():
     assert enc.sensor.x_sigma == 1e-3 and enc.sensor.theta_sigma == pytest.approx(math.radians(0.1))
     assert pool["pulse_xd1_delay"].sensor.delay == 0.02
     assert pool["push_xd1"].sensor.exact and pool["push_xd1"].cases == ("B", "C", "D")
+
+
+def test_scenario_all_is_the_papers_six_and_names_find_every_shipped_file(tmp_path):
+    from gsmpc.cli import parse_options
+    from gsmpc.study.scenarios import SCENARIOS
+
+    scs = parse_options(["--scenario", "all", "--out", str(tmp_path)])[0]
+    assert [s.name for s in scs] == list(SCENARIOS)
+    scs, opts = parse_options(["--scenario", "push_xd1", "--out", str(tmp_path), "--estimator", "ekf"])[:2]
+    assert [s.name for s in scs] == ["push_xd1"] and scs[0].source == "beyond.toml" and opts.estimator == "ekf"
+    assert parse_options(["--scenario", "pulse_xd1", "--out", str(tmp_path)])[1].estimator == "kalman"
