@@ -1,0 +1,210 @@
+"""The command line ``python -m gsmpc.sweep``: run a sweep file on Dask, or plot a sweep's results.
+
+    python -m gsmpc.sweep SPEC.toml [--out runs/sweeps] [--scheduler tcp://HOST:8786] [--resume] [--workers N]
+    python -m gsmpc.sweep plot RESULTS [--x KEY --y KEY] [--kind auto|heatmap|roa|cdf] [--out DIR]
+
+Exit status: 0 done, 2 bad input (the message names the key), 1 a failure while running or
+writing, 128 + N when stopped by signal N (the finished rows are kept; ``--resume`` goes on).
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Sequence
+
+from ..study.loop import StopToken
+
+__all__ = ["main", "build_parser", "build_plot_parser", "EXIT_BAD_INPUT", "EXIT_FAILED", "STOP_SIGNALS",
+           "DEFAULT_OUT"]
+
+EXIT_BAD_INPUT = 2
+EXIT_FAILED = 1
+STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
+DEFAULT_OUT = Path("runs") / "sweeps"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .spec import shipped_sweeps
+
+    p = argparse.ArgumentParser(
+        prog="python -m gsmpc.sweep",
+        description="Run a sweep file: every (controller, point) as one closed-loop run on Dask; the rows go to "
+                    "OUT/NAME.parquet. `python -m gsmpc.sweep plot RESULTS` draws its figures.",
+        epilog=f"shipped sweeps (give the name instead of a file): {', '.join(shipped_sweeps())}")
+    p.add_argument("spec", metavar="SPEC.toml", help="the sweep file (keys: docs/robustness.md), or a shipped name")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
+    p.add_argument("--scheduler", metavar="tcp://HOST:8786",
+                   help="run on this existing Dask cluster (default: a LocalCluster started and stopped here)")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="LocalCluster worker processes (default: one per core); with --scheduler, wait for N workers")
+    p.add_argument("--resume", action="store_true", help="keep the rows already in the dataset and run the rest")
+    p.add_argument("--batch", type=int, metavar="N", help="runs per task (default: sized to ~4 s of compute)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+def build_plot_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m gsmpc.sweep plot",
+                                description="Figures of a sweep's Parquet dataset (PNG, matplotlib Agg).")
+    p.add_argument("results", type=Path, metavar="RESULTS", help="a sweep's dataset, OUT/NAME.parquet")
+    p.add_argument("--x", metavar="KEY", help="axis on x (default: the first axis)")
+    p.add_argument("--y", metavar="KEY", help="axis on y (default: the second axis)")
+    p.add_argument("--kind", choices=("auto", "heatmap", "roa", "cdf"), default="auto",
+                   help="auto: roa for initial.theta x initial.theta_dot, heatmap for two axes, cdf otherwise")
+    p.add_argument("--out", type=Path, metavar="DIR", help="folder of the PNGs (default: beside RESULTS)")
+    return p
+
+
+def _fail(msg: str, code: int = EXIT_BAD_INPUT) -> int:
+    print(f"gsmpc.sweep: error: {msg}", file=sys.stderr, flush=True)
+    return code
+
+
+class _Progress:
+    """A rich progress bar on stderr when it is a terminal; a line per ~10 % otherwise."""
+
+    def __init__(self, quiet: bool):
+        self.quiet = quiet
+        self.bar = None
+        self.task = None
+        self.next_pct = 10
+        self.t0 = time.perf_counter()
+
+    def start(self, info: dict) -> None:
+        print(f"gsmpc.sweep: {info['workers']} worker(s) at {info['scheduler']}; dashboard: "
+              f"{info['dashboard'] or 'none (pip install bokeh to serve it)'}", file=sys.stderr, flush=True)
+        print(f"gsmpc.sweep: {info['todo']} run(s) in {info['batches']} batch(es)"
+              + (f", {info['skipped']} already done" if info["skipped"] else ""), file=sys.stderr, flush=True)
+        if self.quiet:
+            return
+        if sys.stderr.isatty():
+            from rich.console import Console
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
+            self.bar = Progress("runs", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn(),
+                                console=Console(stderr=True), transient=False)
+            self.bar.start()
+            self.task = self.bar.add_task("runs", total=info["todo"])
+
+    def update(self, done: int, todo: int) -> None:
+        if self.quiet:
+            return
+        if self.bar is not None:
+            self.bar.update(self.task, completed=done)
+        elif todo and 100 * done / todo >= self.next_pct:
+            print(f"gsmpc.sweep: {done}/{todo} runs ({time.perf_counter() - self.t0:.0f} s)", file=sys.stderr,
+                  flush=True)
+            while self.next_pct <= 100 * done / todo:
+                self.next_pct += 10
+
+    def stop(self) -> None:
+        if self.bar is not None:
+            self.bar.stop()
+
+
+def _summary(res) -> str:
+    from . import dataset
+
+    lines = [f"gsmpc.sweep: {res.written} row(s) written"
+             + (f", {res.skipped} kept from before" if res.skipped else "")
+             + f" in {res.wall:.1f} s -> {res.path}"]
+    try:
+        t = dataset.read_table(res.path, [dataset.PARTITION, "fell", "passed"]).to_pylist()
+    except Exception:  # nothing written yet
+        t = []
+    by: dict[str, list[int]] = {}
+    for r in t:
+        c = by.setdefault(r[dataset.PARTITION], [0, 0, 0])
+        c[0] += 1
+        c[1] += bool(r["fell"])
+        c[2] += bool(r["passed"])
+    for name, (n, fell, ok) in by.items():
+        lines.append(f"  {name:>10}: {n} rows, {fell} fell, {ok} passed the study's criteria")
+    return "\n".join(lines)
+
+
+def run_main(argv: Sequence[str]) -> int:
+    from .spec import SweepFileError, load_sweep
+
+    args = build_parser().parse_args(argv)
+    if args.workers is not None and args.workers < 1:
+        return _fail(f"--workers must be >= 1, got {args.workers}")
+    if args.batch is not None and args.batch < 1:
+        return _fail(f"--batch must be >= 1, got {args.batch}")
+    if args.scheduler is not None and "://" not in args.scheduler:
+        return _fail(f"--scheduler must be an address such as tcp://HOST:8786, got {args.scheduler!r}")
+    try:
+        spec = load_sweep(args.spec)
+    except SweepFileError as e:
+        return _fail(str(e))
+    try:
+        import distributed  # noqa: F401
+        import pyarrow  # noqa: F401
+    except ImportError as e:
+        return _fail(f"{e.name} is missing: install the sweep extra, pip install \".[sweep]\"")
+    from ..logs.files import WriteError
+    from .engine import run_sweep
+
+    stop = StopToken()
+    caught: list[int] = []
+
+    def on_signal(signum, frame):
+        if caught:  # a second signal: stop waiting
+            raise KeyboardInterrupt
+        caught.append(signum)
+        stop.set(signal.Signals(signum).name)
+        print(f"\ngsmpc.sweep: {signal.Signals(signum).name}: stopping; the finished rows are kept "
+              "(--resume runs the rest)", file=sys.stderr, flush=True)
+
+    previous = {}
+    for name in STOP_SIGNALS:
+        if hasattr(signal, name):
+            sig = getattr(signal, name)
+            previous[sig] = signal.signal(sig, on_signal)
+    progress = _Progress(args.quiet)
+    print(f"gsmpc.sweep: {spec.name}: {len(spec.points)} point(s) x {len(spec.controllers)} controller(s) "
+          f"({', '.join(spec.controllers)}) on {spec.scenario} case {spec.case}", file=sys.stderr, flush=True)
+    try:
+        res = run_sweep(spec, args.out, args.scheduler, args.workers, args.resume, stop, progress.start,
+                        progress.update, args.batch)
+    except ValueError as e:  # a dataset of another sweep under --resume
+        return _fail(str(e))
+    except (WriteError, OSError) as e:
+        return _fail(str(e), EXIT_FAILED)
+    except KeyboardInterrupt:
+        return 128 + (caught[0] if caught else signal.SIGINT)
+    finally:
+        progress.stop()
+        for sig, h in previous.items():
+            signal.signal(sig, h)
+    print(_summary(res), file=sys.stderr, flush=True)
+    if res.stopped:
+        return 128 + int(caught[0] if caught else signal.SIGINT)
+    return 0
+
+
+def plot_main(argv: Sequence[str]) -> int:
+    args = build_plot_parser().parse_args(argv)
+    from .plots import PlotError, plot_results
+
+    try:
+        files = plot_results(args.results, args.kind, args.x, args.y, args.out)
+    except PlotError as e:
+        return _fail(str(e))
+    for f in files:
+        print(f)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "plot":
+        return plot_main(argv[1:])
+    return run_main(argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

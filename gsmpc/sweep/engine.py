@@ -1,0 +1,312 @@
+"""The sweep engine on Dask ``distributed``: batches of closed-loop runs on a cluster's workers.
+
+By default the command starts a ``LocalCluster`` (one single-threaded worker process per core) and
+stops it at the end; ``scheduler=`` runs on an existing cluster instead (its workers need gsmpc
+importable). Each task is a batch of runs: a worker builds a plant per plant-parameter set and a
+controller per kind once (``WorkerCache``) and reuses them for every run of every batch, and the
+batches are sized so that a task's overhead is a small share of its compute (``batch_size``). The
+client writes each finished batch as a part of the Parquet dataset (``dataset.write_part``), so a
+stop keeps every finished row, and ``resume`` skips the rows already written.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import time
+import uuid
+from collections import OrderedDict, defaultdict
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+from ..control.base import Controller, ControllerConfig
+from ..model.params import Params
+from ..plant import make_plant
+from ..study.loop import CaseResult, run_case
+from ..study.scenarios import Scenario
+from . import dataset
+from .spec import SweepSpec
+
+__all__ = ["WorkerCache", "WORKER_CACHE", "Run", "Batch", "run_batch", "row_of", "plan", "batch_size",
+           "SweepResult", "run_sweep", "TASK_SECONDS", "SECONDS_PER_SIMULATED_SECOND", "BATCHES_PER_WORKER",
+           "STOP_GRACE", "PLANT_CACHE"]
+
+#: Target compute per task [s]. A Dask task costs of the order of 1-10 ms (scheduling, pickling a
+#: batch of scenarios and its rows); 4 s of runs puts that well under the 5 % goal, and is short
+#: enough that a stop loses little and the progress bar moves.
+TASK_SECONDS = 4.0  # [s]
+#: Estimated wall time per simulated second of one run [s/s], for sizing batches only: some 17 ms
+#: on MuJoCo with GSMPC on one core here (0.5 s for a 30 s case, tools/bench_sweep.py).
+SECONDS_PER_SIMULATED_SECOND = 0.017
+#: At least this many batches per worker when the sweep is small, so that the workers share the
+#: tail of the sweep (the last batches) evenly.
+BATCHES_PER_WORKER = 4
+#: After a stop, how long to wait for the running batches to end their current run [s].
+STOP_GRACE = 30.0  # [s]
+#: Plants a worker keeps built (by plant name and parameters), least recently used dropped. A
+#: MuJoCo plant is some 10 ms to build; the runs are ordered so that one plant serves all its runs.
+PLANT_CACHE = 32
+
+
+class WorkerCache:
+    """Plants and controllers built once per worker process: ``run_case`` resets both at the start
+    of every case, so one of each serves every run."""
+
+    def __init__(self, max_plants: int = PLANT_CACHE) -> None:
+        self.max_plants = max_plants
+        self.plants: OrderedDict[tuple[str, Params], Any] = OrderedDict()
+        self.controllers: dict[ControllerConfig, Controller] = {}
+        self.builds = 0  # plants and controllers built by this process (for tests and benchmarks)
+
+    def plant(self, name: str, params: Params):
+        key = (name, params)
+        if key in self.plants:
+            self.plants.move_to_end(key)
+        else:
+            self.plants[key] = make_plant(name, params)
+            self.builds += 1
+            while len(self.plants) > self.max_plants:
+                self.plants.popitem(last=False)
+        return self.plants[key]
+
+    def controller(self, config: ControllerConfig) -> Controller:
+        if config not in self.controllers:
+            self.controllers[config] = Controller(config)
+            self.builds += 1
+        return self.controllers[config]
+
+
+WORKER_CACHE = WorkerCache()  # this process's plants and controllers (a cache; it steers nothing)
+
+
+@dataclass(frozen=True)
+class Run:
+    """One row to compute: its controller, its axis values and its scenario."""
+
+    controller: str
+    values: tuple
+    scenario: Scenario
+
+
+@dataclass(frozen=True)
+class Batch:
+    """One task: runs of one case on one kind of plant. ``stop_event`` names a Dask Event that,
+    once set, ends the batch after its current run."""
+
+    plant: str
+    case: str
+    stop_on_fall: bool
+    keys: tuple[str, ...]
+    runs: tuple[Run, ...]
+    stop_event: str | None = None
+
+
+def row_of(result: CaseResult, keys: Sequence[str], values: Sequence[Any]) -> dict[str, Any]:
+    """The dataset row of one run: its axis values and its metrics (``dataset.METRICS``)."""
+    m = result.metrics
+    row: dict[str, Any] = dict(zip(keys, values))
+    row.update({
+        "fell": bool(m["fell"]),
+        "settle_time": float(m["settle_time"]),
+        "peak_theta": m["peak_theta"], "peak_u": m["peak_u"], "iae_x": m["iae_x"],
+        "final_x_err": m["final_x_err"], "final_theta": m["final_theta"],
+        "rms_x": m["rms_x_last"], "rms_theta": m["rms_theta_last"],
+        "wall_time": result.wall_time,
+        "passed": result.passed,
+        "sim_time": m["duration"],
+    })
+    return row
+
+
+def run_one(run: Run, batch: Batch, cache: WorkerCache = WORKER_CACHE) -> CaseResult:
+    """One run as the sweep runs it: ``run_case`` with no sinks on this process's plant and controller."""
+    plant = cache.plant(batch.plant, run.scenario.plant_params)
+    controller = cache.controller(ControllerConfig(kind=run.controller))
+    return run_case(run.scenario, batch.case, plant, controller, stop_on_fall=batch.stop_on_fall)
+
+
+def run_batch(batch: Batch) -> dict[str, Any]:
+    """A task: every run of the batch (or those before a stop). Returns the rows by controller,
+    the batch's wall time and the time spent in ``run_case``."""
+    t0 = time.perf_counter()
+    stop = None
+    if batch.stop_event is not None:
+        from distributed import Event
+        stop = Event(batch.stop_event)
+    rows: dict[str, list] = defaultdict(list)
+    busy = 0.0
+    for run in batch.runs:
+        if stop is not None and stop.is_set():
+            break
+        res = run_one(run, batch)
+        busy += res.wall_time
+        rows[run.controller].append(row_of(res, batch.keys, run.values))
+    return {"rows": dict(rows), "wall": time.perf_counter() - t0, "busy": busy, "pid": os.getpid()}
+
+
+def batch_size(duration: float, n_runs: int, workers: int) -> int:
+    """Runs per task: about TASK_SECONDS of compute, but at least BATCHES_PER_WORKER batches per
+    worker when the sweep is small."""
+    per_run = max(duration, 1e-3) * SECONDS_PER_SIMULATED_SECOND
+    by_time = max(1, math.ceil(TASK_SECONDS / per_run))
+    by_share = max(1, math.ceil(n_runs / (BATCHES_PER_WORKER * max(1, workers))))
+    return max(1, min(by_time, by_share))
+
+
+def plan(spec: SweepSpec, skip: set[tuple] | frozenset = frozenset(), workers: int = 1,
+         size: int | None = None, stop_event: str | None = None) -> list[Batch]:
+    """The batches of a sweep, without the rows in ``skip`` (``dataset.row_key``). Runs on one
+    plant follow each other (every controller at a point, then the next point with the same plant
+    parameters), so that a worker builds each plant once."""
+    runs = [Run(c, p, sc) for p, sc in zip(spec.points, spec.scenarios) for c in spec.controllers
+            if dataset.row_key(c, p) not in skip]
+    order = {}
+    for r in runs:
+        order.setdefault(r.scenario.plant_params, len(order))
+    runs.sort(key=lambda r: order[r.scenario.plant_params])  # stable: point order within one plant
+    if not runs:
+        return []
+    duration = max(sc.duration for sc in spec.scenarios)
+    n = size or batch_size(duration, len(runs), workers)
+    return [Batch(spec.plant, spec.case, spec.stop_on_fall, spec.keys, tuple(runs[i:i + n]), stop_event)
+            for i in range(0, len(runs), n)]
+
+
+@dataclass
+class SweepResult:
+    """What a sweep did: rows written now, rows skipped (already there), whether it was stopped."""
+
+    path: Any
+    written: int = 0
+    skipped: int = 0
+    total: int = 0
+    stopped: bool = False
+    stop_reason: str | None = None
+    wall: float = 0.0
+    busy: float = 0.0  # sum of run_case wall times [s]
+    task_wall: float = 0.0  # sum of task wall times on the workers [s]
+    workers: int = 0
+    batches: int = 0
+    dashboard: str | None = None
+    parts: list = field(default_factory=list)
+
+
+def _dashboard_available() -> bool:
+    try:
+        import bokeh  # noqa: F401  (distributed serves its dashboard with bokeh)
+    except ImportError:
+        return False
+    return True
+
+
+def _meta(spec: SweepSpec, scheduler: str | None, workers: int) -> dict:
+    from ..study.runner import package_versions
+
+    return {"name": spec.name, "scenario": spec.scenario, "case": spec.case, "controllers": list(spec.controllers),
+            "axes": {a.key: dataset.axis_type(a.values) for a in spec.axes}, "points": len(spec.points),
+            "plant": spec.plant, "stop_on_fall": spec.stop_on_fall, "set": dict(spec.settings),
+            "source": spec.source, "sweep_file": spec.document, "scheduler": scheduler or "local",
+            "workers": workers, "versions": package_versions(), "metrics": dataset.METRICS}
+
+
+def _check_resumable(root, spec: SweepSpec) -> None:
+    meta = dataset.read_meta(root)
+    if not meta:
+        return
+    want = {a.key: dataset.axis_type(a.values) for a in spec.axes}
+    if meta.get("axes") != want or meta.get("case") != spec.case or meta.get("scenario") != spec.scenario \
+            or meta.get("set", {}) != dict(spec.settings) or meta.get("plant") != spec.plant \
+            or meta.get("stop_on_fall") != spec.stop_on_fall:
+        raise ValueError(f"{root} holds a different sweep (axes {meta.get('axes')}, scenario {meta.get('scenario')!r}, "
+                         f"case {meta.get('case')!r}); --resume needs the same sweep, or run without --resume "
+                         "to replace it")
+
+
+def run_sweep(spec: SweepSpec, out, scheduler: str | None = None, workers: int | None = None, resume: bool = False,
+              stop=None, on_start: Callable[[dict], None] | None = None,
+              on_batch: Callable[[int, int], None] | None = None, batch: int | None = None) -> SweepResult:
+    """Run a sweep into ``out/NAME.parquet``. ``stop`` (anything with ``is_set()``) ends it: the
+    running batches finish their current run, and every finished row is written. ``on_start``
+    gets {dashboard, workers, todo, skipped, batches}; ``on_batch(done_rows, todo_rows)`` follows
+    progress. ``batch`` fixes the runs per task (default ``batch_size``)."""
+    from distributed import Client, Event, LocalCluster, wait
+
+    root = dataset.dataset_path(out, spec.name)
+    if resume:
+        _check_resumable(root, spec)
+        skip = dataset.done_keys(root, spec.keys)
+    else:
+        dataset.clear(root)
+        skip = set()
+    res = SweepResult(root, total=spec.runs)
+    res.skipped = sum(1 for p in spec.points for c in spec.controllers if dataset.row_key(c, p) in skip)
+    dataset.write_meta(root, _meta(spec, scheduler, workers or 0))
+    axes = {a.key: dataset.axis_type(a.values) for a in spec.axes}
+    t0 = time.perf_counter()
+    cluster = None
+    if scheduler is None:
+        n = workers or os.cpu_count() or 1
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=":0" if _dashboard_available() else None,
+                               silence_logs=logging.ERROR)
+        client = Client(cluster)
+    else:
+        client = Client(scheduler, timeout="10s")
+    try:
+        if scheduler is not None and workers:
+            client.wait_for_workers(workers, timeout=60)
+        n_workers = len(client.scheduler_info(n_workers=-1)["workers"]) or 1
+        res.workers = n_workers
+        event_name = f"gsmpc-sweep-stop-{uuid.uuid4().hex}"
+        event = Event(event_name, client=client)
+        batches = plan(spec, skip, n_workers, batch, event_name)
+        todo = sum(len(b.runs) for b in batches)
+        res.batches = len(batches)
+        res.dashboard = client.dashboard_link if (cluster is None or _dashboard_available()) else None
+        if on_start is not None:
+            on_start({"dashboard": res.dashboard, "workers": n_workers, "todo": todo, "skipped": res.skipped,
+                      "batches": len(batches), "scheduler": scheduler or client.scheduler.address})
+        pending = set(client.map(run_batch, batches, pure=False))
+        done_rows = 0
+        stopping_since = None
+
+        def take(fut) -> None:
+            nonlocal done_rows
+            out_ = fut.result()
+            for ctrl, rows in out_["rows"].items():
+                if rows:
+                    res.parts.append(dataset.write_part(root, ctrl, rows, axes))
+                    done_rows += len(rows)
+                    res.written += len(rows)
+            res.busy += out_["busy"]
+            res.task_wall += out_["wall"]
+            if on_batch is not None:
+                on_batch(done_rows, todo)
+
+        while pending:
+            if stop is not None and stop.is_set() and stopping_since is None:
+                stopping_since = time.perf_counter()
+                event.set()  # every batch ends after its current run; those not started return at once
+            try:
+                finished, rest = wait(list(pending), timeout=0.5, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                continue
+            pending = set(rest)
+            for f in finished:
+                if f.status == "finished":
+                    take(f)
+                elif f.status == "error":
+                    raise f.exception()
+            if stopping_since is not None and time.perf_counter() - stopping_since > STOP_GRACE:
+                break
+        if stop is not None and stop.is_set():
+            res.stopped = True
+            res.stop_reason = getattr(stop, "reason", None)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    res.wall = time.perf_counter() - t0
+    return res
+
