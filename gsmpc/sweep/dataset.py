@@ -14,7 +14,6 @@ is stopped keeps every batch it finished.
 
 from __future__ import annotations
 
-import math
 import os
 import secrets
 import shutil
@@ -39,7 +38,8 @@ METRICS: dict[str, tuple[str, str, str]] = {
     "rms_x": ("float64", "m", "RMS of x - x_d over the last rms_window (10 s) of the run, the study's noise criterion"),
     "rms_theta": ("float64", "rad", "RMS of theta over the last rms_window (10 s) of the run"),
     "wall_time": ("float64", "s", "wall time of the closed loop (run_case), on its worker"),
-    "passed": ("bool", "", "the case met the study's criteria (check_case)"),
+    "passed": ("bool", "", "the case met the study's criteria (check_case), its minimum duration being the "
+               "run's own length"),
     "sim_time": ("float64", "s", "simulated time actually run (shorter when the run stopped at a fall)"),
 }
 
@@ -140,7 +140,3 @@ def clear(root: Path) -> None:
     """Remove a previous dataset (a new run without --resume starts afresh)."""
     if Path(root).is_dir():
         shutil.rmtree(root)
-
-
-def is_missing(v: Any) -> bool:
-    return v is None or (isinstance(v, float) and math.isnan(v))

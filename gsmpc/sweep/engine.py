@@ -17,18 +17,19 @@ import os
 import time
 import uuid
 from collections import OrderedDict, defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Sequence
 
 from ..control.base import Controller, ControllerConfig
 from ..model.params import Params
 from ..plant import make_plant
 from ..study.loop import CaseResult, run_case
+from ..study.metrics import CRITERIA, check_case, settle_deadline
 from ..study.scenarios import Scenario
 from . import dataset
 from .spec import SweepSpec
 
-__all__ = ["WorkerCache", "WORKER_CACHE", "Run", "Batch", "run_batch", "row_of", "plan", "batch_size",
+__all__ = ["WorkerCache", "WORKER_CACHE", "Run", "Batch", "run_batch", "row_of", "passed", "plan", "batch_size",
            "SweepResult", "run_sweep", "TASK_SECONDS", "SECONDS_PER_SIMULATED_SECOND", "BATCHES_PER_WORKER",
            "STOP_GRACE", "PLANT_CACHE"]
 
@@ -102,7 +103,17 @@ class Batch:
     stop_event: str | None = None
 
 
-def row_of(result: CaseResult, keys: Sequence[str], values: Sequence[Any]) -> dict[str, Any]:
+def passed(result: CaseResult, scenario: Scenario) -> bool:
+    """The study's criteria (``check_case``), with the run's requested length as the minimum
+    duration: a sweep that shortens its runs (10 s in the region of attraction) is judged on them."""
+    if result.interrupted or not result.metrics:
+        return False
+    c = replace(CRITERIA, min_duration=min(CRITERIA.min_duration, scenario.duration))
+    deadline = settle_deadline(scenario, c) if result.case == "A" else None
+    return not check_case(result.metrics, result.case, scenario.noisy, deadline, c)
+
+
+def row_of(result: CaseResult, scenario: Scenario, keys: Sequence[str], values: Sequence[Any]) -> dict[str, Any]:
     """The dataset row of one run: its axis values and its metrics (``dataset.METRICS``)."""
     m = result.metrics
     row: dict[str, Any] = dict(zip(keys, values))
@@ -113,7 +124,7 @@ def row_of(result: CaseResult, keys: Sequence[str], values: Sequence[Any]) -> di
         "final_x_err": m["final_x_err"], "final_theta": m["final_theta"],
         "rms_x": m["rms_x_last"], "rms_theta": m["rms_theta_last"],
         "wall_time": result.wall_time,
-        "passed": result.passed,
+        "passed": passed(result, scenario),
         "sim_time": m["duration"],
     })
     return row
@@ -141,7 +152,7 @@ def run_batch(batch: Batch) -> dict[str, Any]:
             break
         res = run_one(run, batch)
         busy += res.wall_time
-        rows[run.controller].append(row_of(res, batch.keys, run.values))
+        rows[run.controller].append(row_of(res, run.scenario, batch.keys, run.values))
     return {"rows": dict(rows), "wall": time.perf_counter() - t0, "busy": busy, "pid": os.getpid()}
 
 
@@ -183,7 +194,8 @@ class SweepResult:
     total: int = 0
     stopped: bool = False
     stop_reason: str | None = None
-    wall: float = 0.0
+    wall: float = 0.0  # the whole call, cluster start and stop included [s]
+    run_wall: float = 0.0  # from the first task submitted to the last result written [s]
     busy: float = 0.0  # sum of run_case wall times [s]
     task_wall: float = 0.0  # sum of task wall times on the workers [s]
     workers: int = 0
@@ -267,6 +279,7 @@ def run_sweep(spec: SweepSpec, out, scheduler: str | None = None, workers: int |
         if on_start is not None:
             on_start({"dashboard": res.dashboard, "workers": n_workers, "todo": todo, "skipped": res.skipped,
                       "batches": len(batches), "scheduler": scheduler or client.scheduler.address})
+        t_submit = time.perf_counter()
         pending = set(client.map(run_batch, batches, pure=False))
         done_rows = 0
         stopping_since = None
@@ -300,6 +313,7 @@ def run_sweep(spec: SweepSpec, out, scheduler: str | None = None, workers: int |
                     raise f.exception()
             if stopping_since is not None and time.perf_counter() - stopping_since > STOP_GRACE:
                 break
+        res.run_wall = time.perf_counter() - t_submit
         if stop is not None and stop.is_set():
             res.stopped = True
             res.stop_reason = getattr(stop, "reason", None)

@@ -53,7 +53,7 @@ DISTRIBUTIONS: dict[str, tuple[str, ...]] = {
 
 #: [sweep] keys -> meaning (the first five are the contract of issue 13).
 SWEEP_KEYS: dict[str, str] = {
-    "name": "required; names the output OUT/NAME.parquet (lowercase letters, digits, '_', '-')",
+    "name": "required; names the output OUT/NAME.parquet (letters, digits, '_', '-')",
     "scenario": "required; a shipped scenario, or one defined in scenario_file",
     "scenario_file": "optional; a scenario file (a path relative to the sweep file)",
     "case": f"required; the case letter, one of {', '.join(CASES)}",
@@ -75,7 +75,7 @@ AXIS_KEYS: dict[str, str] = {
               ", ".join(f"{k} ({', '.join(v)})" for k, v in DISTRIBUTIONS.items()),
 }
 
-NAME_RE = re.compile(r"^[a-z0-9_-]+$")
+NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
 
 
 class SweepFileError(ValueError):
@@ -326,7 +326,7 @@ def parse_sweep(doc: Mapping[str, Any], source: str, base_dir: Path | None = Non
             raise _err(source, f"sweep.{req}", f"is required ({SWEEP_KEYS[req]})")
     name = s["name"]
     if not isinstance(name, str) or not NAME_RE.match(name):
-        raise _err(source, "sweep.name", f"must be lowercase letters, digits, '_' and '-', got {name!r}")
+        raise _err(source, "sweep.name", f"must be letters, digits, '_' and '-', got {name!r}")
     case = s["case"]
     if case not in CASES:
         raise _err(source, "sweep.case", f"must be one of {', '.join(CASES)}, got {case!r}")

@@ -1,0 +1,174 @@
+"""Benchmark of the sweep engine: throughput with 1 and 2 Dask workers, the cost per run against
+``run_case`` alone, bytes per row, and (with --shipped) the wall time of the shipped sweeps.
+A benchmark, not a timed test: it prints its figures, the machine and its load, and the goals as
+PASS/MISS; it never fails on a number.
+
+Usage (from the repository root)::
+
+    python tools/bench_sweep.py                 # ~2-4 min on 2 idle cores
+    python tools/bench_sweep.py --runs 20       # quicker, noisier
+    python tools/bench_sweep.py --shipped       # also run the three shipped sweeps (minutes)
+    python tools/bench_sweep.py --out docs/bench_sweep.json
+
+What is measured (one machine, one run; compare only figures of the same run):
+
+1. ``run_case`` alone: RUNS runs of gauss_xd20 case D (seeds 0..RUNS-1, BENCH_DURATION s each,
+   GSMPC) in this process, on one plant and one controller built beforehand: seconds per run.
+2. The same RUNS runs as a sweep on a LocalCluster of 1 and of 2 single-threaded worker processes.
+   The sweep's time counts from the first task submitted to the last part file written (the
+   cluster's start, 2-5 s, is reported apart: it is paid once per sweep, not per run).
+   Cost per run = sweep time x workers / RUNS, against (1); speed-up = time(1) / time(2).
+   Task overhead = 1 - (time inside run_case) / (time inside the tasks), from the workers.
+3. Bytes per row: the dataset's Parquet bytes / rows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from gsmpc.control.base import Controller, ControllerConfig  # noqa: E402
+from gsmpc.plant import make_plant  # noqa: E402
+from gsmpc.study.loop import run_case  # noqa: E402
+from gsmpc.sweep import dataset  # noqa: E402
+from gsmpc.sweep.engine import run_sweep  # noqa: E402
+from gsmpc.sweep.spec import load_sweep, parse_sweep, shipped_sweeps  # noqa: E402
+
+#: Simulated seconds per benchmark run: long enough that a run (some 0.2-0.4 s) dwarfs a task's
+#: fixed cost, short enough that the benchmark takes minutes. The shipped sweeps use 10-30 s.
+BENCH_DURATION = 10.0  # [s]
+#: Runs per measurement (1 and 2 workers alike).
+RUNS = 60
+GOAL_SPEEDUP = 1.8
+GOAL_COST = 1.1
+
+
+def machine() -> dict:
+    cpu = platform.processor() or platform.machine()
+    try:
+        cpu = next(ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
+                   if ln.lower().startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
+            "platform": f"{platform.system()} {platform.release()}", "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
+
+
+def load() -> list[float]:
+    return [round(x, 2) for x in os.getloadavg()]
+
+
+def spec(runs: int):
+    doc = {"sweep": {"name": "bench", "scenario": "gauss_xd20", "case": "D", "controllers": ["gsmpc"],
+                     "set": {"duration": BENCH_DURATION},
+                     "axis": [{"key": "seed", "grid": {"start": 0, "stop": runs - 1, "num": runs}}]}}
+    return parse_sweep(doc, "bench")
+
+
+def alone(sp) -> float:
+    """Seconds per run of run_case in this process, plant and controller built beforehand."""
+    controller = Controller(ControllerConfig(kind="gsmpc"))
+    plant = make_plant("mujoco", sp.scenarios[0].plant_params)
+    run_case(sp.scenarios[0], sp.case, plant, controller, stop_on_fall=True)  # warm-up
+    t0 = time.perf_counter()
+    for sc in sp.scenarios:
+        run_case(sc, sp.case, plant, controller, stop_on_fall=True)
+    return (time.perf_counter() - t0) / len(sp.scenarios)
+
+
+def on_cluster(sp, workers: int, out: Path) -> dict:
+    res = run_sweep(sp, out, workers=workers)
+    root = res.path
+    size = sum(p.stat().st_size for p in root.rglob("part-*.parquet"))
+    return {"workers": workers, "rows": res.written, "batches": res.batches, "run_wall": res.run_wall,
+            "total_wall": res.wall, "startup": res.wall - res.run_wall,
+            "task_overhead": 1 - res.busy / res.task_wall if res.task_wall else float("nan"),
+            "per_run": res.run_wall * workers / max(1, res.written), "bytes_per_row": size / max(1, res.written),
+            "parts": len(res.parts)}
+
+
+def shipped(out: Path, workers: int) -> list[dict]:
+    rows = []
+    for name in shipped_sweeps():
+        sp = load_sweep(name)
+        l0 = load()
+        res = run_sweep(sp, out, workers=workers)
+        size = sum(p.stat().st_size for p in res.path.rglob("part-*.parquet"))
+        rows.append({"sweep": name, "runs": res.written, "total_wall": res.wall, "run_wall": res.run_wall,
+                     "cpu_in_runs": res.busy, "bytes_per_row": size / max(1, res.written), "load_before": l0,
+                     "load_after": load()})
+        print(f"  {name:>10}: {res.written} runs in {res.wall:.1f} s ({res.run_wall:.1f} s running, "
+              f"{res.busy:.0f} s in run_case), {size / max(1, res.written):.0f} B/row, load {l0} -> {load()}",
+              flush=True)
+    return rows
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=RUNS)
+    ap.add_argument("--shipped", action="store_true", help="also time the shipped sweeps")
+    ap.add_argument("--out", type=Path, help="write the figures as JSON here")
+    args = ap.parse_args()
+    m = machine()
+    print(f"machine: {m['cpu']}, {m['cores']} cores, {m['platform']}, Python {m['python']}, {m['date']}")
+    print(f"load average at start: {load()}  (other processes share these cores: read the figures with it)")
+    sp = spec(args.runs)
+    out = Path(tempfile.mkdtemp(prefix="bench-sweep-"))
+    figures: dict = {"machine": m, "runs": args.runs, "duration": BENCH_DURATION, "load_start": load()}
+    try:
+        t_alone = alone(sp)
+        figures["alone_per_run"] = t_alone
+        print(f"run_case alone: {t_alone * 1e3:.0f} ms per {BENCH_DURATION:g} s run (load {load()})", flush=True)
+        results = []
+        for w in (1, 2):
+            r = on_cluster(sp, w, out / f"w{w}")
+            r["load"] = load()
+            results.append(r)
+            print(f"{w} worker(s): {r['rows']} runs in {r['run_wall']:.2f} s ({r['rows'] / r['run_wall']:.2f} runs/s; "
+                  f"cluster start {r['startup']:.1f} s), {r['batches']} tasks, task overhead "
+                  f"{100 * r['task_overhead']:.2f} %, cost per run {r['per_run'] * 1e3:.0f} ms = "
+                  f"{r['per_run'] / t_alone:.2f}x run_case alone (load {r['load']})", flush=True)
+        figures["cluster"] = results
+        speedup = results[0]["run_wall"] / results[1]["run_wall"]
+        cost = results[0]["per_run"] / t_alone
+        figures.update(speedup=speedup, cost_ratio=cost, runs_per_core_second=1 / results[0]["per_run"],
+                       sim_seconds_per_core_second=BENCH_DURATION / results[0]["per_run"],
+                       bytes_per_row=results[1]["bytes_per_row"])
+        print()
+        print("| figure | value | goal |")
+        print("|---|---|---|")
+        print(f"| throughput, 1 worker | {results[0]['rows'] / results[0]['run_wall']:.2f} runs/s | |")
+        print(f"| throughput, 2 workers | {results[1]['rows'] / results[1]['run_wall']:.2f} runs/s | |")
+        print(f"| speed-up 2 vs 1 worker | {speedup:.2f}x | >= {GOAL_SPEEDUP}x "
+              f"{'PASS' if speedup >= GOAL_SPEEDUP else 'MISS'} |")
+        print(f"| cost per run / run_case alone (1 worker) | {cost:.3f}x | <= {GOAL_COST}x "
+              f"{'PASS' if cost <= GOAL_COST else 'MISS'} |")
+        print(f"| task overhead inside tasks (1 / 2 workers) | {100 * results[0]['task_overhead']:.2f} % / "
+              f"{100 * results[1]['task_overhead']:.2f} % | < 5 % |")
+        print(f"| runs per core-second ({BENCH_DURATION:g} s runs) | {figures['runs_per_core_second']:.2f} | |")
+        print(f"| simulated seconds per core-second | {figures['sim_seconds_per_core_second']:.1f} | |")
+        print(f"| bytes per row (Parquet, {results[1]['parts']} part files) | {figures['bytes_per_row']:.0f} | |")
+        if args.shipped:
+            print("\nshipped sweeps, 2 workers:")
+            figures["shipped"] = shipped(out / "shipped", 2)
+        figures["load_end"] = load()
+        print(f"\nload average at end: {figures['load_end']}")
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+    if args.out:
+        args.out.write_text(json.dumps(figures, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
