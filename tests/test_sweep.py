@@ -202,7 +202,7 @@ def test_sigterm_exits_128_plus_15_and_keeps_the_rows(tmp_path):
     out = tmp_path / "out"
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     proc = subprocess.Popen([sys.executable, "-m", "gsmpc.sweep", str(spec), "--out", str(out), "--workers", "2",
-                             "--batch", "1", "--quiet"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             "--batch", "1", "--flush", "0", "--quiet"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
     root = dataset.dataset_path(out, "small")
     try:

@@ -40,7 +40,6 @@ sys.path.insert(0, str(ROOT))
 from gsmpc.control.base import Controller, ControllerConfig  # noqa: E402
 from gsmpc.plant import make_plant  # noqa: E402
 from gsmpc.study.loop import run_case  # noqa: E402
-from gsmpc.sweep import dataset  # noqa: E402
 from gsmpc.sweep.engine import run_sweep  # noqa: E402
 from gsmpc.sweep.spec import load_sweep, parse_sweep, shipped_sweeps  # noqa: E402
 

@@ -43,6 +43,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="LocalCluster worker processes (default: one per core); with --scheduler, wait for N workers")
     p.add_argument("--resume", action="store_true", help="keep the rows already in the dataset and run the rest")
     p.add_argument("--batch", type=int, metavar="N", help="runs per task (default: sized to ~4 s of compute)")
+    p.add_argument("--flush", type=float, metavar="S", default=None,
+                   help="write the finished rows every S seconds (default 10; 0: after every batch)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
@@ -134,6 +136,8 @@ def run_main(argv: Sequence[str]) -> int:
         return _fail(f"--workers must be >= 1, got {args.workers}")
     if args.batch is not None and args.batch < 1:
         return _fail(f"--batch must be >= 1, got {args.batch}")
+    if args.flush is not None and not args.flush >= 0:
+        return _fail(f"--flush must be >= 0 seconds, got {args.flush}")
     if args.scheduler is not None and "://" not in args.scheduler:
         return _fail(f"--scheduler must be an address such as tcp://HOST:8786, got {args.scheduler!r}")
     try:
@@ -146,7 +150,7 @@ def run_main(argv: Sequence[str]) -> int:
     except ImportError as e:
         return _fail(f"{e.name} is missing: install the sweep extra, pip install \".[sweep]\"")
     from ..logs.files import WriteError
-    from .engine import run_sweep
+    from .engine import FLUSH_SECONDS, run_sweep
 
     stop = StopToken()
     caught: list[int] = []
@@ -169,7 +173,7 @@ def run_main(argv: Sequence[str]) -> int:
           f"({', '.join(spec.controllers)}) on {spec.scenario} case {spec.case}", file=sys.stderr, flush=True)
     try:
         res = run_sweep(spec, args.out, args.scheduler, args.workers, args.resume, stop, progress.start,
-                        progress.update, args.batch)
+                        progress.update, args.batch, FLUSH_SECONDS if args.flush is None else args.flush)
     except ValueError as e:  # a dataset of another sweep under --resume
         return _fail(str(e))
     except (WriteError, OSError) as e:

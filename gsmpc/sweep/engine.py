@@ -31,7 +31,7 @@ from .spec import SweepSpec
 
 __all__ = ["WorkerCache", "WORKER_CACHE", "Run", "Batch", "run_batch", "row_of", "passed", "plan", "batch_size",
            "SweepResult", "run_sweep", "TASK_SECONDS", "SECONDS_PER_SIMULATED_SECOND", "BATCHES_PER_WORKER",
-           "STOP_GRACE", "PLANT_CACHE"]
+           "STOP_GRACE", "PLANT_CACHE", "FLUSH_SECONDS", "FLUSH_ROWS"]
 
 #: Target compute per task [s]. A Dask task costs of the order of 1-10 ms (scheduling, pickling a
 #: batch of scenarios and its rows); 4 s of runs puts that well under the 5 % goal, and is short
@@ -43,6 +43,12 @@ SECONDS_PER_SIMULATED_SECOND = 0.017
 #: At least this many batches per worker when the sweep is small, so that the workers share the
 #: tail of the sweep (the last batches) evenly.
 BATCHES_PER_WORKER = 4
+#: The client writes the finished rows as a part file of each controller at most this often [s]
+#: (and at the end, at a stop, at an error): one file per batch would be some 4 kB of Parquet
+#: footer per file, more than its rows at the cluster's rate.
+FLUSH_SECONDS = 10.0  # [s]
+#: ... or as soon as this many rows are waiting (the memory of the client stays small).
+FLUSH_ROWS = 20_000
 #: After a stop, how long to wait for the running batches to end their current run [s].
 STOP_GRACE = 30.0  # [s]
 #: Plants a worker keeps built (by plant name and parameters), least recently used dropped. A
@@ -226,22 +232,23 @@ def _check_resumable(root, spec: SweepSpec) -> None:
     meta = dataset.read_meta(root)
     if not meta:
         return
-    want = {a.key: dataset.axis_type(a.values) for a in spec.axes}
-    if meta.get("axes") != want or meta.get("case") != spec.case or meta.get("scenario") != spec.scenario \
-            or meta.get("set", {}) != dict(spec.settings) or meta.get("plant") != spec.plant \
-            or meta.get("stop_on_fall") != spec.stop_on_fall:
-        raise ValueError(f"{root} holds a different sweep (axes {meta.get('axes')}, scenario {meta.get('scenario')!r}, "
-                         f"case {meta.get('case')!r}); --resume needs the same sweep, or run without --resume "
-                         "to replace it")
+    want = {"axes": {a.key: dataset.axis_type(a.values) for a in spec.axes}, "scenario": spec.scenario,
+            "case": spec.case, "set": dict(spec.settings), "plant": spec.plant, "stop_on_fall": spec.stop_on_fall}
+    differ = [f"{k} {meta.get(k)!r} there, {v!r} here" for k, v in want.items() if meta.get(k) != v]
+    if differ:
+        raise ValueError(f"{root} holds a different sweep ({'; '.join(differ)}); --resume needs the same sweep, "
+                         "or run without --resume to replace it")
 
 
 def run_sweep(spec: SweepSpec, out, scheduler: str | None = None, workers: int | None = None, resume: bool = False,
               stop=None, on_start: Callable[[dict], None] | None = None,
-              on_batch: Callable[[int, int], None] | None = None, batch: int | None = None) -> SweepResult:
+              on_batch: Callable[[int, int], None] | None = None, batch: int | None = None,
+              flush_seconds: float = FLUSH_SECONDS) -> SweepResult:
     """Run a sweep into ``out/NAME.parquet``. ``stop`` (anything with ``is_set()``) ends it: the
     running batches finish their current run, and every finished row is written. ``on_start``
     gets {dashboard, workers, todo, skipped, batches}; ``on_batch(done_rows, todo_rows)`` follows
-    progress. ``batch`` fixes the runs per task (default ``batch_size``)."""
+    progress. ``batch`` fixes the runs per task (default ``batch_size``); the finished rows are
+    written every ``flush_seconds`` (0: after every batch)."""
     from distributed import Client, Event, LocalCluster, wait
 
     root = dataset.dataset_path(out, spec.name)
@@ -265,6 +272,7 @@ def run_sweep(spec: SweepSpec, out, scheduler: str | None = None, workers: int |
         client = Client(cluster)
     else:
         client = Client(scheduler, timeout="10s")
+    flush = None
     try:
         if scheduler is not None and workers:
             client.wait_for_workers(workers, timeout=60)
@@ -284,16 +292,27 @@ def run_sweep(spec: SweepSpec, out, scheduler: str | None = None, workers: int |
         done_rows = 0
         stopping_since = None
 
+        buffer: dict[str, list] = defaultdict(list)
+        last_flush = [time.perf_counter()]
+
+        def flush() -> None:
+            for ctrl in list(buffer):
+                rows = buffer.pop(ctrl)  # popped first: a failed write is never written twice
+                if rows:
+                    res.parts.append(dataset.write_part(root, ctrl, rows, axes))
+                    res.written += len(rows)
+            last_flush[0] = time.perf_counter()
+
         def take(fut) -> None:
             nonlocal done_rows
             out_ = fut.result()
             for ctrl, rows in out_["rows"].items():
-                if rows:
-                    res.parts.append(dataset.write_part(root, ctrl, rows, axes))
-                    done_rows += len(rows)
-                    res.written += len(rows)
+                buffer[ctrl].extend(rows)
+                done_rows += len(rows)
             res.busy += out_["busy"]
             res.task_wall += out_["wall"]
+            if time.perf_counter() - last_flush[0] >= flush_seconds or sum(map(len, buffer.values())) >= FLUSH_ROWS:
+                flush()
             if on_batch is not None:
                 on_batch(done_rows, todo)
 
@@ -313,10 +332,15 @@ def run_sweep(spec: SweepSpec, out, scheduler: str | None = None, workers: int |
                     raise f.exception()
             if stopping_since is not None and time.perf_counter() - stopping_since > STOP_GRACE:
                 break
+        flush()
         res.run_wall = time.perf_counter() - t_submit
         if stop is not None and stop.is_set():
             res.stopped = True
             res.stop_reason = getattr(stop, "reason", None)
+    except BaseException:
+        if flush is not None:
+            flush()  # what was finished is kept, also when a task failed
+        raise
     finally:
         client.close()
         if cluster is not None:
