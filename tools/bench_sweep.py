@@ -14,11 +14,15 @@ What is measured (one machine, one run; compare only figures of the same run):
 
 1. ``run_case`` alone: RUNS runs of gauss_xd20 case D (seeds 0..RUNS-1, BENCH_DURATION s each,
    GSMPC) in this process, on one plant and one controller built beforehand: seconds per run.
-2. The same RUNS runs as a sweep on a LocalCluster of 1 and of 2 single-threaded worker processes.
-   The sweep's time counts from the first task submitted to the last part file written (the
-   cluster's start, 2-5 s, is reported apart: it is paid once per sweep, not per run).
-   Cost per run = sweep time x workers / RUNS, against (1); speed-up = time(1) / time(2).
-   Task overhead = 1 - (time inside run_case) / (time inside the tasks), from the workers.
+2. The same RUNS runs as a sweep on a LocalCluster of 1 and of 2 single-threaded worker processes,
+   through ``--scheduler`` (``run_sweep(scheduler=...)``) on a cluster started here and warmed up
+   (each worker builds its plant and controller first, as it does once per sweep). The sweep's
+   time counts from the first task submitted to the last part file written. Cost per run = sweep
+   time x workers / RUNS, against (1), measured just before; speed-up = time(1) / time(2).
+   On a shared machine wall times follow the other processes' load, so the CPU time per run is
+   given too (``time.process_time`` inside the tasks against the same in (1)): it is what the
+   engine adds, whatever the load. Task overhead = 1 - (time inside run_case) / (time inside
+   the tasks), from the workers.
 3. Bytes per row: the dataset's Parquet bytes / rows.
 """
 
@@ -74,25 +78,43 @@ def spec(runs: int):
     return parse_sweep(doc, "bench")
 
 
-def alone(sp) -> float:
-    """Seconds per run of run_case in this process, plant and controller built beforehand."""
+def alone(sp) -> tuple[float, float]:
+    """(wall, CPU) seconds per run of run_case in this process, plant and controller built beforehand."""
     controller = Controller(ControllerConfig(kind="gsmpc"))
     plant = make_plant("mujoco", sp.scenarios[0].plant_params)
     run_case(sp.scenarios[0], sp.case, plant, controller, stop_on_fall=True)  # warm-up
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for sc in sp.scenarios:
         run_case(sc, sp.case, plant, controller, stop_on_fall=True)
-    return (time.perf_counter() - t0) / len(sp.scenarios)
+    n = len(sp.scenarios)
+    return (time.perf_counter() - t0) / n, (time.process_time() - c0) / n
+
+
+def warm(scenario) -> int:
+    """On a worker: build its plant and controller (once per sweep in real use)."""
+    from gsmpc.sweep.engine import WORKER_CACHE
+
+    WORKER_CACHE.plant("mujoco", scenario.plant_params)
+    WORKER_CACHE.controller(ControllerConfig(kind="gsmpc"))
+    return os.getpid()
 
 
 def on_cluster(sp, workers: int, out: Path) -> dict:
-    res = run_sweep(sp, out, workers=workers)
-    root = res.path
-    size = sum(p.stat().st_size for p in root.rglob("part-*.parquet"))
+    import logging
+
+    from distributed import Client, LocalCluster
+
+    t0 = time.perf_counter()
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                      silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+        startup = time.perf_counter() - t0
+        client.run(warm, sp.scenarios[0])
+        res = run_sweep(sp, out, scheduler=cluster.scheduler_address, workers=workers)
+    size = sum(p.stat().st_size for p in res.path.rglob("part-*.parquet"))
+    n = max(1, res.written)
     return {"workers": workers, "rows": res.written, "batches": res.batches, "run_wall": res.run_wall,
-            "total_wall": res.wall, "startup": res.wall - res.run_wall,
-            "task_overhead": 1 - res.busy / res.task_wall if res.task_wall else float("nan"),
-            "per_run": res.run_wall * workers / max(1, res.written), "bytes_per_row": size / max(1, res.written),
+            "startup": startup, "task_overhead": 1 - res.busy / res.task_wall if res.task_wall else float("nan"),
+            "per_run": res.run_wall * workers / n, "cpu_per_run": res.task_cpu / n, "bytes_per_row": size / n,
             "parts": len(res.parts)}
 
 
@@ -125,23 +147,26 @@ def main() -> int:
     out = Path(tempfile.mkdtemp(prefix="bench-sweep-"))
     figures: dict = {"machine": m, "runs": args.runs, "duration": BENCH_DURATION, "load_start": load()}
     try:
-        t_alone = alone(sp)
-        figures["alone_per_run"] = t_alone
-        print(f"run_case alone: {t_alone * 1e3:.0f} ms per {BENCH_DURATION:g} s run (load {load()})", flush=True)
         results = []
         for w in (1, 2):
+            t_alone, c_alone = alone(sp)
+            print(f"run_case alone: {t_alone * 1e3:.0f} ms wall, {c_alone * 1e3:.0f} ms CPU per {BENCH_DURATION:g} s "
+                  f"run (load {load()})", flush=True)
             r = on_cluster(sp, w, out / f"w{w}")
-            r["load"] = load()
+            r.update(load=load(), alone=t_alone, alone_cpu=c_alone, cost=r["per_run"] / t_alone,
+                     cost_cpu=r["cpu_per_run"] / c_alone)
             results.append(r)
             print(f"{w} worker(s): {r['rows']} runs in {r['run_wall']:.2f} s ({r['rows'] / r['run_wall']:.2f} runs/s; "
                   f"cluster start {r['startup']:.1f} s), {r['batches']} tasks, task overhead "
-                  f"{100 * r['task_overhead']:.2f} %, cost per run {r['per_run'] * 1e3:.0f} ms = "
-                  f"{r['per_run'] / t_alone:.2f}x run_case alone (load {r['load']})", flush=True)
+                  f"{100 * r['task_overhead']:.2f} %, cost per run {r['per_run'] * 1e3:.0f} ms wall = "
+                  f"{r['cost']:.2f}x run_case alone, {r['cpu_per_run'] * 1e3:.0f} ms CPU = {r['cost_cpu']:.3f}x "
+                  f"(load {r['load']})", flush=True)
         figures["cluster"] = results
         speedup = results[0]["run_wall"] / results[1]["run_wall"]
-        cost = results[0]["per_run"] / t_alone
-        figures.update(speedup=speedup, cost_ratio=cost, runs_per_core_second=1 / results[0]["per_run"],
-                       sim_seconds_per_core_second=BENCH_DURATION / results[0]["per_run"],
+        cost = results[0]["cost"]
+        figures.update(speedup=speedup, cost_ratio=cost, cost_ratio_cpu=results[0]["cost_cpu"],
+                       runs_per_core_second=1 / results[0]["cpu_per_run"],
+                       sim_seconds_per_core_second=BENCH_DURATION / results[0]["cpu_per_run"],
                        bytes_per_row=results[1]["bytes_per_row"])
         print()
         print("| figure | value | goal |")
@@ -150,12 +175,14 @@ def main() -> int:
         print(f"| throughput, 2 workers | {results[1]['rows'] / results[1]['run_wall']:.2f} runs/s | |")
         print(f"| speed-up 2 vs 1 worker | {speedup:.2f}x | >= {GOAL_SPEEDUP}x "
               f"{'PASS' if speedup >= GOAL_SPEEDUP else 'MISS'} |")
-        print(f"| cost per run / run_case alone (1 worker) | {cost:.3f}x | <= {GOAL_COST}x "
+        print(f"| cost per run / run_case alone, wall (1 worker) | {cost:.3f}x | <= {GOAL_COST}x "
               f"{'PASS' if cost <= GOAL_COST else 'MISS'} |")
+        print(f"| cost per run / run_case alone, CPU (1 / 2 workers) | {results[0]['cost_cpu']:.3f}x / "
+              f"{results[1]['cost_cpu']:.3f}x | <= {GOAL_COST}x |")
         print(f"| task overhead inside tasks (1 / 2 workers) | {100 * results[0]['task_overhead']:.2f} % / "
               f"{100 * results[1]['task_overhead']:.2f} % | < 5 % |")
-        print(f"| runs per core-second ({BENCH_DURATION:g} s runs) | {figures['runs_per_core_second']:.2f} | |")
-        print(f"| simulated seconds per core-second | {figures['sim_seconds_per_core_second']:.1f} | |")
+        print(f"| runs per core-second, CPU ({BENCH_DURATION:g} s runs) | {figures['runs_per_core_second']:.2f} | |")
+        print(f"| simulated seconds per core-second, CPU | {figures['sim_seconds_per_core_second']:.1f} | |")
         print(f"| bytes per row (Parquet, {results[1]['parts']} part files) | {figures['bytes_per_row']:.0f} | |")
         if args.shipped:
             print("\nshipped sweeps, 2 workers:")

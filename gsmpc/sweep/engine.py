@@ -145,8 +145,8 @@ def run_one(run: Run, batch: Batch, cache: WorkerCache = WORKER_CACHE) -> CaseRe
 
 def run_batch(batch: Batch) -> dict[str, Any]:
     """A task: every run of the batch (or those before a stop). Returns the rows by controller,
-    the batch's wall time and the time spent in ``run_case``."""
-    t0 = time.perf_counter()
+    the batch's wall and CPU time [s] and the wall time spent in ``run_case``."""
+    t0, c0 = time.perf_counter(), time.process_time()
     stop = None
     if batch.stop_event is not None:
         from distributed import Event
@@ -159,7 +159,8 @@ def run_batch(batch: Batch) -> dict[str, Any]:
         res = run_one(run, batch)
         busy += res.wall_time
         rows[run.controller].append(row_of(res, run.scenario, batch.keys, run.values))
-    return {"rows": dict(rows), "wall": time.perf_counter() - t0, "busy": busy, "pid": os.getpid()}
+    return {"rows": dict(rows), "wall": time.perf_counter() - t0, "cpu": time.process_time() - c0, "busy": busy,
+            "pid": os.getpid()}
 
 
 def batch_size(duration: float, n_runs: int, workers: int) -> int:
@@ -204,6 +205,7 @@ class SweepResult:
     run_wall: float = 0.0  # from the first task submitted to the last result written [s]
     busy: float = 0.0  # sum of run_case wall times [s]
     task_wall: float = 0.0  # sum of task wall times on the workers [s]
+    task_cpu: float = 0.0  # sum of task CPU times on the workers [s]
     workers: int = 0
     batches: int = 0
     dashboard: str | None = None
@@ -311,6 +313,7 @@ def run_sweep(spec: SweepSpec, out, scheduler: str | None = None, workers: int |
                 done_rows += len(rows)
             res.busy += out_["busy"]
             res.task_wall += out_["wall"]
+            res.task_cpu += out_["cpu"]
             if time.perf_counter() - last_flush[0] >= flush_seconds or sum(map(len, buffer.values())) >= FLUSH_ROWS:
                 flush()
             if on_batch is not None:

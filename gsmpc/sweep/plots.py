@@ -227,9 +227,11 @@ def cdf(res: Results, out: Path | None = None, metrics: Sequence[str] = tuple(CD
             v = _scale(m, r[m][up].astype(float))
             v = np.sort(v[np.isfinite(v)])
             n = len(r["fell"])
+            label = f"{c} ({int(np.sum(~up))}/{n} fell)"
             if len(v):
-                ax.step(v, np.arange(1, len(v) + 1) / n, where="post",
-                        label=f"{c} ({int(np.sum(~up))}/{n} fell)")
+                ax.step(v, np.arange(1, len(v) + 1) / n, where="post", label=label)
+            else:  # every run fell: no curve, but the legend says so
+                ax.plot([], [], label=label)
         ax.set_xlabel(CDF_METRICS.get(m, m))
         ax.set_ylabel("share of runs")
         ax.set_ylim(0, 1.02)
