@@ -220,6 +220,35 @@ def _dashboard_available() -> bool:
     return True
 
 
+def _local_cluster(n: int):
+    """A LocalCluster of n single-threaded worker processes that ignore SIGINT: Ctrl-C in a
+    terminal reaches the whole process group, and it is this process that stops the sweep (the
+    workers finish their current run and return their rows) instead of each worker dying."""
+    import signal
+    import threading
+
+    from distributed import LocalCluster
+
+    kw = dict(n_workers=n, threads_per_worker=1, processes=True, silence_logs=logging.ERROR,
+              dashboard_address=":0" if _dashboard_available() else None)
+    if threading.current_thread() is not threading.main_thread():
+        return LocalCluster(**kw)
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # inherited by the spawned workers
+    try:
+        return LocalCluster(**kw)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _leave_terminal_group() -> int:
+    """On a LocalCluster worker: its own process group, so that a terminal's Ctrl-C reaches only
+    the command (a QP solver that catches SIGINT itself, as OSQP does, would otherwise cut the
+    run in progress short)."""
+    if hasattr(os, "setpgrp"):
+        os.setpgrp()
+    return os.getpid()
+
+
 def _meta(spec: SweepSpec, scheduler: str | None, workers: int) -> dict:
     from ..study.runner import package_versions
 
@@ -251,7 +280,7 @@ def run_sweep(spec: SweepSpec, out, scheduler: str | None = None, workers: int |
     gets {dashboard, workers, todo, skipped, batches}; ``on_batch(done_rows, todo_rows)`` follows
     progress. ``batch`` fixes the runs per task (default ``batch_size``); the finished rows are
     written every ``flush_seconds`` (0: after every batch)."""
-    from distributed import Client, Event, LocalCluster, wait
+    from distributed import Client, Event, wait
 
     root = dataset.dataset_path(out, spec.name)
     if resume:
@@ -268,10 +297,9 @@ def run_sweep(spec: SweepSpec, out, scheduler: str | None = None, workers: int |
     cluster = None
     if scheduler is None:
         n = workers or os.cpu_count() or 1
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=":0" if _dashboard_available() else None,
-                               silence_logs=logging.ERROR)
+        cluster = _local_cluster(n)
         client = Client(cluster)
+        client.run(_leave_terminal_group)
     else:
         client = Client(scheduler, timeout="10s")
     flush = None
