@@ -31,7 +31,7 @@ def test_constants_are_the_documented_ones():
     assert CASES == {"A": (False, False), "B": (True, False), "C": (False, True), "D": (True, True)}
     assert PLANT_KEYS == ("M", "m", "l", "eta")
     assert INITIAL_KEYS == ("x", "x_dot", "theta", "theta_dot")
-    assert SHIPPED_FILES == {"paper": "paper.toml"}
+    assert SHIPPED_FILES == {"paper": "paper.toml", "beyond": "beyond.toml"}
 
 
 def test_the_minimal_scenario_takes_the_defaults():
@@ -82,8 +82,10 @@ def test_get_scenario_names_the_valid_ones():
     assert get_scenario("mine", pool) is pool["mine"]
     with pytest.raises(UnknownScenario) as e:
         get_scenario("nope")
-    assert str(e.value) == ("unknown scenario 'nope'; valid scenarios: pulse_xd1, pulse_xd20, pulse_xd40, "
-                            "gauss_xd1, gauss_xd20, gauss_xd40 (or 'all')")
+    shipped = [n for g in SHIPPED_FILES for n in shipped_scenarios(g)]
+    assert str(e.value) == f"unknown scenario 'nope'; valid scenarios: {', '.join(shipped)} (or 'all')"
+    assert str(e.value).startswith("unknown scenario 'nope'; valid scenarios: pulse_xd1, pulse_xd20, pulse_xd40, "
+                                   "gauss_xd1, gauss_xd20, gauss_xd40, ")
     with pytest.raises(UnknownScenario, match="valid scenarios: mine "):
         get_scenario("nope", pool)
 

@@ -16,7 +16,7 @@ class FakeMPC:
     def __init__(self, name):
         self.name, self.last_solution, self.warm, self.resets, self.solves = name, None, [], 0, 0
 
-    def solve(self, X, x_target, u_prev):
+    def solve(self, X, x_target, u_prev, d=None):
         self.solves += 1
         self.last_solution = (np.array([self.name, self.solves]), np.array([-self.name]))
         return ("result", self.name, x_target, u_prev)
