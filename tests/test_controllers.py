@@ -71,7 +71,7 @@ def test_config_accepts_edge_values(kw):
 
 
 @pytest.mark.parametrize("kw, needle", [
-    (dict(kind="lqr"), "unknown controller 'lqr'"),
+    (dict(kind="lqr"), "unknown controller 'lqr'; valid controllers: gsmpc, single$"),
     (dict(model="exact"), "unknown model kind 'exact'"),
     (dict(governor=0.0), "governor lead"), (dict(governor=-1.0), "governor lead"),
     (dict(governor=True), "governor lead"), (dict(governor="3"), "governor lead"),
@@ -88,6 +88,9 @@ def test_config_as_dict_is_plain_data():
     d = ControllerConfig(model="paper", mpc=MPCSettings(terminal="soft")).as_dict()
     assert d["model"] == "paper" and d["mpc"]["terminal"] == "soft" and d["kind"] == "gsmpc"
     assert d["governor"] == 3.0 and d["mpc"]["horizon"] == 50
+    assert type(d["model"]) is str and type(d["mpc"]["terminal"]) is str  # plain JSON, not the enums
+    assert set(d) == {"kind", "model", "mpc", "governor", "hysteresis"}
+    assert set(d["mpc"]) == set(MPCSettings.__dataclass_fields__)
 
 
 def test_decision_has_no_event_by_default():

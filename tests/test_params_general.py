@@ -3,6 +3,7 @@ M != m != 1 kg, l != 0.5 m, eta != 10 kg/s and g != 9.81 m/s^2, checked against 
 here from the Lagrangian (not from gsmpc's own formula), and MuJoCo from an MJCF edited here."""
 
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -79,6 +80,7 @@ def test_jacobians_against_finite_differences_at_other_parameters(rng):
 def test_linear_models_use_the_parameters(theta_o, kind):
     Ts = 0.02
     mdl = linearize(theta_o, Ts, kind, P)
+    assert mdl.kind is kind and mdl.theta_o == theta_o and mdl.Ts == Ts
     Xo = np.array([0.0, 0.0, theta_o, 0.0])
     Af, Bf = fd_jacobians(Xo, np.zeros(3), P)
     np.testing.assert_allclose(mdl.A, Af, rtol=1e-6, atol=1e-6)
@@ -170,3 +172,61 @@ def test_mujoco_and_ode_agree_open_loop_at_other_parameters():
         u = 10.0 * np.cos(0.005 * k)
         xm, xo = mj.step(u, 0.2, 0.1), ode.step(u, 0.2, 0.1)
     np.testing.assert_allclose(xm, xo, rtol=1e-5, atol=1e-5)
+
+
+# -- the parameters' validation and the model's path ---------------------------------------------------
+
+@pytest.mark.parametrize("kw, msg", [
+    (dict(M=True), "Params.M must be a number, got True"), (dict(l="0.5"), "Params.l must be a number, got '0.5'"),
+    (dict(m=float("inf")), "Params.m must be finite, got inf"), (dict(g=float("nan")), "Params.g must be finite"),
+    (dict(eta=-1.0), "Params.eta must be >= 0, got -1.0"), (dict(g=-9.81), "Params.g must be >= 0"),
+    (dict(M=0.0), "Params.M must be > 0, got 0.0"), (dict(u_max=-1.0), "Params.u_max must be > 0"),
+])
+def test_bad_parameters_are_named(kw, msg):
+    with pytest.raises(ValueError) as e:
+        Params(**kw)
+    assert str(e.value).startswith(msg)
+
+
+def test_zero_friction_and_zero_gravity_are_allowed():
+    assert Params(eta=0.0).eta == 0.0 and Params(g=0.0).g == 0.0
+    assert type(Params(M=2).M) is float  # ints become floats
+
+
+def test_replace_refuses_unknown_names():
+    with pytest.raises(ValueError) as e:
+        PARAMS.replace(mass=2.0, M=1.0)
+    assert str(e.value) == "unknown plant parameter(s) ['mass']; valid: M, m, l, eta, g, u_max"
+    assert PARAMS.replace(M=2.0) == Params(M=2.0)
+
+
+def test_model_path_in_a_checkout_is_models_cips_xml():
+    import gsmpc
+
+    assert model_path() == Path(gsmpc.__file__).resolve().parents[1] / "models" / "cips.xml"
+
+
+def test_model_path_prefers_the_packaged_copy(tmp_path, monkeypatch):
+    from importlib import resources
+
+    from gsmpc.model import params as params_module
+
+    (tmp_path / "models").mkdir()
+    (tmp_path / "models" / "cips.xml").write_text("<mujoco/>")
+    asked = []
+    monkeypatch.setattr(resources, "files", lambda pkg: asked.append(pkg) or tmp_path)
+    assert params_module.model_path() == tmp_path / "models" / "cips.xml"
+    assert isinstance(params_module.model_path(), Path) and asked[0] == "gsmpc"
+
+
+def test_model_path_names_both_places_when_missing(tmp_path, monkeypatch):
+    from importlib import resources
+
+    from gsmpc.model import params as params_module
+
+    monkeypatch.setattr(resources, "files", lambda pkg: tmp_path / "pkg")
+    monkeypatch.setattr(params_module, "__file__", str(tmp_path / "src" / "gsmpc" / "model" / "params.py"))
+    with pytest.raises(FileNotFoundError) as e:
+        params_module.model_path()
+    assert str(e.value) == (f"cips.xml not found: looked in the package ({tmp_path / 'pkg' / 'models' / 'cips.xml'}) "
+                            f"and the checkout ({tmp_path / 'src' / 'models' / 'cips.xml'})")

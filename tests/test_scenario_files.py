@@ -206,3 +206,46 @@ def test_scenarios_are_frozen_and_compared_without_their_source():
     assert Scenario("a", 1.0, source="x") == Scenario("a", 1.0, source="y")
     with pytest.raises(AttributeError):
         SCENARIOS["pulse_xd1"].x_d = 2.0
+
+
+def test_noise_streams_and_span_of_a_case():
+    import numpy as np
+
+    g = SCENARIOS["gauss_xd1"]
+    f_m, f_M = g.disturbances("D", seed=5)
+    n = len(f_m.samples)
+    assert n == math.ceil((30.0 + 1.0) / 0.01) + 2  # the run and one second more
+    np.testing.assert_array_equal(f_m.samples, 0.5 * np.random.default_rng([5, 0]).standard_normal(n))
+    np.testing.assert_array_equal(f_M.samples, 1.0 * np.random.default_rng([5, 1]).standard_normal(n))
+
+
+def test_numbers_are_stored_as_floats():
+    s = parse(plant={"M": 2}, initial={"x": 3}, f_M={"kind": "step", "value": 2, "t_start": 1})
+    assert type(s.plant[0][1]) is float and type(s.initial[0]) is float
+    assert all(type(v) is float for _, v in s.f_M.values)
+    assert parse(plant={"M": 0.5}).plant_params.M == 0.5  # any positive mass
+
+
+def test_descriptions_use_the_given_hold_and_start():
+    assert "held 20 ms" in parse(f_m={"kind": "gauss", "sigma": 1, "hold": 0.02}).description
+    assert "f_M constant 2 N from 3 s" in parse(f_M={"kind": "step", "value": 2, "t_start": 3}).description
+
+
+def test_exact_messages():
+    assert refused("", name="all") == ("f.toml: scenario 'all': name must not be 'all' (it means every scenario "
+                                       "on the command line)")
+    assert refused("", initial=3) == "f.toml: scenario 's': initial must be a table, got 3"
+    assert refused("", doc={"scenario": [{"name": "s", "x_d": 1}], "zzz": 1}) == (
+        "f.toml: unknown top-level key 'zzz'; a scenario file holds [[scenario]] tables only")
+    assert refused("", doc={"scenario": [{"name": "a", "x_d": 1}, {"name": "a", "x_d": 2}]}) == (
+        "f.toml: scenario 'a': name 'a' is defined twice in the file")
+
+
+def test_unreadable_file_says_why(tmp_path):
+    with pytest.raises(ScenarioFileError) as e:
+        load_scenarios(tmp_path / "missing.toml")
+    assert str(e.value) == f"{tmp_path / 'missing.toml'}: cannot read the scenario file (No such file or directory)"
+
+
+def test_shipped_scenarios_name_their_file():
+    assert {s.source for s in SCENARIOS.values()} == {"paper.toml"}
