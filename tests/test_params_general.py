@@ -230,3 +230,26 @@ def test_model_path_names_both_places_when_missing(tmp_path, monkeypatch):
         params_module.model_path()
     assert str(e.value) == (f"cips.xml not found: looked in the package ({tmp_path / 'pkg' / 'models' / 'cips.xml'}) "
                             f"and the checkout ({tmp_path / 'src' / 'models' / 'cips.xml'})")
+
+
+# -- the plants' own edges ---------------------------------------------------------------------------
+
+def test_ode_plant_step_size_and_initial_state():
+    assert OdePlant(dt=0.002).dt == 0.002 and OdePlant().dt == 0.001  # default: the MJCF's timestep
+    for bad in (0.0, -0.001):
+        with pytest.raises(ValueError, match=r"plant step dt must be > 0 \[s\], got "):
+            OdePlant(dt=bad)
+    fresh = OdePlant().state
+    assert fresh.shape == (4,) and fresh.dtype == float and not fresh.any()
+    assert OdePlant().reset([0, 0, 1, 0]).dtype == float
+
+
+@pytest.mark.parametrize("cls", [OdePlant, MujocoPlant])
+def test_step_without_disturbances_means_none(cls):
+    a, b = cls(params=P), cls(params=P)
+    X0 = np.array([0.0, 0.0, 0.1, 0.0])
+    a.reset(X0), b.reset(X0)
+    for _ in range(50):
+        xa, xb = a.step(3.0), b.step(3.0, 0.0, 0.0)
+    np.testing.assert_array_equal(xa, xb)
+    assert a.params == P
