@@ -18,7 +18,7 @@ import numpy as np
 
 __all__ = ["temp_path", "atomic_write", "commit", "discard", "jsonable", "write_json", "write_csv", "stage_dir",
            "swap_in", "remove_stage",
-           "read_csv", "WriteError", "fsync_dir", "os_cause"]
+           "read_csv", "WriteError", "fsync_dir", "os_cause", "flatten"]
 
 
 class WriteError(OSError):
@@ -134,6 +134,17 @@ def jsonable(v: Any) -> Any:
     if dataclasses.is_dataclass(v) and not isinstance(v, type):
         return jsonable(dataclasses.asdict(v))
     return str(v)
+
+
+def flatten(d: dict, prefix: str = "") -> dict:
+    """{"mpc": {"Ts": 0.02}} -> {"mpc.Ts": 0.02}: nested tables as dotted keys."""
+    out: dict = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
 
 
 def write_json(path: Path, doc: Any) -> Path:

@@ -21,7 +21,7 @@ from typing import Any, Protocol, Sequence
 
 from ..control.base import Controller, ControllerConfig
 from ..control.estimator import DEFAULT_ESTIMATOR, Estimator, make_estimator
-from ..logs.files import WriteError, remove_stage, stage_dir, swap_in
+from ..logs.files import WriteError, flatten, remove_stage, stage_dir, swap_in
 from ..logs.records import CaseInfo
 from ..logs.sinks import CASE, SCENARIO, SINKS, SinkContext, make_sink
 from ..model.params import Params
@@ -140,22 +140,12 @@ def package_versions() -> dict[str, str]:
     return out
 
 
-def _flatten(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flatten(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
 def case_info(scenario: Scenario, case: str, opts: RunOptions, controller: Controller, duration: float,
               start_time_ns: int = 0, estimator: Estimator | None = None) -> CaseInfo:
     """The identity of one case for the logs' metadata."""
-    settings = _flatten(opts.config.as_dict())
+    settings = flatten(opts.config.as_dict())
     if estimator is not None and estimator.fields:  # only when the run has a sensor or estimator
-        settings.update(_flatten({"estimator": opts.estimator, **estimator.info()}))
+        settings.update(flatten({"estimator": opts.estimator, **estimator.info()}))
     return CaseInfo(scenario.name, case, opts.plant, opts.config.kind,
                     scenario.seed if opts.seed is None else opts.seed, scenario.x_d, duration, controller.Ts,
                     scenario.plant_params.l, loop_fields(controller, estimator), controller.info(),

@@ -33,6 +33,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..control.base import CONTROLLERS
+from ..logs.files import flatten
 from ..plant import PLANTS
 from ..study.scenarios import CASES, SHIPPED_FILES, Scenario, ScenarioFileError, parse_scenarios
 
@@ -354,7 +355,7 @@ def parse_sweep(doc: Mapping[str, Any], source: str, base_dir: Path | None = Non
     settings = s.get("set", {})
     if not isinstance(settings, dict):
         raise _err(source, "sweep.set", f"must be a table of dotted scenario keys, got {settings!r}")
-    settings = _flat(settings)
+    settings = flatten(settings)
 
     scenario = s["scenario"]
     if not isinstance(scenario, str):
@@ -414,17 +415,6 @@ def parse_sweep(doc: Mapping[str, Any], source: str, base_dir: Path | None = Non
             raise _err(source, f"point ({where})", f"gives a bad scenario: {e}") from None
     return SweepSpec(name, scenario, case, controllers, axes, points, tuple(scenarios), plant, stop_on_fall,
                      combine, settings, description, source, dict(doc))
-
-
-def _flat(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """{"plant": {"eta": 5}} and {"plant.eta": 5} alike -> {"plant.eta": 5}."""
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
 
 
 def load_sweep(path) -> SweepSpec:
