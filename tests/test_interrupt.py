@@ -25,7 +25,9 @@ def wait_for(pred, timeout):
 
 def start(out, jobs, *extra):
     # long cases, so that the signal surely lands in the middle of the run
-    cmd = [sys.executable, "-m", "gsmpc.sim", "--scenario", "gauss_xd20", "--out", str(out), "--duration", "300",
+    # long cases (the longest allowed), so that the signal surely lands in the middle of a case,
+    # however fast the machine
+    cmd = [sys.executable, "-m", "gsmpc.sim", "--scenario", "gauss_xd20", "--out", str(out), "--duration", "3600",
            "--jobs", str(jobs), "--quiet", *extra]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
@@ -42,19 +44,10 @@ def cases_begun(out, n):
 
 
 def cases_with_rows(out, n):
-    """``n`` cases have recorded rows: a .part stays empty (its header sits in the file buffer)
-    until the writer emits its first chunk of rows. Waiting for the .part to exist is not enough:
-    under load a worker can take seconds from its sinks' begin to its first control step, and a
-    signal that lands in between stops that case with no rows at all."""
-    def ready():
-        sizes = []
-        for f in running_parts(out):
-            try:
-                sizes.append(f.stat().st_size)
-            except OSError:  # renamed or removed meanwhile
-                pass
-        return sum(s > 0 for s in sizes) >= n
-    return ready
+    """``n`` cases are running: their ``.part`` files exist (a case's sinks begin right before its
+    first control step, and a started case always records that step, gsmpc.study.loop). The MCAP
+    writer keeps a case's rows until the case ends, so the file's size says nothing before."""
+    return cases_begun(out, n)
 
 
 @pytest.mark.parametrize("sig, jobs, times", [(signal.SIGINT, 1, 1), (signal.SIGINT, 2, 1), (signal.SIGTERM, 1, 1),

@@ -200,10 +200,13 @@ def test_replace_refuses_unknown_names():
     assert PARAMS.replace(M=2.0) == Params(M=2.0)
 
 
-def test_model_path_in_a_checkout_is_models_cips_xml():
+def test_model_path_is_the_packaged_copy_or_the_checkouts():
     import gsmpc
 
-    assert model_path() == Path(gsmpc.__file__).resolve().parents[1] / "models" / "cips.xml"
+    pkg = Path(gsmpc.__file__).resolve().parent
+    packaged = pkg / "models" / "cips.xml"  # an installed wheel carries it here
+    expected = packaged if packaged.is_file() else pkg.parent / "models" / "cips.xml"
+    assert model_path() == expected
 
 
 def test_model_path_prefers_the_packaged_copy(tmp_path, monkeypatch):
