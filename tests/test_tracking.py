@@ -10,7 +10,8 @@ import pytest
 pytest.importorskip("casadi", reason="the tracking controller plans with CasADi (pip install 'gsmpc[plan]')")
 
 from gsmpc.control import Controller, ControllerConfig  # noqa: E402
-from gsmpc.control.tracking import TRACKER, Tracking, TrackingSettings, zoh_series  # noqa: E402
+from gsmpc.control.tracking import TRACKER, Tracking, TrackingSettings  # noqa: E402
+from gsmpc.model.linearize import zoh_series  # noqa: E402
 from gsmpc.control.trajectory import CACHE_ENV  # noqa: E402
 from gsmpc.model.dynamics import jacobians  # noqa: E402
 from gsmpc.model.linearize import zoh  # noqa: E402

@@ -32,7 +32,7 @@ import scipy.linalg as sla
 
 from ..logs.records import Field
 from ..model.dynamics import f, jacobians
-from ..model.linearize import OPERATING_ANGLES, ModelKind, model_bank
+from ..model.linearize import OPERATING_ANGLES, ModelKind, model_bank, zoh_series
 from ..model.params import PARAMS, Params
 from ..plant.sensors import SensorSettings
 from .mpc import DISTURBANCE_COLUMNS
@@ -161,12 +161,7 @@ EXPM_TERMS = 9
 
 def taylor_expm(M) -> np.ndarray:
     """e^M by its truncated series (EXPM_TERMS terms): for the small ||M|| of one period."""
-    out = np.eye(len(M))
-    term = np.eye(len(M))
-    for k in range(1, EXPM_TERMS):
-        term = term @ M / k
-        out += term
-    return out
+    return zoh_series(M, np.zeros((len(M), 0)), 1.0, EXPM_TERMS)[0]
 
 
 class Estimator:

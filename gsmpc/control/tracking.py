@@ -11,14 +11,14 @@ import numpy as np
 
 from ..logs.records import CONTROLLER_FIELD, Field
 from ..model.dynamics import jacobians
+from ..model.linearize import zoh_series
 from ..model.params import PARAMS, Params
 from .base import Controller, ControllerConfig, Decision
 from .gsmpc import GSMPC
 from .mpc import dlqr
 from .trajectory import Plan, PlanCache, PlanSettings
 
-__all__ = ["TrackingSettings", "Tracking", "TRACKING_FIELDS", "TrackingGains", "tracking_gains", "TRACKER",
-           "zoh_series", "ZOH_TERMS"]
+__all__ = ["TrackingSettings", "Tracking", "TRACKING_FIELDS", "TrackingGains", "tracking_gains", "TRACKER"]
 
 #: The ``controller`` index while the plan is tracked; GSMPC's MPC i is reported as 1 + i.
 TRACKER = 0
@@ -63,25 +63,6 @@ class TrackingGains:
 
     plan: Plan
     K: np.ndarray  # (n, 4)
-
-
-#: Terms of the series in ``zoh_series``: with ||A Ts|| < 1 along the plans (Ts = 0.02 s) the
-#: 14th term is below 1e-16 of the first.
-ZOH_TERMS = 14
-
-
-def zoh_series(A, B, Ts: float, terms: int = ZOH_TERMS) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-order hold by the power series Ad = sum (A Ts)^k / k!, Bd = sum A^k Ts^(k+1) / (k+1)! B.
-    The same result as gsmpc.model.linearize.zoh (tests compare them) without scipy's expm,
-    whose LAPACK calls took ~20 ms on a 5 x 5 matrix with multithreaded BLAS on a busy machine
-    (against 0.1 ms here), and the TV-LQR needs one per plan step."""
-    n = A.shape[0]
-    Ad, P, G = np.eye(n), np.eye(n), np.eye(n) * Ts
-    for k in range(1, terms):
-        P = P @ A * (Ts / k)
-        Ad = Ad + P
-        G = G + P * (Ts / (k + 1))
-    return Ad, G @ B
 
 
 def tracking_gains(plan: Plan, s: TrackingSettings = TrackingSettings(), p: Params = PARAMS) -> TrackingGains:
