@@ -71,3 +71,14 @@ def test_bad_noise_settings():
         HeldGaussian(1.0, hold=0.0)
     with pytest.raises(ValueError, match="seed"):
         HeldGaussian(1.0, seed=-2)
+
+
+def test_mean_is_the_noise_free_value():
+    from gsmpc.study.disturbances import HeldGaussian, Step, TriangularPulse, Zero
+    step = Step(1.5, 5.0, "f_m")
+    assert step.mean(4.99) == 0.0 and step.mean(5.0) == 1.5 and step.mean(30.0) == 1.5
+    pulse = TriangularPulse(8.0, 8.5, 9.0, 2.0, "f_m")
+    assert pulse.mean(8.25) == pytest.approx(1.0) and pulse.mean(30.0) == 0.0
+    noise = HeldGaussian(0.5, 0.01, seed=0, duration=30.0, name="f_m")
+    assert noise(29.995) != 0.0 and noise.mean(29.995) == 0.0  # zero-mean noise
+    assert Zero("f_m").mean(3.0) == 0.0

@@ -1,9 +1,11 @@
 """Eq. 14 against MuJoCo, the sign conventions, and the analytic Jacobians (eqs. 22-25)."""
 
+import math
+
 import numpy as np
 import pytest
 
-from gsmpc.model.dynamics import f, jacobians
+from gsmpc.model.dynamics import f, jacobians, rest_angle
 
 LO = np.array([-50.0, -15.0, -np.pi, -20.0])
 HI = -LO
@@ -112,3 +114,18 @@ def test_bad_shapes_are_named():
         f([0, 0, 0], [0, 0, 0])
     with pytest.raises(ValueError, match="input U"):
         jacobians(np.zeros(4), [0, 0])
+
+
+
+@pytest.mark.parametrize("f_m", [1.0, -2.5, 0.0])
+def test_the_rest_angle_is_an_equilibrium_of_eq14(f_m):
+    from gsmpc.model.params import Params
+    for p in (Params(), Params(M=2.0, m=0.4, l=0.8)):
+        th = rest_angle(f_m, p)
+        assert math.tan(th) == pytest.approx(-f_m / (p.m * p.g), abs=1e-15)
+        for f_M in (0.0, 3.0):
+            X = np.array([0.7, 0.0, th, 0.0])
+            assert np.allclose(f(X, [f_m + f_M, f_m, f_M], p), 0.0, atol=1e-12)  # u = f_m + f_M holds it
+        if f_m:
+            assert np.sign(th) == -np.sign(f_m)  # the pole leans into the push
+    assert math.degrees(rest_angle(1.0)) == pytest.approx(-5.82, abs=0.005)  # Table 1's pole, 1 N

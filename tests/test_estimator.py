@@ -93,6 +93,25 @@ def test_pole_push_rests_leaning_at_the_only_equilibrium():
     assert tr["theta"][-1] == pytest.approx(-math.atan2(1.0, PARAMS.m * PARAMS.g), abs=math.radians(0.1))
 
 
+@pytest.mark.study_run
+def test_a_push_scenario_is_passed_offset_free_and_failed_without_the_estimator():
+    """push_xd1 judged end to end on the ODE plant (30 s): the Kalman filter's run passes the
+    study's criteria, theta measured from the rest angle; the exact-state run fails on x alone."""
+    from gsmpc.study.loop import run_case
+    from gsmpc.study.scenarios import all_shipped
+
+    sc, plant, ctrl = all_shipped()["push_xd1"], OdePlant(), Controller()
+    est = make_estimator("kalman", sc.sensor, ctrl.Ts)
+    for case in ("B", "C"):
+        free = run_case(sc, case, plant, ctrl, estimator=est)
+        assert free.passed, free.failures
+        exact = run_case(sc, case, plant, ctrl)
+        assert len(exact.failures) == 1 and exact.failures[0].startswith("final |x - x_d| "), exact.failures
+    assert free.metrics["rest_theta"] == 0.0  # C: a cart push leaves the pole upright
+    b = run_case(sc, "B", plant, ctrl, estimator=est).metrics
+    assert b["rest_theta"] == pytest.approx(math.radians(-5.82), abs=math.radians(0.01))
+
+
 def test_mpc_without_d_and_with_zero_d_is_the_same_qp():
     mpc = LinearMPC(linearize(math.pi / 6, TS), MPCSettings())
     X = np.array([0.1, 0.2, 0.3, -0.1])

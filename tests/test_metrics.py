@@ -31,6 +31,7 @@ def passing(**over) -> dict:
     """Figures that pass every criterion with room to spare (pulse and noisy judging alike)."""
     m = {"fell": False, "peak_theta": 0.1, "peak_u": 10.0, "duration": 30.0, "settle_time": 2.0,
          "recovery": [1.0, 1.0], "final_x_err": 0.0, "final_theta": 0.0, "final_x_dot": 0.0,
+         "final_mean_x_err": 0.0, "final_mean_theta": 0.0, "final_mean_x_dot": 0.0,
          "rms_x_last": 0.0, "rms_theta_last": 0.0}
     m.update(over)
     return m
@@ -51,6 +52,7 @@ def test_criteria_defaults_are_the_documented_ones():
     assert c.final_x == 0.02 and c.final_x_dot == 0.02
     assert c.final_theta == pytest.approx(math.radians(0.25))
     assert c.rms_window == 10.0
+    assert c.final_window == 1.0  # a noisy sensor: the mean of the last second is "the end"
     assert c.rms_x == 0.1
     assert c.rms_theta == pytest.approx(math.radians(1.0))
 
@@ -501,3 +503,84 @@ def test_the_same_run_fails_a_deadline_it_misses(pulse_xd1_case_a):
     m = pulse_xd1_case_a.metrics
     assert check_case(m, "A", False, m["settle_time"]) != []  # settled at, not before
     assert check_case(m, "A", False, m["settle_time"] + TS) == []
+
+
+# -- a noisy sensor: the end is the mean of the last final_window --------------------------------
+
+def noisy_end(mean_theta: float, amplitude: float, period: int = 10) -> np.ndarray:
+    """theta [rad] at rest but for the last 10 s: a square wave of +-amplitude about mean_theta
+    (zero mean over any whole number of periods), ending on its high half."""
+    th = np.zeros(N)
+    k = np.arange(500)
+    th[-500:] = mean_theta + amplitude * np.where((k // (period // 2)) % 2 == 0, -1.0, 1.0)
+    return th
+
+
+def test_a_noisy_sensor_judges_the_mean_of_the_last_second():
+    amp = math.radians(0.4)  # every sample of the last 10 s is 0.4 deg off, the mean is 0
+    m = case_metrics(trace(theta=noisy_end(0.0, amp)), 1.0)
+    assert m["final_theta"] == pytest.approx(amp)
+    assert m["final_mean_theta"] == pytest.approx(0.0, abs=1e-12)
+    assert check_case(m, "B", False, None) == [f"final |theta| 0.400 deg > 0.25 deg"]  # the last sample
+    assert check_case(m, "B", False, None, sensor_noise=True) == []  # the mean
+
+
+def test_a_noisy_sensor_still_sees_an_offset():
+    off = CRITERIA.final_theta + math.radians(0.01)
+    m = case_metrics(trace(theta=noisy_end(off, math.radians(0.1))), 1.0)
+    assert m["final_mean_theta"] == pytest.approx(off)
+    assert check_case(m, "B", False, None, sensor_noise=True) == [
+        "final |theta| (mean over the last 1 s) 0.260 deg > 0.25 deg"]
+    x = np.full(N, 1.0)
+    x[-50:] += CRITERIA.final_x + 0.001
+    m = case_metrics(trace(x=x), 1.0)
+    assert check_case(m, "B", False, None, sensor_noise=True) == [
+        "final |x - x_d| (mean over the last 1 s) 0.0210 m > 0.02 m"]
+    xdot = np.zeros(N)
+    xdot[-50:] = CRITERIA.final_x_dot + 0.001
+    m = case_metrics(trace(x_dot=xdot), 1.0)
+    assert check_case(m, "B", False, None, sensor_noise=True) == [
+        "final |x_dot| (mean over the last 1 s) 0.0210 m/s > 0.02 m/s"]
+
+
+def test_the_final_window_is_the_last_final_window_seconds():
+    th = np.zeros(N)
+    th[-75:-50] = math.radians(1.0)  # 1 deg from 1.5 s to 1 s before the end, 0 after
+    m = case_metrics(trace(theta=th), 1.0)
+    assert m["final_mean_theta"] == pytest.approx(0.0)
+    m = case_metrics(trace(theta=th), 1.0, c=Criteria(final_window=1.5))
+    assert m["final_mean_theta"] == pytest.approx(math.radians(1.0) * 25 / 75)
+
+
+def test_a_noisy_sensor_also_applies_the_rms_limits():
+    # a sustained 1.2 deg oscillation whose last samples and mean are fine
+    th = noisy_end(0.0, math.radians(1.2))
+    th[-1] = 0.0
+    m = case_metrics(trace(theta=th), 1.0)
+    assert check_case(m, "B", False, None) == []  # judged by the last sample: at rest
+    assert check_case(m, "B", False, None, sensor_noise=True) == [
+        "RMS theta over the last 10 s 1.199 deg > 1 deg"]
+    assert check_case(passing(rms_x_last=0.11), "B", False, None, sensor_noise=True) == [
+        "RMS(x - x_d) over the last 10 s 0.110 m > 0.1 m"]
+    assert check_case(passing(rms_x_last=0.11), "B", False, None) == []
+
+
+# -- a constant pole push: theta is measured from the rest angle --------------------------------
+
+def test_final_and_rms_theta_are_measured_from_the_rest_angle():
+    rest = math.radians(-5.82)
+    th = np.where(np.arange(N) * TS >= 5.0, rest, 0.0)
+    m = case_metrics(trace(theta=th), 1.0, rest_theta=rest)
+    assert m["rest_theta"] == rest
+    assert m["final_theta"] == pytest.approx(0.0, abs=1e-12)
+    assert m["final_mean_theta"] == pytest.approx(0.0, abs=1e-12)
+    assert m["rms_theta_last"] == pytest.approx(0.0, abs=1e-12)
+    assert check_case(m, "B", False, None) == []
+    upright = case_metrics(trace(theta=th), 1.0)  # judged as if the pole could stand upright
+    assert upright["final_theta"] == pytest.approx(abs(rest))
+    assert check_case(upright, "B", False, None) == ["final |theta| 5.820 deg > 0.25 deg"]
+    off = case_metrics(trace(theta=th + math.radians(0.3)), 1.0, rest_theta=rest)
+    assert check_case(off, "B", False, None) == ["final |theta - theta_rest (-5.82 deg)| 0.300 deg > 0.25 deg"]
+    assert check_case(off, "B", True, None) == []  # RMS 0.3 deg < 1 deg
+    wobble = case_metrics(trace(theta=th + noisy_end(0.0, math.radians(1.5))), 1.0, rest_theta=rest)
+    assert check_case(wobble, "B", True, None) == ["RMS theta - theta_rest over the last 10 s 1.500 deg > 1 deg"]

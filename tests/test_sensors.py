@@ -159,3 +159,14 @@ def test_scenario_all_is_the_papers_six_and_names_find_every_shipped_file(tmp_pa
     scs, opts = parse_options(["--scenario", "push_xd1", "--out", str(tmp_path), "--estimator", "ekf"])[:2]
     assert [s.name for s in scs] == ["push_xd1"] and scs[0].source == "beyond.toml" and opts.estimator == "ekf"
     assert parse_options(["--scenario", "pulse_xd1", "--out", str(tmp_path)])[1].estimator == "kalman"
+
+
+@pytest.mark.parametrize("key", ["x_resolution", "theta_resolution", "x_sigma", "theta_sigma"])
+def test_any_noise_or_count_makes_a_sensor_noisy(key):
+    assert SensorSettings(**{key: 1e-4}).noisy
+    assert SensorSettings(measure=ENCODERS, **{key: 1e-4}).noisy
+
+
+def test_exact_or_late_readings_are_not_noisy():
+    assert not SensorSettings().noisy
+    assert not SensorSettings(measure=ENCODERS, delay=0.02).noisy  # late but exact: the loop can rest

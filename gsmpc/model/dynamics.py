@@ -14,7 +14,7 @@ import numpy as np
 
 from .params import PARAMS, Params
 
-__all__ = ["f", "jacobians", "N_STATE", "N_INPUT"]
+__all__ = ["f", "jacobians", "rest_angle", "N_STATE", "N_INPUT"]
 
 N_STATE = 4
 N_INPUT = 3
@@ -83,3 +83,11 @@ def jacobians(X, U, p: Params = PARAMS) -> tuple[np.ndarray, np.ndarray]:
     B[1] = [df2_du, df2_dfm, df2_dfM]
     B[3] = [c / (l * D), c / (m * l) - c * s * s / (l * D), -c / (l * D)]
     return A, B
+
+
+def rest_angle(f_m: float, p: Params = PARAMS) -> float:
+    """The only angle [rad] at which the pole can rest (x_ddot = theta_ddot = 0) under a constant
+    pole push f_m [N]: eq. 14's theta_ddot = 0 gives f_m cos(theta) + m g sin(theta) = 0, so
+    tan(theta_s) = -f_m / (m g) (-5.82 deg for 1 N on Table 1's pole). The cart push f_M moves no
+    rest angle: at rest u = f_m + f_M balances both."""
+    return -float(np.arctan2(f_m, p.m * p.g))

@@ -78,6 +78,12 @@ class SensorSettings:
         return self == SensorSettings()
 
     @property
+    def noisy(self) -> bool:
+        """True when a reading carries noise or a count's error: the loop then never comes to
+        rest (the study judges its final state over a window, ``Criteria.final_window``)."""
+        return any(v > 0 for v in (self.x_resolution, self.theta_resolution, self.x_sigma, self.theta_sigma))
+
+    @property
     def full(self) -> bool:
         return self.measure == FULL_STATE
 

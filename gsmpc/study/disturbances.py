@@ -62,6 +62,11 @@ class Disturbance:
     def active(self) -> bool:
         return True
 
+    def mean(self, t: float) -> float:
+        """The noise-free value [N] at time t: what a loop resting at t must balance (a noise kind
+        is zero-mean: 0)."""
+        return 0.0 if self.noise else float(self(t))
+
     def describe(self) -> str:
         return type(self).__name__
 

@@ -17,6 +17,7 @@ import numpy as np
 from ..control.base import Controller
 from ..control.estimator import Estimator, ExactState
 from ..logs.files import WriteError
+from ..model.dynamics import rest_angle
 from ..logs.records import CaseInfo, CaseSink, Field, record_fields
 from ..plant import Plant, constant_runs
 from ..plant.sensors import Sensor
@@ -229,13 +230,15 @@ def run_case(scenario: Scenario, case: str, plant: Plant, controller: Controller
         raise
     wall = _perf_counter() - t0
     arrays = trace.arrays()
-    metrics = case_metrics(arrays, scenario.x_d, _pulses(f_m, f_M), step_time=trace.step_time[:trace.n]) \
-        if trace.n > 1 else {}
+    rest = rest_angle(f_m.mean(duration), scenario.plant_params)
+    metrics = case_metrics(arrays, scenario.x_d, _pulses(f_m, f_M), step_time=trace.step_time[:trace.n],
+                           rest_theta=rest) if trace.n > 1 else {}
     if trace.stopped:
         failures = ["interrupted"]
     else:
         deadline = settle_deadline(scenario) if "A" == case else None
-        failures = check_case(metrics, case, scenario.noisy, deadline, min_duration=scenario.duration)
+        failures = check_case(metrics, case, scenario.noisy, deadline, min_duration=scenario.duration,
+                              sensor_noise=scenario.sensor.noisy)
     result = CaseResult(scenario.name, case, arrays, metrics, failures, wall, trace.stopped, events, info)
     finish_sinks(sinks, result)
     return result

@@ -26,6 +26,8 @@ class Criteria:
     u_max                |u| must stay within this [N] (Table 1's bound)
     recover_within       after each pulse ends, back in the band within this [s]
     final_x, final_theta, final_x_dot   pulse cases, at the end [m, rad, m/s]
+    final_window         with a noisy sensor, "at the end" is the mean over the last
+                         final_window [s], and the RMS limits below apply too
     rms_window           Gaussian cases: RMS over the last rms_window [s] ...
     rms_x, rms_theta     ... of x - x_d and of theta must not exceed these [m, rad]
     """
@@ -45,6 +47,12 @@ class Criteria:
     final_x: float = 0.02
     final_theta: float = math.radians(0.25)
     final_x_dot: float = 0.02
+    # A noisy sensor keeps the loop from resting: with the encoders of beyond.toml the shipped
+    # loop's steady-state RMS theta is 0.17 deg and RMS x_dot 0.022 m/s (linear theory 0.173 and
+    # 0.0221, MuJoCo 0.168 and 0.0229), so by chance one sample in six exceeds final_theta and one
+    # in three final_x_dot. The mean over 1 s has a standard deviation of 0.036 deg and 0.0034 m/s
+    # (theory): an offset is still seen, the noise is not (docs/estimation.md).
+    final_window: float = 1.0
     rms_window: float = 10.0
     rms_x: float = 0.1
     rms_theta: float = math.radians(1.0)
@@ -80,7 +88,7 @@ def _enter_for_good(t, ok, t0: float, t1: float) -> float:
 
 
 def case_metrics(trace: dict, x_d: float, pulses: list[tuple[float, float]] = (), c: Criteria = CRITERIA,
-                 step_time=None) -> dict:
+                 step_time=None, rest_theta: float = 0.0) -> dict:
     """Figures of one run from its per-control-step trace (arrays keyed by FIELDS names).
 
     pulses: (start, end) [s] of each disturbance pulse in the run, in time order.
@@ -88,6 +96,9 @@ def case_metrics(trace: dict, x_d: float, pulses: list[tuple[float, float]] = ()
     starts (or the end): a pulse that arrives before the step has settled does not hide the
     settling that follows it; recovery_i is the time after pulse i ends until it is back in the band
     for good (until the next pulse or the end); 0 if the pulse never left the band.
+    rest_theta: the angle [rad] the pole must rest at under the disturbances at the end
+    (``gsmpc.model.dynamics.rest_angle``; 0 but for a constant pole push): the final and RMS
+    figures of theta are measured from it.
     """
     t, x, th, u = (np.asarray(trace[k], dtype=float) for k in ("t", "x", "theta", "u"))
     xdot = np.asarray(trace["x_dot"], dtype=float)
@@ -109,6 +120,7 @@ def case_metrics(trace: dict, x_d: float, pulses: list[tuple[float, float]] = ()
     e = x - x_d
     sgn = 1.0 if x_d >= 0 else -1.0
     last = t >= t_end - c.rms_window - 1e-9
+    tail = t >= t_end - c.final_window - 1e-9
     ctrl = np.asarray(trace["controller"])
     fell = bool(np.any(np.abs(th) >= c.fall_angle))
     out = {
@@ -123,10 +135,14 @@ def case_metrics(trace: dict, x_d: float, pulses: list[tuple[float, float]] = ()
         "iae_x": float(np.sum(np.abs(e)) * Ts),
         "iae_theta": float(np.sum(np.abs(th)) * Ts),
         "final_x_err": float(abs(e[-1])),
-        "final_theta": float(abs(th[-1])),
+        "rest_theta": float(rest_theta),
+        "final_theta": float(abs(th[-1] - rest_theta)),
         "final_x_dot": float(abs(xdot[-1])),
+        "final_mean_x_err": float(abs(np.mean(e[tail]))),
+        "final_mean_theta": float(abs(np.mean(th[tail]) - rest_theta)),
+        "final_mean_x_dot": float(abs(np.mean(xdot[tail]))),
         "rms_x_last": float(np.sqrt(np.mean(e[last] ** 2))),
-        "rms_theta_last": float(np.sqrt(np.mean(th[last] ** 2))),
+        "rms_theta_last": float(np.sqrt(np.mean((th[last] - rest_theta) ** 2))),
         "switches": int(np.count_nonzero(np.diff(ctrl))),
     }
     if "fallback" in trace:
@@ -140,13 +156,16 @@ def case_metrics(trace: dict, x_d: float, pulses: list[tuple[float, float]] = ()
 
 
 def check_case(m: dict, case: str, noisy: bool, settle_by: float | None, c: Criteria = CRITERIA,
-               min_duration: float | None = None) -> list[str]:
+               min_duration: float | None = None, sensor_noise: bool = False) -> list[str]:
     """The criteria a case fails (empty: it passes).
 
     noisy: the scenario's disturbances are noise, judged by RMS over the last ``rms_window``;
     otherwise the state at the end is judged, and each pulse's recovery. settle_by: case A's
     deadline [s] (``settle_deadline``), None for no settle check. min_duration: the run must
     last this long [s] (the scenario's own duration; default ``c.min_duration``, the paper's 30 s).
+    sensor_noise: the sensor's readings are noisy (``SensorSettings.noisy``), so the loop never
+    rests: the state at the end is the mean over the last ``final_window``, and the RMS limits
+    apply as well.
     """
     min_duration = c.min_duration if min_duration is None else min_duration
     fails = []
@@ -162,16 +181,21 @@ def check_case(m: dict, case: str, noisy: bool, settle_by: float | None, c: Crit
         for i, r in enumerate(m["recovery"]):
             if not (r <= c.recover_within):
                 fails.append(f"pulse {i + 1}: back in the band {r:.2f} s after it ended (> {c.recover_within:g} s)")
-        if m["final_x_err"] > c.final_x:
-            fails.append(f"final |x - x_d| {m['final_x_err']:.4f} m > {c.final_x} m")
-        if m["final_theta"] > c.final_theta:
-            fails.append(f"final |theta| {math.degrees(m['final_theta']):.3f} deg > {math.degrees(c.final_theta):g} deg")
-        if m["final_x_dot"] > c.final_x_dot:
-            fails.append(f"final |x_dot| {m['final_x_dot']:.4f} m/s > {c.final_x_dot} m/s")
-    else:
+        key, what = ("final_mean_", f" (mean over the last {c.final_window:g} s)") if sensor_noise else ("final_", "")
+        rest = m.get("rest_theta", 0.0)
+        angle = "theta" if rest == 0 else f"theta - theta_rest ({math.degrees(rest):+.2f} deg)"
+        if m[key + "x_err"] > c.final_x:
+            fails.append(f"final |x - x_d|{what} {m[key + 'x_err']:.4f} m > {c.final_x} m")
+        if m[key + "theta"] > c.final_theta:
+            fails.append(f"final |{angle}|{what} {math.degrees(m[key + 'theta']):.3f} deg > "
+                         f"{math.degrees(c.final_theta):g} deg")
+        if m[key + "x_dot"] > c.final_x_dot:
+            fails.append(f"final |x_dot|{what} {m[key + 'x_dot']:.4f} m/s > {c.final_x_dot} m/s")
+    if noisy or sensor_noise:
+        angle = "theta" if m.get("rest_theta", 0.0) == 0 else "theta - theta_rest"
         if m["rms_x_last"] > c.rms_x:
             fails.append(f"RMS(x - x_d) over the last {c.rms_window:g} s {m['rms_x_last']:.3f} m > {c.rms_x} m")
         if m["rms_theta_last"] > c.rms_theta:
-            fails.append(f"RMS theta over the last {c.rms_window:g} s {math.degrees(m['rms_theta_last']):.3f} deg"
+            fails.append(f"RMS {angle} over the last {c.rms_window:g} s {math.degrees(m['rms_theta_last']):.3f} deg"
                          f" > {math.degrees(c.rms_theta):g} deg")
     return fails

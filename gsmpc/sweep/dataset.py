@@ -34,9 +34,10 @@ METRICS: dict[str, tuple[str, str, str]] = {
     "peak_u": ("float64", "N", "max |u|"),
     "iae_x": ("float64", "m s", "integral of |x - x_d| over the run"),
     "final_x_err": ("float64", "m", "|x - x_d| at the end (at the fall, when the run stopped there)"),
-    "final_theta": ("float64", "rad", "|theta| at the end"),
+    "final_theta": ("float64", "rad", "|theta - theta_rest| at the end (theta_rest: the angle a constant pole "
+                    "push leaves the pole resting at, else 0)"),
     "rms_x": ("float64", "m", "RMS of x - x_d over the last rms_window (10 s) of the run, the study's noise criterion"),
-    "rms_theta": ("float64", "rad", "RMS of theta over the last rms_window (10 s) of the run"),
+    "rms_theta": ("float64", "rad", "RMS of theta - theta_rest over the last rms_window (10 s) of the run"),
     "wall_time": ("float64", "s", "wall time of the closed loop (run_case), on its worker"),
     "passed": ("bool", "", "the case met the study's criteria (check_case), its minimum duration being the "
                "run's own length"),

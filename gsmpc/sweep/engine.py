@@ -116,7 +116,8 @@ def passed(result: CaseResult, scenario: Scenario) -> bool:
         return False
     c = replace(CRITERIA, min_duration=min(CRITERIA.min_duration, scenario.duration))
     deadline = settle_deadline(scenario, c) if result.case == "A" else None
-    return not check_case(result.metrics, result.case, scenario.noisy, deadline, c)
+    return not check_case(result.metrics, result.case, scenario.noisy, deadline, c,
+                          sensor_noise=scenario.sensor.noisy)
 
 
 def row_of(result: CaseResult, scenario: Scenario, keys: Sequence[str], values: Sequence[Any]) -> dict[str, Any]:
