@@ -14,7 +14,7 @@ from typing import Sequence
 from urllib.parse import urlsplit
 
 from .control.base import CONTROLLERS, ControllerConfig
-from .control.estimator import DEFAULT_ESTIMATOR, ESTIMATORS
+from .control.estimator import ESTIMATORS
 from .control.governor import GOVERNOR_LEAD
 from .logs.files import WriteError
 from .logs.sinks import SINKS
@@ -153,8 +153,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "or delta (A_i (X - X_o) + B_i U)")
     ap.add_argument("--governor", default=str(GOVERNOR_LEAD),
                     help=f"reference-governor lead in m, or 'none' for the plain step (default: {GOVERNOR_LEAD})")
-    ap.add_argument("--estimator", choices=list(ESTIMATORS), default=DEFAULT_ESTIMATOR,
-                    help="; ".join(f"{k}: {h}" for k, (_, h) in ESTIMATORS.items()))
+    ap.add_argument("--estimator", choices=list(ESTIMATORS), default=None,
+                    help="; ".join(f"{k}: {h}" for k, (_, h) in ESTIMATORS.items())
+                    + " (default: the controller's own, Controller.ESTIMATOR)")
     ap.add_argument("--qp-solver", choices=["osqp", "daqp"], default="osqp",
                     help="QP backend of every MPC (default: osqp; daqp needs pip install 'gsmpc[daqp]')")
     ap.add_argument("--seed", type=int, help="noise seed (default: the scenario's, 0)")

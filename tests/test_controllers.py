@@ -181,3 +181,15 @@ def test_single_is_one_mpc_at_zero_with_the_same_tuning():
 
 def test_terminal_kind_in_the_config_dict():
     assert ControllerConfig(mpc=MPCSettings(terminal=Terminal.DARE)).as_dict()["mpc"]["terminal"] == "dare"
+
+
+def test_each_controller_runs_with_its_own_estimator_unless_asked():
+    from gsmpc.control.estimator import ESTIMATORS
+    from gsmpc.study.runner import RunOptions
+
+    assert RunOptions().estimator == "kalman"  # gsmpc: the filter on its own scheduled models
+    assert RunOptions(config=ControllerConfig(kind="tracking")).estimator == "ekf"
+    assert RunOptions(config=ControllerConfig(kind="tracking"), estimator="kalman").estimator == "kalman"
+    assert RunOptions(estimator="none").estimator == "none"
+    for kind in CONTROLLERS:
+        assert controller_class(kind).ESTIMATOR in ESTIMATORS

@@ -128,3 +128,35 @@ def test_tracking_survives_10_percent_plant_errors(name, cache):
     r = run_case(sc, "D", MujocoPlant(sc.plant_params), Controller(ControllerConfig(kind="tracking")))
     assert r.passed, (name, r.failures)
     assert r.metrics["peak_theta"] <= PEAK_THETA_GOAL
+
+
+def test_tracking_hands_the_estimated_push_to_gsmpc_and_rests_on_target(cache):
+    """A constant cart push after the move: with the Kalman filter's d the tracker's GSMPC rests
+    on target; without it (the exact state, no estimate) it rests off target, as GSMPC does."""
+    from gsmpc.control.estimator import make_estimator
+    from gsmpc.plant.sensors import SensorSettings
+    from gsmpc.study.disturbances import Step
+
+    ctrl = Controller(ControllerConfig(kind="tracking"))
+    assert ctrl.USES_DISTURBANCE
+    push = Step(3.0, 2.0, "f_M")
+    est = make_estimator("kalman", SensorSettings(), ctrl.Ts)
+    free = closed_loop(OdePlant(), ctrl, 1.0, Zero("f_m"), push, 10.0, estimator=est).arrays()
+    exact = closed_loop(OdePlant(), ctrl, 1.0, Zero("f_m"), push, 10.0).arrays()
+    assert free["mode"][-1] == "gsmpc"
+    assert abs(free["x"][-1] - 1.0) < 1e-3 and abs(free["theta"][-1]) < math.radians(0.05)
+    assert abs(exact["x"][-1] - 1.0) > 0.05
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", ["A", "D"])
+def test_tracking_with_encoders_and_its_ekf_passes_the_20m_move_on_mujoco(case, cache):
+    from gsmpc.control.estimator import make_estimator
+    from gsmpc.plant import MujocoPlant
+    from gsmpc.study.scenarios import all_shipped
+
+    sc = all_shipped()["pulse_xd20_encoders"]
+    ctrl = Controller(ControllerConfig(kind="tracking"))
+    est = make_estimator(ctrl.ESTIMATOR, sc.sensor, ctrl.Ts)
+    res = run_case(sc, case, MujocoPlant(), ctrl, estimator=est)
+    assert res.passed, res.failures

@@ -3,7 +3,7 @@ with and without an estimator. Each finished scenario appends its cases' figures
 file; ``--report`` prints the markdown table of such files.
 
     PYTHONPATH=. python tools/estimation.py --out FILE.jsonl [--scenarios NAME ...]
-                                            [--estimators none kalman ekf] [--jobs N]
+                                            [--estimators none kalman ekf] [--controller NAME] [--jobs N]
     PYTHONPATH=. python tools/estimation.py --report FILE.jsonl ...
     PYTHONPATH=. python tools/estimation.py --theory [--scenarios NAME ...]
 
@@ -26,7 +26,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from gsmpc.control import Controller
+from gsmpc.control import CONTROLLERS, Controller, ControllerConfig
 from gsmpc.control.estimator import ESTIMATORS
 from gsmpc.study.metrics import check_case, settle_deadline
 from gsmpc.study.runner import RunOptions, run_study
@@ -169,6 +169,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scenarios", nargs="+", default=[n for n in pool if n not in SCENARIOS],
                     choices=list(pool), metavar="NAME")
     ap.add_argument("--estimators", nargs="+", default=list(ESTIMATORS), choices=list(ESTIMATORS))
+    ap.add_argument("--controller", choices=list(CONTROLLERS), default="gsmpc")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", type=Path, help="JSON-lines file the figures are appended to")
     ap.add_argument("--report", nargs="+", type=Path, help="print the table of these JSON-lines files")
@@ -196,11 +197,12 @@ def main(argv=None) -> int:
                 continue  # no velocities to hand the controller
             t0 = time.perf_counter()
             with tempfile.TemporaryDirectory() as tmp:
-                study = run_study([sc], RunOptions(out=Path(tmp), sinks=(), jobs=a.jobs, estimator=est))
+                study = run_study([sc], RunOptions(out=Path(tmp), sinks=(), jobs=a.jobs, estimator=est,
+                                                   config=ControllerConfig(kind=a.controller)))
             with open(a.out, "a") as fh:
                 for r in study.results:
-                    fh.write(json.dumps(figures(r, sc, est)) + "\n")
-            print(f"{est} {name}: {sum(r.passed for r in study.results)}/{len(study.results)} pass "
+                    fh.write(json.dumps({"controller": a.controller, **figures(r, sc, est)}) + "\n")
+            print(f"{a.controller} {est} {name}: {sum(r.passed for r in study.results)}/{len(study.results)} pass "
                   f"({time.perf_counter() - t0:.0f} s, load {os.getloadavg()[0]:.1f})", file=sys.stderr, flush=True)
     return 0
 

@@ -17,6 +17,7 @@ from typing import Any, ClassVar, NamedTuple
 from ..logs.records import CONTROLLER_FIELD, Field
 from ..model.linearize import ModelKind
 from ..model.params import PARAMS, Params
+from .estimator import DEFAULT_ESTIMATOR
 from .governor import GOVERNOR_LEAD
 from .mpc import MPCSettings
 
@@ -104,6 +105,10 @@ class Controller:
     #: True when ``step`` takes a third argument d = [d_cart, d_pole] [N], the estimated constant
     #: input disturbances (gsmpc.control.estimator), and uses it to be offset-free.
     USES_DISTURBANCE: ClassVar[bool] = False
+    #: The estimator that runs with this controller unless one is asked for (a name in
+    #: ``gsmpc.control.estimator.ESTIMATORS``): the one shown to work best with it
+    #: (docs/estimation.md).
+    ESTIMATOR: ClassVar[str] = DEFAULT_ESTIMATOR
     Ts: float
     config: ControllerConfig
 

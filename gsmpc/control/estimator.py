@@ -328,8 +328,8 @@ class ExtendedKalman(Estimator):
 #: name -> (class, one line of help): the CLI's --estimator choices.
 ESTIMATORS: dict[str, tuple[type[Estimator], str]] = {
     "none": (ExactState, "the controller sees the sensor's reading (today's exact state)"),
-    "kalman": (ScheduledKalman, "Kalman filter on the scheduled models + input disturbances (default)"),
-    "ekf": (ExtendedKalman, "extended Kalman filter on eq. 14 + input disturbances"),
+    "kalman": (ScheduledKalman, "Kalman filter on the scheduled models + input disturbances (gsmpc's default)"),
+    "ekf": (ExtendedKalman, "extended Kalman filter on eq. 14 + input disturbances (tracking's default)"),
 }
 
 #: The shipped default (docs/estimation.md: the comparison behind it).

@@ -105,9 +105,16 @@ class Tracking(Controller):
     """Plan (through the on-disk cache) at each new step target, track with the TV-LQR, and hand
     over to GSMPC (the same config's bank) when the plan is spent or the error passes the
     TrackingSettings thresholds. The hand-over is bumpless: GSMPC's Δu cost starts from the last
-    applied input. Plans and gains are also kept in memory per distance."""
+    applied input. Plans and gains are also kept in memory per distance. The estimated input
+    disturbances d go to GSMPC, which predicts with them (offset-free at rest); the plan's TV-LQR
+    meets a push as it meets any other error. Its default estimator is the EKF (``ESTIMATOR``)."""
 
     FIELDS = TRACKING_FIELDS
+    USES_DISTURBANCE = True
+    # The plan swings the pole to 55 deg at 4 m/s, where the scheduled linear models predict
+    # badly: with encoders the scheduled Kalman filter lost every 20 m and 40 m move (the pole
+    # fell), the EKF on eq. 14 kept them all (docs/estimation.md).
+    ESTIMATOR = "ekf"
 
     def __new__(cls, config: ControllerConfig | None = None, p: Params = PARAMS, **settings):
         return super().__new__(cls, config, p)  # the settings keywords are __init__'s
@@ -157,7 +164,7 @@ class Tracking(Controller):
         self._x0, self._k = float(X[0]), 0
         return time.perf_counter() - t0
 
-    def step(self, X, x_d: float) -> Decision:
+    def step(self, X, x_d: float, d=None) -> Decision:
         plan_time = self._new_target(X, x_d) if x_d != self._target else 0.0
         t0 = time.perf_counter()
         tr, k = self._track, self._k
@@ -187,14 +194,14 @@ class Tracking(Controller):
             # plan that is the last applied u; at the plan's end the feedforward has ended (the
             # planned input after the move is 0), so it is the last feedback part.
             self.gsmpc.u_prev = self._u_fb if k >= tr.plan.n else self.u_prev
-        d = self.gsmpc.step(X, x_d)
-        self.u_prev = d.u
-        g = d.diagnostics
+        dec = self.gsmpc.step(X, x_d, d)
+        self.u_prev = dec.u
+        g = dec.diagnostics
         diag = {"controller": 1 + g["controller"], "mode": "gsmpc", "plan_step": -1, "x_target": g["x_target"],
                 "theta_ref": 0.0, "u_ff": 0.0, "theta_i": g["theta_i"], "qp_status": g["qp_status"],
                 "solve_time": time.perf_counter() - t0, "qp_iter": g["qp_iter"], "fallback": g["fallback"],
                 "plan_time": plan_time}
-        return Decision(d.u, diag, event or d.event)
+        return Decision(dec.u, diag, event or dec.event)
 
     def info(self) -> dict:
         s = self.settings

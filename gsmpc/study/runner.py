@@ -19,8 +19,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any, Protocol, Sequence
 
-from ..control.base import Controller, ControllerConfig
-from ..control.estimator import DEFAULT_ESTIMATOR, Estimator, make_estimator
+from ..control.base import Controller, ControllerConfig, controller_class
+from ..control.estimator import Estimator, make_estimator
 from ..logs.files import WriteError, flatten, remove_stage, stage_dir, swap_in
 from ..logs.records import CaseInfo
 from ..logs.sinks import CASE, SCENARIO, SINKS, SinkContext, make_sink
@@ -69,7 +69,8 @@ class RunOptions:
     duration None: each scenario's own; cases None: each scenario's own; jobs None: automatic
     (``auto_jobs``); sinks: names in ``gsmpc.logs.sinks.SINKS``; timings: also write the
     wall-clock diagnostics (solve times) into the CSV and MCAP rows; estimator: a name in
-    ``gsmpc.control.estimator.ESTIMATORS`` ("none": the controller sees the sensor's reading).
+    ``gsmpc.control.estimator.ESTIMATORS`` ("none": the controller sees the sensor's reading;
+    None: the controller's own, ``Controller.ESTIMATOR``: kalman for gsmpc, ekf for tracking).
     """
 
     out: Path = Path("runs")
@@ -82,7 +83,11 @@ class RunOptions:
     rerun_connect: str | None = None
     jobs: int | None = None
     timings: bool = False
-    estimator: str = DEFAULT_ESTIMATOR
+    estimator: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.estimator is None:
+            object.__setattr__(self, "estimator", controller_class(self.config.kind).ESTIMATOR)
 
 
 @dataclass
