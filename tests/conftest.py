@@ -3,7 +3,11 @@
 import numpy as np
 import pytest
 
-from gsmpc.plant import MujocoPlant, OdePlant
+# The plants' own modules, not the package's lazy names: the conftest must import without calling
+# gsmpc.plant.__getattr__, whose mutants mutation testing switches on (a conftest that fails to
+# import stops pytest before any test runs).
+from gsmpc.plant.mujoco import MujocoPlant
+from gsmpc.plant.ode import OdePlant
 
 
 @pytest.fixture

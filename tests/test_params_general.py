@@ -140,6 +140,9 @@ def edited_mjcf(tmp_path, p):
         (r'<inertial pos="0 0 0.5" mass="1"', f'<inertial pos="0 0 {p.l!r}" mass="{p.m!r}"'),
         (r'gravity="0 0 -9.81"', f'gravity="0 0 {-p.g!r}"'),
         (r'ctrlrange="-100 100"', f'ctrlrange="{-p.u_max!r} {p.u_max!r}"'),
+        # the drawing: the rod from the pivot to 2 l, the bob at the centre of mass
+        (r'fromto="0 0 0 0 0 1"', f'fromto="0 0 0 0 0 {2 * p.l!r}"'),
+        (r'type="sphere" pos="0 0 0.5"', f'type="sphere" pos="0 0 {p.l!r}"'),
     ]
     for old, new in subs:
         xml, n = re.subn(old, new, xml)
@@ -162,6 +165,20 @@ def test_edited_mjcf_and_edited_model_agree(tmp_path):
         u = 20.0 * np.sin(0.01 * k)
         xa, xb = a.step(u, 0.3, -0.2), b.step(u, 0.3, -0.2)
     np.testing.assert_allclose(xa, xb, rtol=1e-9, atol=1e-9)
+
+
+def test_edited_model_is_the_edited_mjcf_compiled(tmp_path):
+    """``MujocoPlant(params=p)`` compiles to the model of the MJCF with p's numbers written in:
+    masses, centres of mass, damping, gravity, force range and the drawing (the rod and bob that
+    the video renders from the compiled model), every component."""
+    a, b = MujocoPlant(path=edited_mjcf(tmp_path, P)).model, MujocoPlant(params=P).model
+    for name in ("body_mass", "body_ipos", "body_iquat", "body_inertia", "dof_damping", "actuator_ctrlrange",
+                 "geom_type", "geom_pos", "geom_quat", "geom_size"):
+        np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=1e-12, atol=1e-12, err_msg=name)
+    np.testing.assert_allclose(b.opt.gravity, a.opt.gravity, rtol=1e-12, atol=1e-12)
+    rod = b.geom("pole")
+    assert rod.size[1] == pytest.approx(P.l) and rod.pos.tolist() == [0.0, 0.0, P.l]  # pivot to 2 l
+    assert b.geom("bob").pos.tolist() == [0.0, 0.0, P.l] and b.body("pole").ipos.tolist() == [0.0, 0.0, P.l]
 
 
 def test_mujoco_and_ode_agree_open_loop_at_other_parameters():

@@ -34,6 +34,23 @@ def test_constant_runs_cover_every_step_with_its_values(rng):
         constant_runs(f_m[:-1], f_M[:-1], 5)
 
 
+
+def test_constant_runs_are_the_longest_constant_stretches_within_each_period():
+    """A stretch of equal values is one run per period whatever its value, and a change in
+    either disturbance starts a new run (f_m and f_M both change away from their first value)."""
+    f_m = np.array([0.0, 0, 0, 2, 2, 2, 2, 2, 2, 2])
+    f_M = np.array([1.0, 1, 1, 1, 1, 3, 3, 3, 3, 3])
+    assert constant_runs(f_m, f_M, 5) == [[(3, 0.0, 1.0), (2, 2.0, 1.0)], [(5, 2.0, 3.0)]]
+    assert constant_runs(f_M, f_m, 5) == [[(3, 1.0, 0.0), (2, 1.0, 2.0)], [(5, 3.0, 2.0)]]
+
+
+def test_constant_runs_with_one_step_per_period():
+    """n_hold = 1 (control period = physics step): one period per step, each one run."""
+    f_m = np.array([0.0, 4.0, 4.0])
+    f_M = np.array([0.0, 0.0, -1.0])
+    assert constant_runs(f_m, f_M, 1) == [[(1, 0.0, 0.0)], [(1, 4.0, 0.0)], [(1, 4.0, -1.0)]]
+
+
 @pytest.mark.parametrize("name", list(PLANTS))
 def test_reset_and_state_round_trip(name):
     p = make_plant(name)
@@ -77,3 +94,17 @@ def test_mujoco_with_changed_parameters_follows_eq14_with_them(changes, rng):
     assert worst_nominal > 0.1  # the change did reach the plant
     # the drawing follows the pole's length too
     assert plant.model.geom("bob").pos[2] == pytest.approx(p.l)
+
+
+def test_lazy_plant_names_are_the_plant_classes():
+    """``gsmpc.plant.MujocoPlant`` and ``.OdePlant`` are the classes of the registry's modules,
+    looked up on access; any other missing name is an AttributeError naming it."""
+    import gsmpc.plant as plant
+    from gsmpc.plant.mujoco import MujocoPlant as Mujoco
+    from gsmpc.plant.ode import OdePlant as Ode
+
+    assert plant.MujocoPlant is Mujoco and plant.OdePlant is Ode
+    assert plant.plant_class("mujoco") is Mujoco and plant.plant_class("ode") is Ode
+    with pytest.raises(AttributeError, match="^BulletPlant$"):
+        plant.BulletPlant
+    assert not hasattr(plant, "mujocoplant")

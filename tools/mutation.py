@@ -59,6 +59,8 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     "scenarios": ("gsmpc/study/scenarios.py", ("tests/test_scenarios.py", "tests/test_scenario_files.py",
                                                "tests/test_disturbance_timing.py")),
     "mpc": ("gsmpc/control/mpc.py", ("tests/test_mpc.py", "tests/test_mpc_edges.py")),
+    "sensors": ("gsmpc/plant/sensors.py", ("tests/test_sensors.py",)),
+    "mjcf": ("gsmpc/model/mjcf.py", ("tests/test_mjcf.py",)),
 }
 
 #: What the scratch copy needs: the package, the MJCF, the tests and the configuration.
@@ -131,8 +133,11 @@ def run_mutmut(work: Path, module: str, source: str, tests: tuple[str, ...], job
     env = clean_env()
     log = work / "mutmut-run.log"
     with open(log, "w") as fh:
-        subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(jobs)], cwd=work, env=env,
-                       stdout=fh, stderr=subprocess.STDOUT, check=False)
+        run = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(jobs)], cwd=work,
+                             env=env, stdout=fh, stderr=subprocess.STDOUT, check=False)
+    if run.returncode != 0:  # e.g. its forced-fail check broke the test collection: no score at all
+        print(log.read_text()[-3000:])
+        raise SystemExit(f"{module}: mutmut run failed (exit {run.returncode}, log above)")
     subprocess.run([sys.executable, "-m", "mutmut", "export-cicd-stats"], cwd=work, env=env,
                    capture_output=True, check=False)
     stats_file = work / "mutants" / "mutmut-cicd-stats.json"

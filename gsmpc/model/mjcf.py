@@ -2,7 +2,7 @@
 
 Read from the file itself with the standard XML parser (no MuJoCo import), so that the physics
 step of the ODE plant and the geometry drawn by the MCAP and Rerun logs have one home: the MJCF.
-``tests/test_params.py`` checks these against the compiled ``MjModel``.
+``tests/test_mjcf.py`` checks these against the compiled ``MjModel``.
 """
 
 from __future__ import annotations
@@ -36,11 +36,11 @@ def _root(path: str) -> ET.Element:
     return ET.parse(path).getroot()
 
 
-def _geom(root: ET.Element, name: str) -> ET.Element:
+def _geom(root: ET.Element, name: str, path: str) -> ET.Element:
     for g in root.iter("geom"):
         if g.get("name") == name:
             return g
-    raise KeyError(f"{model_path()}: no geom named {name!r}")
+    raise KeyError(f"{path}: no geom named {name!r}")
 
 
 def physics_dt(path=None) -> float:
@@ -51,12 +51,13 @@ def physics_dt(path=None) -> float:
 
 def geometry(path=None) -> Geometry:
     """The drawing's geometry, as cips.xml defines it."""
-    root = _root(str(path or model_path()))
-    cart, rail = _geom(root, "cart"), _geom(root, "rail")
+    path = str(path or model_path())
+    root = _root(path)
+    cart, rail = _geom(root, "cart", path), _geom(root, "rail", path)
     return Geometry(
         cart_half_size=_floats(cart.get("size")),
         rail_center=_floats(rail.get("pos")),
         rail_half_size=_floats(rail.get("size")),
-        pole_radius=_floats(_geom(root, "pole").get("size"))[0],
-        bob_radius=_floats(_geom(root, "bob").get("size"))[0],
+        pole_radius=_floats(_geom(root, "pole", path).get("size"))[0],
+        bob_radius=_floats(_geom(root, "bob", path).get("size"))[0],
     )

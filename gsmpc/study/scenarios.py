@@ -12,6 +12,7 @@ import math
 import re
 import tomllib
 from dataclasses import dataclass, field
+from functools import partial
 from importlib import resources
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -150,14 +151,20 @@ def _is_number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
-def _number(rule: Callable[[float], bool], text: str):
-    def check(v):
+class _Number:
+    """A check of one numeric key: a finite number for which ``rule`` holds, ``text`` saying the
+    rule in messages. (A class, not a closure: the check runs at call time, where mutation
+    testing can switch its variants on.)"""
+
+    def __init__(self, rule: Callable[[float], bool], text: str):
+        self.rule, self.text = rule, text
+
+    def __call__(self, v) -> str | None:
         if not _is_number(v):
-            return f"must be a number ({text}), got {v!r}"
-        if not math.isfinite(v) or not rule(v):
-            return f"must be {text}, got {v!r}"
+            return f"must be a number ({self.text}), got {v!r}"
+        if not math.isfinite(v) or not self.rule(v):
+            return f"must be {self.text}, got {v!r}"
         return None
-    return check
 
 
 def _string(v):
@@ -192,27 +199,27 @@ def _cases(v):
 #: Top-level keys of a [[scenario]] table -> (check, unit, meaning). Sub-tables are below.
 SCENARIO_KEYS: dict[str, tuple[Callable[[Any], str | None], str, str]] = {
     "name": (_name, "", "required; lowercase letters, digits, '_' and '-'"),
-    "x_d": (_number(lambda v: abs(v) <= 1e4, "finite, |x_d| <= 1e4"), "m", "required; the target cart position"),
-    "duration": (_number(lambda v: 0 < v <= MAX_DURATION, f"> 0 and <= {MAX_DURATION:g}"), "s",
+    "x_d": (_Number(lambda v: abs(v) <= 1e4, "finite, |x_d| <= 1e4"), "m", "required; the target cart position"),
+    "duration": (_Number(lambda v: 0 < v <= MAX_DURATION, f"> 0 and <= {MAX_DURATION:g}"), "s",
                  f"simulated time per case (default {DEFAULT_DURATION:g})"),
     "cases": (_cases, "", "cases to run (default [\"A\",\"B\",\"C\",\"D\"])"),
     "seed": (_seed, "", f"noise seed (default {DEFAULT_SEED})"),
-    "settle_by": (_number(lambda v: v > 0, "> 0"), "s", "case A's settle deadline (default: derived)"),
+    "settle_by": (_Number(lambda v: v > 0, "> 0"), "s", "case A's settle deadline (default: derived)"),
     "figure": (_string, "", "the figure this scenario reproduces (for the description)"),
     "description": (_string, "", "one line of text (default: generated from the keys)"),
 }
 
 _PLANT_RULES = {
-    "M": _number(lambda v: v > 0, "> 0"),
-    "m": _number(lambda v: v > 0, "> 0"),
-    "l": _number(lambda v: v > 0, "> 0"),
-    "eta": _number(lambda v: v >= 0, ">= 0"),
+    "M": _Number(lambda v: v > 0, "> 0"),
+    "m": _Number(lambda v: v > 0, "> 0"),
+    "l": _Number(lambda v: v > 0, "> 0"),
+    "eta": _Number(lambda v: v >= 0, ">= 0"),
 }
 _INITIAL_RULES = {
-    "x": _number(lambda v: abs(v) <= 1e4, "finite, |x| <= 1e4"),
-    "x_dot": _number(lambda v: True, "finite"),
-    "theta": _number(lambda v: abs(v) < math.pi / 2, "in (-pi/2, pi/2): the pole above the cart"),
-    "theta_dot": _number(lambda v: True, "finite"),
+    "x": _Number(lambda v: abs(v) <= 1e4, "finite, |x| <= 1e4"),
+    "x_dot": _Number(lambda v: True, "finite"),
+    "theta": _Number(lambda v: abs(v) < math.pi / 2, "in (-pi/2, pi/2): the pole above the cart"),
+    "theta_dot": _Number(lambda v: True, "finite"),
 }
 
 #: Sub-tables of a scenario -> parser(table, where) returning the Scenario field(s) they set.
@@ -241,31 +248,30 @@ def _keys(table: Mapping, rules: Mapping, key: str, err) -> dict[str, Any]:
 
 def _time_or_force(unit: str):
     """Times [s] must be >= 0; forces [N] finite."""
-    return _number(lambda x: x >= 0, ">= 0") if unit == "s" else _number(lambda x: True, "finite")
+    return _Number(lambda x: x >= 0, ">= 0") if unit == "s" else _Number(lambda x: True, "finite")
 
 
-def _disturbance(key: str):
-    def parse(v, err) -> dict[str, Any]:
-        table = dict(_table(v, key, err))
-        kind = table.pop("kind", None)
-        if kind not in DISTURBANCES:
-            raise err(f"{key}.kind", f"must be one of {', '.join(repr(k) for k in DISTURBANCES)}, got {kind!r}")
-        cls = DISTURBANCES[kind]
-        rules = {k: _time_or_force(unit) for k, (unit, _) in cls.KEYS.items()}
-        if kind == "gauss":
-            rules["sigma"] = _number(lambda x: x >= 0, ">= 0")
-            rules["hold"] = _number(lambda x: x > 0, "> 0")
-        values = _keys(table, rules, key, err)
-        missing = [k for k, (_, default) in cls.KEYS.items() if default is None and k not in values]
-        if missing:
-            raise err(f"{key}.{missing[0]}", f"is required for kind = {kind!r} (keys: {', '.join(cls.KEYS)})")
-        spec = DisturbanceSpec(kind, tuple(sorted(values.items())))
-        try:  # the kind's own checks (e.g. pulse times in order)
-            spec.build(key, 0, 0, 1.0)
-        except ValueError as e:
-            raise err(key, str(e)) from None
-        return {key: spec}
-    return parse
+def _disturbance(key: str, v, err) -> dict[str, Any]:
+    """The [f_m] or [f_M] sub-table ``key``: a kind of ``DISTURBANCES`` and its keys."""
+    table = dict(_table(v, key, err))
+    kind = table.pop("kind", None)
+    if kind not in DISTURBANCES:
+        raise err(f"{key}.kind", f"must be one of {', '.join(repr(k) for k in DISTURBANCES)}, got {kind!r}")
+    cls = DISTURBANCES[kind]
+    rules = {k: _time_or_force(unit) for k, (unit, _) in cls.KEYS.items()}
+    if kind == "gauss":
+        rules["sigma"] = _Number(lambda x: x >= 0, ">= 0")
+        rules["hold"] = _Number(lambda x: x > 0, "> 0")
+    values = _keys(table, rules, key, err)
+    missing = [k for k, (_, default) in cls.KEYS.items() if default is None and k not in values]
+    if missing:
+        raise err(f"{key}.{missing[0]}", f"is required for kind = {kind!r} (keys: {', '.join(cls.KEYS)})")
+    spec = DisturbanceSpec(kind, tuple(sorted(values.items())))
+    try:  # the kind's own checks (e.g. pulse times in order)
+        spec.build(key, 0, 0, 1.0)
+    except ValueError as e:
+        raise err(key, str(e)) from None
+    return {key: spec}
 
 
 def _measure(v):
@@ -276,11 +282,11 @@ def _measure(v):
 
 _SENSOR_RULES = {
     "measure": _measure,
-    "x_resolution": _number(lambda v: 0 <= v <= 1, ">= 0 and <= 1 (an encoder count, in m)"),
-    "theta_resolution": _number(lambda v: 0 <= v <= 0.1, ">= 0 and <= 0.1 (an encoder count, in rad)"),
-    "x_sigma": _number(lambda v: 0 <= v <= 1, ">= 0 and <= 1 (in m)"),
-    "theta_sigma": _number(lambda v: 0 <= v <= 0.1, ">= 0 and <= 0.1 (in rad)"),
-    "delay": _number(lambda v: 0 <= v <= MAX_DELAY, f">= 0 and <= {MAX_DELAY:g} (in s, whole control periods)"),
+    "x_resolution": _Number(lambda v: 0 <= v <= 1, ">= 0 and <= 1 (an encoder count, in m)"),
+    "theta_resolution": _Number(lambda v: 0 <= v <= 0.1, ">= 0 and <= 0.1 (an encoder count, in rad)"),
+    "x_sigma": _Number(lambda v: 0 <= v <= 1, ">= 0 and <= 1 (in m)"),
+    "theta_sigma": _Number(lambda v: 0 <= v <= 0.1, ">= 0 and <= 0.1 (in rad)"),
+    "delay": _Number(lambda v: 0 <= v <= MAX_DELAY, f">= 0 and <= {MAX_DELAY:g} (in s, whole control periods)"),
 }
 
 
@@ -301,8 +307,8 @@ def _initial(v, err):
     return {"initial": tuple(values.get(k, 0.0) for k in INITIAL_KEYS)}
 
 
-SUBTABLES.update({"f_m": _disturbance("f_m"), "f_M": _disturbance("f_M"), "plant": _plant, "initial": _initial,
-                  "sensor": _sensor})
+SUBTABLES.update({"f_m": partial(_disturbance, "f_m"), "f_M": partial(_disturbance, "f_M"), "plant": _plant,
+                  "initial": _initial, "sensor": _sensor})
 
 
 def parse_scenarios(doc: Mapping[str, Any], source: str) -> dict[str, Scenario]:
