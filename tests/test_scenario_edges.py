@@ -251,3 +251,50 @@ def test_unreadable_file_says_why(tmp_path):
 
 def test_shipped_scenarios_name_their_file():
     assert {s.source for s in SCENARIOS.values()} == {"paper.toml"}
+
+
+def test_sensor_descriptions():
+    enc = parse(sensor={"measure": ["x", "theta"], "x_resolution": 1e-4, "theta_resolution": 2 * math.pi / 4096,
+                        "x_sigma": 1e-3, "theta_sigma": math.radians(0.1), "delay": 0.02})
+    assert enc.sensor.measure == ("x", "theta")
+    assert enc.description == ("x_d = 1 m, no disturbances; sensor encoders x, theta, counts 0.1 mm, 0.0879 deg, "
+                               "noise 1 mm, 0.1 deg, delay 20 ms; cases A-D")
+    # each part on its own, either quantity alone, and the full state
+    assert parse(sensor={"theta_resolution": 0.01}).description.endswith(
+        "; sensor full state, counts 0 mm, 0.573 deg; cases A-D")
+    assert parse(sensor={"x_resolution": 0.002}).description.endswith("; sensor full state, counts 2 mm, 0 deg; cases A-D")
+    assert parse(sensor={"theta_sigma": 0.02}).description.endswith("; sensor full state, noise 0 mm, 1.15 deg; cases A-D")
+    assert parse(sensor={"x_sigma": 0.005}).description.endswith("; sensor full state, noise 5 mm, 0 deg; cases A-D")
+    assert parse(sensor={"delay": 0.1}).description.endswith("; sensor full state, delay 100 ms; cases A-D")
+    assert "sensor" not in parse(sensor={"measure": ["x", "x_dot", "theta", "theta_dot"]}).description
+
+
+def test_more_exact_messages():
+    assert refused("", sensor={"measure": ["x"]}) == (
+        "f.toml: scenario 's': sensor.measure must be ['x', 'theta'] or the full state "
+        "['x', 'x_dot', 'theta', 'theta_dot'], got ['x']")
+    assert refused("", sensor=3) == "f.toml: scenario 's': sensor must be a table, got 3"
+    assert refused("", plant=[1]) == "f.toml: scenario 's': plant must be a table, got [1]"
+    assert refused("", figure=3) == "f.toml: scenario 's': figure must be a string, got 3"
+    assert refused("", f_M={"kind": "step", "value": 1, "t_start": -0.5}) == (
+        "f.toml: scenario 's': f_M.t_start must be >= 0, got -0.5")
+    assert refused("", f_M={"kind": "step", "value": "big"}) == (
+        "f.toml: scenario 's': f_M.value must be a number (finite), got 'big'")
+    with pytest.raises(ValueError) as e:
+        shipped_scenarios("mine")
+    assert str(e.value) == "unknown scenario group 'mine'; valid: paper, beyond"
+
+
+def test_time_keys_accept_any_time_from_zero():
+    assert parse(f_M={"kind": "step", "value": 1, "t_start": 0.5}).f_M.values == (("t_start", 0.5), ("value", 1.0))
+    assert parse(f_M={"kind": "step", "value": -1e6}).f_M.values == (("value", -1e6),)  # forces: any finite value
+
+
+def test_a_name_in_two_shipped_files_is_refused(monkeypatch):
+    from gsmpc.study import scenarios
+
+    assert set(scenarios.all_shipped()) >= set(SCENARIOS)
+    monkeypatch.setitem(scenarios.SHIPPED_FILES, "again", "paper.toml")
+    with pytest.raises(ScenarioFileError) as e:
+        scenarios.all_shipped()
+    assert str(e.value) == "paper.toml: scenario 'pulse_xd1' is also in paper.toml"

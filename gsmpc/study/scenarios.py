@@ -292,9 +292,7 @@ _SENSOR_RULES = {
 
 def _sensor(v, err):
     values = _keys(_table(v, "sensor", err), _SENSOR_RULES, "sensor", err)
-    if "measure" in values:
-        values["measure"] = tuple(values["measure"])
-    return {"sensor": SensorSettings(**values)}
+    return {"sensor": SensorSettings(**values)}  # it makes ``measure`` a tuple
 
 
 def _plant(v, err):
