@@ -252,3 +252,43 @@ def test_delay_line_holds_n_plus_one_readings():
     assert got == [1.0, 1.0, 2.0, 3.0, 4.0]  # one period late; the first reading fills the line
     s0 = Sensor(SensorSettings(measure=ENCODERS, x_resolution=1e-3), Ts=0.02)  # no delay: this reading
     assert [s0.read(np.array([0.1 * k, 0, 0, 0]))[0] for k in range(3)] == pytest.approx([0.0, 0.1, 0.2])
+
+
+def test_noise_is_stream_2_of_the_case_seed_added_per_quantity():
+    """Reading k of a noisy sensor is the state plus sigma times draw k of the generator of
+    [seed, SENSOR_STREAM] (the disturbances draw streams 0 and 1), one draw per quantity."""
+    from gsmpc.plant.sensors import SENSOR_STREAM
+
+    assert SENSOR_STREAM == 2
+    st = SensorSettings(measure=ENCODERS, x_sigma=1e-3, theta_sigma=2e-3)
+    X = np.array([0.5, 1.0, -0.1, 2.0])
+    s = Sensor(st, Ts=0.02, seed=11)
+    got = np.array([s.read(X) for _ in range(3)])
+    draws = np.random.default_rng([11, 2]).standard_normal((3, 2))
+    np.testing.assert_array_equal(got, X[[0, 2]] + np.array([1e-3, 2e-3]) * draws)
+
+
+def test_sensor_defaults_and_settings():
+    st = SensorSettings(measure=ENCODERS, delay=0.04, x_sigma=1e-3)
+    s = Sensor(st)
+    assert s.settings is st and s.seed == 0
+    assert s.n_delay == 2  # the default control period is the paper's Ts = 0.02 s
+    assert np.array_equal(s.read(np.zeros(4)), Sensor(st, 0.02, seed=0).read(np.zeros(4)))
+
+
+def test_no_resolution_means_no_arithmetic_warning():
+    """Resolution 0 leaves a value untouched without dividing by zero (no RuntimeWarning, which
+    a run with -W error would turn into a failure at the first reading)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert np.array_equal(quantize([0.0, 0.3, -2.0], 0.0), [0.0, 0.3, -2.0])
+        np.testing.assert_allclose(quantize([0.0, 0.26], [0.0, 0.1]), [0.0, 0.3], rtol=0, atol=1e-15)
+
+
+def test_delay_tolerance_scales_with_a_long_control_period():
+    # 1.5e-9 s is within 1e-9 * Ts of zero periods when Ts = 2 s
+    assert SensorSettings(delay=1.5e-9).delay_steps(2.0) == 0
+    with pytest.raises(ValueError):
+        SensorSettings(delay=1.5e-9).delay_steps(0.02)
