@@ -58,9 +58,9 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
                                                      "tests/test_disturbance_timing.py")),
     "scenarios": ("gsmpc/study/scenarios.py", ("tests/test_scenarios.py", "tests/test_scenario_files.py",
                                                "tests/test_disturbance_timing.py", "tests/test_scenario_edges.py",
-                                               "tests/test_sensors.py")),
+                                               "tests/test_sensors.py", "tests/test_sensor_edges.py")),
     "mpc": ("gsmpc/control/mpc.py", ("tests/test_mpc.py", "tests/test_mpc_edges.py")),
-    "sensors": ("gsmpc/plant/sensors.py", ("tests/test_sensors.py",)),
+    "sensors": ("gsmpc/plant/sensors.py", ("tests/test_sensors.py", "tests/test_sensor_edges.py")),
     "mjcf": ("gsmpc/model/mjcf.py", ("tests/test_mjcf.py",)),
 }
 
