@@ -584,3 +584,18 @@ def test_final_and_rms_theta_are_measured_from_the_rest_angle():
     assert check_case(off, "B", True, None) == []  # RMS 0.3 deg < 1 deg
     wobble = case_metrics(trace(theta=th + noisy_end(0.0, math.radians(1.5))), 1.0, rest_theta=rest)
     assert check_case(wobble, "B", True, None) == ["RMS theta - theta_rest over the last 10 s 1.500 deg > 1 deg"]
+
+
+def test_a_scenarios_own_duration_replaces_the_minimum():
+    m = passing(duration=20.0)
+    assert check_case(m, "B", False, None) == ["run 20.0 s < 30 s"]
+    assert check_case(m, "B", False, None, min_duration=20.0) == []
+    assert check_case(m, "B", False, None, min_duration=25.0) == ["run 20.0 s < 25 s"]
+
+
+def test_figures_without_a_rest_angle_speak_of_theta():
+    # hand-made figures (no "rest_theta" key) are judged from theta = 0, and say so
+    assert check_case(passing(rms_theta_last=math.radians(1.5)), "B", True, None) == [
+        "RMS theta over the last 10 s 1.500 deg > 1 deg"]
+    assert check_case(passing(final_theta=math.radians(0.3)), "B", False, None) == [
+        "final |theta| 0.300 deg > 0.25 deg"]
