@@ -193,3 +193,65 @@ def test_each_controller_runs_with_its_own_estimator_unless_asked():
     assert RunOptions(estimator="none").estimator == "none"
     for kind in CONTROLLERS:
         assert controller_class(kind).ESTIMATOR in ESTIMATORS
+
+
+class _Recorder(Controller):
+    """A controller that records how the loop called it (not in CONTROLLERS)."""
+
+    Ts = 0.02
+
+    def __init__(self):  # no config: the registry is not consulted
+        self.calls = []
+
+    def reset(self):
+        pass
+
+    def step(self, X, x_d, *d):
+        self.calls.append(d)
+        return Decision(0.0, {"controller": 0})
+
+
+class _UsesD(_Recorder):
+    USES_DISTURBANCE = True
+
+
+def test_decide_hands_d_only_to_a_controller_that_uses_it():
+    X, d = np.zeros(4), np.array([1.0, -2.0])
+    plain = _Recorder.__new__(_Recorder)
+    plain.__init__()
+    assert Controller.USES_DISTURBANCE is False and _Recorder.USES_DISTURBANCE is False
+    plain.decide(X, 1.0, d)
+    plain.decide(X, 1.0)
+    assert plain.calls == [(), ()]  # step(X, x_d) both times
+    uses = _UsesD.__new__(_UsesD)
+    uses.__init__()
+    uses.decide(X, 1.0, d)
+    uses.decide(X, 1.0, None)  # no estimate: the exact state's step(X, x_d)
+    assert len(uses.calls) == 2 and uses.calls[0][0] is d and uses.calls[1] == ()
+
+
+def test_the_base_class_has_no_behaviour_of_its_own():
+    rec = _Recorder.__new__(_Recorder)
+    rec.__init__()
+    assert Controller.info(rec) == {}
+    with pytest.raises(NotImplementedError):
+        Controller.step(rec, np.zeros(4), 1.0)
+    with pytest.raises(NotImplementedError):
+        Controller.reset(rec)
+    with pytest.raises(LookupError, match="^_Recorder is not in CONTROLLERS$"):
+        _Recorder.kind_name()
+
+
+def test_gsmpc_predicts_with_the_estimated_disturbance():
+    """The GSMPC uses d (USES_DISTURBANCE): a push estimate changes its input; d = 0 does not."""
+    X = np.array([0.2, 0.1, 0.02, 0.0])
+    ctrl = Controller()
+    assert type(ctrl).USES_DISTURBANCE is True
+    ctrl.reset()
+    u_none = ctrl.decide(X, 1.0).u
+    ctrl.reset()
+    u_zero = ctrl.decide(X, 1.0, np.zeros(2)).u
+    ctrl.reset()
+    u_push = ctrl.decide(X, 1.0, np.array([3.0, 0.0])).u
+    assert u_zero == pytest.approx(u_none, abs=1e-9)
+    assert u_push - u_none > 0.5  # a cart push along -x is met by more force along +x at once

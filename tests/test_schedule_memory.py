@@ -238,3 +238,15 @@ def test_nearest_of_a_single_point_and_the_ends():
     assert s.nearest(-100.0) == 0 and s.nearest(100.0) == 2
     with pytest.raises(ValueError, match="finite"):
         s.nearest(float("nan"))
+
+
+def test_the_schedule_hands_d_to_the_active_mpc():
+    sched = build_gsmpc(MPCSettings())
+    X = np.array([0.2, 0.1, 0.02, 0.0])
+    i, plain = sched.step(X, 1.0, 0.0)
+    sched.reset()
+    j, pushed = sched.step(X, 1.0, 0.0, np.array([3.0, 0.0]))
+    assert i == j
+    assert pushed.u != pytest.approx(plain.u, abs=0.1)
+    sched.reset()
+    assert sched.step(X, 1.0, 0.0, np.zeros(2))[1].u == pytest.approx(plain.u, abs=1e-9)
