@@ -5,7 +5,7 @@ import pytest
 from scipy.signal import cont2discrete
 
 from gsmpc.model.dynamics import f, jacobians
-from gsmpc.model.linearize import OPERATING_ANGLES, ModelKind, linearize, model_bank, zoh
+from gsmpc.model.linearize import OPERATING_ANGLES, ZOH_TERMS, ModelKind, linearize, model_bank, zoh, zoh_series
 
 
 def test_operating_angles_are_the_papers():
@@ -73,3 +73,46 @@ def test_bank_and_bad_input():
         zoh(np.eye(2), np.ones((2, 1)), 0.0)
     with pytest.raises(ValueError):
         linearize(0.0, 0.02, "exact")
+
+
+#: States and inputs of the planned moves and the EKF (the upright at rest, mid-move at speed,
+#: full force at a large angle), where the series must equal the ZOH.
+SERIES_STATES = [((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)), ((0.0, 8.0, 0.9, 3.0), (90.0, 0.0, 0.0)),
+                 ((0.0, 4.0, 1.0, 6.0), (100.0, 2.0, 3.0)), ((0.0, -6.0, -1.2, -8.0), (-100.0, 0.0, 0.0))]
+
+
+def _series_error(A, B, Ts, terms):
+    Ad, Bd = zoh(A, B, Ts)
+    As, Bs = zoh_series(A, B, Ts, terms)
+    return max(np.max(np.abs(As - Ad)), np.max(np.abs(Bs - Bd)))
+
+
+@pytest.mark.parametrize("X, U", SERIES_STATES)
+def test_zoh_series_is_the_zoh(X, U):
+    A, B = jacobians(np.array(X), np.array(U))
+    assert _series_error(A, B, 0.02, ZOH_TERMS) <= 1e-15
+    Ad, Bd = zoh_series(A, B, 0.02)  # the default is ZOH_TERMS
+    assert np.array_equal(Ad, zoh_series(A, B, 0.02, ZOH_TERMS)[0])
+    assert Bd.shape == B.shape
+
+
+def test_zoh_series_terms_are_the_series():
+    A = np.array([[0.0, 1.0], [-4.0, -0.5]])
+    B = np.array([[0.0], [2.0]])
+    Ts = 0.1
+    Ad, Bd = zoh_series(A, B, Ts, 1)
+    assert np.array_equal(Ad, np.eye(2)) and np.allclose(Bd, Ts * B, atol=0)
+    Ad, Bd = zoh_series(A, B, Ts, 2)
+    assert np.allclose(Ad, np.eye(2) + A * Ts, atol=1e-15)
+    assert np.allclose(Bd, (np.eye(2) * Ts + A * Ts ** 2 / 2) @ B, atol=1e-15)
+    Ad, Bd = zoh_series(A, B, Ts, 3)
+    assert np.allclose(Ad, np.eye(2) + A * Ts + A @ A * Ts ** 2 / 2, atol=1e-15)
+    assert np.allclose(Bd, (np.eye(2) * Ts + A * Ts ** 2 / 2 + A @ A * Ts ** 3 / 6) @ B, atol=1e-15)
+
+
+def test_zoh_terms_is_the_floor_plus_two_in_reserve():
+    # the documented reason: 12 terms reach the rounding floor at the reference states, 11 do not
+    errs = {t: max(_series_error(*jacobians(np.array(X), np.array(U)), 0.02, t) for X, U in SERIES_STATES)
+            for t in (11, 12)}
+    assert errs[12] <= 3e-16 < 1e-15 < errs[11]
+    assert ZOH_TERMS == 12 + 2

@@ -64,8 +64,9 @@ def zoh(A, B, Ts: float) -> tuple[np.ndarray, np.ndarray]:
     return E[:n, :n], E[:n, n:]
 
 
-#: Terms of the series in ``zoh_series``: with ||A Ts|| < 1 along the plans (Ts = 0.02 s) the
-#: 14th term is below 1e-16 of the first.
+#: Terms of the series in ``zoh_series``: at Ts = 0.02 s, 12 terms already reach the rounding
+#: floor (within 3e-16 of ``zoh``) at the plans' and the EKF's states, where ||A Ts|| is up to
+#: 1.34 (tests/test_linearize.py); 14 keeps two in reserve.
 ZOH_TERMS = 14
 
 
