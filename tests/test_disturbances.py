@@ -82,3 +82,17 @@ def test_mean_is_the_noise_free_value():
     noise = HeldGaussian(0.5, 0.01, seed=0, duration=30.0, name="f_m")
     assert noise(29.995) != 0.0 and noise.mean(29.995) == 0.0  # zero-mean noise
     assert Zero("f_m").mean(3.0) == 0.0
+
+
+def test_the_base_kind_says_nothing_of_its_own():
+    from gsmpc.study.disturbances import Disturbance
+
+    class Custom(Disturbance):
+        def __call__(self, t):
+            return np.full_like(np.asarray(t, dtype=float), 0.5)
+
+    c = Custom()
+    assert c.events() == [] and c.window() is None and c.active and c.describe() == "Custom"
+    assert c.mean(3.0) == 0.5  # not noise: its own value
+    with pytest.raises(NotImplementedError):
+        Disturbance()(0.0)
