@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from gsmpc.control import Controller, ControllerConfig
 from gsmpc.control.lqr import LQR
@@ -38,3 +39,65 @@ def test_lqr_decision_keys_are_its_fields():
     assert d.diagnostics["x_target"] == 3.0  # the governor's lead
     assert d.u == max(-100.0, min(100.0, d.diagnostics["u_lqr"]))
     assert d.diagnostics["u_lqr"] == -ctrl.K[0] * (0.0 - 3.0)
+
+
+# -- the law itself, against an independent Riccati solve ------------------------------------------
+
+def riccati_gain(Ad, Bu, Q, R):
+    """K of u = -K x for sum x'Qx + R u^2, by scipy's DARE (independent of gsmpc's dlqr)."""
+    import scipy.linalg as sla
+
+    B = Bu.reshape(4, 1)
+    P = sla.solve_discrete_are(Ad, B, Q, np.array([[R]]))
+    return np.linalg.solve(R + B.T @ P @ B, B.T @ P @ Ad)[0]
+
+
+def test_gain_is_the_riccati_gain_of_its_documented_weights():
+    from gsmpc.control.lqr import LQR_R
+    from gsmpc.control.mpc import MPCSettings
+    from gsmpc.model.params import PARAMS
+
+    assert LQR_R == 1e-3  # the decade sweep of its docstring
+    p = PARAMS.replace(M=1.7, m=0.6, l=0.4)
+    cfg = ControllerConfig(kind="lqr", model="paper", mpc=MPCSettings(Ts=0.05, w_x=2.0, w_theta=3.0, u_max=40.0))
+    ctrl = LQR(cfg, p)
+    assert ctrl.Ts == 0.05 and ctrl.u_max == 40.0
+    m = linearize(0.0, 0.05, "paper", p)
+    want = riccati_gain(m.Ad, m.Bu, np.diag([2.0, 0.0, 3.0, 0.0]), 1e-3)
+    np.testing.assert_allclose(ctrl.K, want, rtol=1e-9)
+    assert ctrl.info() == {"K": ctrl.K.tolist(), "R": 1e-3}
+    # the parameters and weights matter: Table 1 at the default weights is another gain
+    assert not np.allclose(LQR(ControllerConfig(kind="lqr")).K, ctrl.K, rtol=1e-3)
+
+
+def test_step_is_minus_k_times_the_error_from_the_governed_target():
+    ctrl = LQR(ControllerConfig(kind="lqr", governor=0.5))
+    X = np.array([1.0, 0.3, -0.02, 0.1])
+    d = ctrl.step(X, 4.0)  # 3 m away: the governor puts the target 0.5 m ahead
+    assert d.diagnostics["x_target"] == 1.5
+    e = X - [1.5, 0.0, 0.0, 0.0]
+    assert d.diagnostics["u_lqr"] == pytest.approx(-ctrl.K @ e, rel=1e-12)
+    assert abs(d.diagnostics["u_lqr"]) < 100.0 and d.u == d.diagnostics["u_lqr"]
+    assert d.diagnostics["controller"] == 0 and d.diagnostics["solve_time"] >= 0.0
+    assert d.event is None
+
+
+@pytest.mark.parametrize("sign", [+1, -1])
+def test_step_saturates_on_each_side(sign):
+    from gsmpc.control.mpc import MPCSettings
+
+    ctrl = LQR(ControllerConfig(kind="lqr", mpc=MPCSettings(u_max=20.0)))
+    X = np.array([0.0, 0.0, sign * 0.4, 0.0])
+    d = ctrl.step(X, 0.0)
+    u_lin = d.diagnostics["u_lqr"]
+    assert abs(u_lin) > 20.0 and u_lin == pytest.approx(-ctrl.K[2] * sign * 0.4)
+    assert d.u == math.copysign(20.0, u_lin)
+
+
+def test_no_memory():
+    ctrl = LQR(ControllerConfig(kind="lqr"))
+    X = np.array([0.2, 0.0, 0.01, 0.0])
+    first = ctrl.step(X, 1.0).u
+    ctrl.step(np.array([5.0, 1.0, 0.2, 0.0]), -3.0)
+    ctrl.reset()
+    assert ctrl.step(X, 1.0).u == first

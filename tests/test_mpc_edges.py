@@ -225,3 +225,290 @@ def test_dlqr_is_the_riccati_gain():
     np.testing.assert_allclose(K, np.linalg.solve(0.5 + Bc.T @ P_ @ Bc, Bc.T @ P_ @ A))
     np.testing.assert_allclose(A.T @ P_ @ A - A.T @ P_ @ Bc @ K + np.eye(2), P_, atol=1e-10)
     assert np.all(np.abs(np.linalg.eigvals(A - Bc @ K)) < 1)
+
+
+# -- the validators' messages, whole: each names the setting, its rule and the value ---------------
+
+@pytest.mark.parametrize("change, message", [
+    ({"horizon": 0}, "MPCSettings.horizon must be a positive integer (the prediction horizon p), got 0"),
+    ({"Ts": -0.5}, "MPCSettings.Ts must be > 0 [s], got -0.5"),
+    ({"w_theta": -2.0}, "MPCSettings.w_theta must be >= 0 (weights cannot be negative), got -2.0"),
+    ({"terminal_weight": float("nan")},
+     "MPCSettings.terminal_weight must be >= 0 (weights cannot be negative), got nan"),
+    ({"w_x": 0.0, "w_theta": 0.0}, "MPCSettings.w_x and w_theta cannot both be 0: nothing would be regulated"),
+    ({"prestab_r": -1.0}, "MPCSettings.prestab_r must be > 0, got -1.0"),
+    ({"eps_rel": 0.0}, "MPCSettings.eps_rel must be > 0, got 0.0"),
+    ({"eps_abs": -1e-9}, "MPCSettings.eps_abs must be > 0, got -1e-09"),
+    ({"max_iter": 2.5}, "MPCSettings.max_iter must be a positive integer, got 2.5"),
+    ({"u_max": -3.0}, "MPCSettings.u_max must be > 0 [N], got -3.0"),
+    ({"solver": "cplex"}, "MPCSettings.solver must be one of ['osqp', 'daqp'], got 'cplex'"),
+    ({"terminal": "hard"}, "MPCSettings.terminal must be one of ['none', 'dare', 'soft'], got 'hard'"),
+    ({"control_horizon": 51}, "MPCSettings.control_horizon must be None or an integer in 1..horizon=50, got 51"),
+])
+def test_validation_messages_in_full(change, message):
+    with pytest.raises(MPCSettingsError) as err:
+        MPCSettings(**change)
+    assert str(err.value) == message
+
+
+@pytest.mark.parametrize("name", ["none", "dare", "soft"])
+def test_terminal_given_by_name_becomes_the_enum(name):
+    s = MPCSettings(terminal=name)
+    assert s.terminal is Terminal(name) and type(s.terminal) is Terminal
+
+
+# -- construction: what the MPC is built from --------------------------------------------------------
+
+def test_construction_errors_name_the_problem():
+    with pytest.raises(MPCSettingsError) as err:
+        LinearMPC(linearize(0.0, 0.02), {"horizon": 5})
+    assert str(err.value) == "settings must be an MPCSettings, got dict"
+    with pytest.raises(MPCSettingsError) as err:
+        LinearMPC(linearize(0.0, 0.05), MPCSettings(Ts=0.02))
+    assert str(err.value) == "model Ts=0.05 differs from MPCSettings.Ts=0.02"
+
+
+def test_model_ts_may_differ_by_the_tolerance_only():
+    # 2e-12 - 1e-12 is exactly 1e-12 in binary floating point: the tolerance itself is accepted
+    assert 2e-12 - 1e-12 == 1e-12
+    LinearMPC(linearize(0.0, 2e-12), MPCSettings(Ts=1e-12, horizon=1))
+    with pytest.raises(MPCSettingsError, match="differs"):
+        LinearMPC(linearize(0.0, 2.5e-12), MPCSettings(Ts=1e-12, horizon=1))
+
+
+def test_a_fresh_mpc_knows_its_model_and_has_no_solution_yet():
+    model = linearize(np.pi / 6, 0.02)
+    mpc = LinearMPC(model, MPCSettings(horizon=6))
+    assert mpc.theta_o == model.theta_o == pytest.approx(np.pi / 6) and mpc.model is model
+    assert mpc.last_solution is None
+
+
+def test_prestabilizing_gain_is_the_lqr_of_the_output_weights():
+    """K is the discrete LQR gain of Q = C' diag(w_x, w_theta) C (+ 1e-9 I, which keeps the
+    zero-weighted rates positive definite) and R = prestab_r, solved here by scipy directly."""
+    import scipy.linalg as sla
+
+    s = MPCSettings(horizon=6, w_x=2.0, w_theta=3.0, prestab_r=0.05)
+    mpc = LinearMPC(linearize(0.0, s.Ts), s)
+    Ad, B = mpc.model.Ad, mpc.model.Bu.reshape(4, 1)
+    Q = np.diag([2.0, 0.0, 3.0, 0.0]) + 1e-9 * np.eye(4)
+    P_ = sla.solve_discrete_are(Ad, B, Q, np.array([[0.05]]))
+    K = np.linalg.solve(0.05 + B.T @ P_ @ B, B.T @ P_ @ Ad)
+    np.testing.assert_allclose(mpc.K, K, rtol=1e-12, atol=0)
+
+
+def test_dlqr_takes_several_inputs():
+    A = np.array([[1.0, 0.1], [0.0, 1.0]])
+    B = np.array([[0.005, 0.0], [0.1, 0.2]])  # two inputs: B stays 2 x 2
+    K, P_ = dlqr(A, B, np.eye(2), np.diag([0.5, 2.0]))
+    assert K.shape == (2, 2)
+    np.testing.assert_allclose(K, np.linalg.solve(np.diag([0.5, 2.0]) + B.T @ P_ @ B, B.T @ P_ @ A))
+    np.testing.assert_allclose(A.T @ P_ @ A - A.T @ P_ @ B @ K + np.eye(2), P_, atol=1e-10)
+
+
+def test_solver_settings_reach_the_backend():
+    mpc = mpc_of(horizon=6, polish=True, eps_abs=1e-7, max_iter=77)
+    st = mpc.qp.solver.settings
+    assert st.polishing == 1 and st.eps_abs == 1e-7 and st.max_iter == 77
+    assert mpc_of(horizon=6).qp.solver.settings.polishing == 0
+
+
+@pytest.mark.parametrize("theta_o", [0.0, np.pi / 6])
+def test_daqp_gets_the_control_horizon_rows_as_equalities(theta_o):
+    """Away from upright the model drifts (cd != 0): the equality rows are still l = u at setup."""
+    s = MPCSettings(horizon=8, control_horizon=3, solver="daqp")
+    mpc = LinearMPC(linearize(theta_o, s.Ts), s)
+    assert mpc.equality_rows.sum() == 8 - 3
+    assert np.all(mpc.qp._sense[mpc.equality_rows] == 5) and np.all(mpc.qp._sense[~mpc.equality_rows] == 0)
+
+
+# -- a step's result ------------------------------------------------------------------------------
+
+def test_result_fields_of_a_solved_and_a_failed_step():
+    import time
+
+    mpc = mpc_of(horizon=8)
+    X = np.array([0.0, 0.0, 0.05, 0.0])
+    t0 = time.perf_counter()
+    r = mpc.solve(X, 0.2, 0.0)
+    t1 = time.perf_counter()
+    assert r.fallback is False and r.status == "solved"
+    assert 0.0 <= r.solve_time <= t1 - t0
+    assert isinstance(r.iterations, int) and r.iterations >= 1
+    assert repr(r) == (f"MPCResult(u={r.u!r}, status='solved', solve_time={r.solve_time!r}, "
+                       f"iterations={r.iterations!r}, fallback=False)")
+    failing(mpc)
+    t0 = time.perf_counter()
+    f = mpc.solve(X + [0.3, 0.0, 0.1, 0.0], 0.2, 0.0)
+    t1 = time.perf_counter()
+    assert f.fallback is True and f.status == "fallback: osqp maximum iterations reached"
+    assert 0.0 <= f.solve_time <= t1 - t0
+    assert f.iterations == 1
+
+
+def test_u_prev_defaults_to_zero():
+    X = np.array([0.1, 0.0, 0.03, 0.0])
+    a, b = mpc_of(horizon=8), mpc_of(horizon=8)
+    assert a.solve(X, 0.5).u == b.solve(X, 0.5, 0.0).u
+    assert mpc_of(horizon=8).solve(X, 0.5, 1.0).u != a.solve(X, 0.5, 0.0).u  # and u_prev matters (w_du)
+
+
+@pytest.mark.parametrize("args, message", [
+    (([0.0, 0.0, 0.0], 0.0, 0.0),
+     "MPC state X must be 4 finite numbers [x, x_dot, theta, theta_dot], got array([0., 0., 0.])"),
+    ((np.zeros(5), 0.0, 0.0),
+     "MPC state X must be 4 finite numbers [x, x_dot, theta, theta_dot], got array([0., 0., 0., 0., 0.])"),
+    (([0.0, float("inf"), 0.0, 0.0], 0.0, 0.0),
+     "MPC state X must be 4 finite numbers [x, x_dot, theta, theta_dot], got array([ 0., inf,  0.,  0.])"),
+    ((np.zeros(4), float("nan"), 0.0), "MPC x_target and u_prev must be finite, got nan, 0.0"),
+    ((np.zeros(4), 1.0, float("-inf")), "MPC x_target and u_prev must be finite, got 1.0, -inf"),
+])
+def test_bad_inputs_are_named(args, message):
+    mpc = mpc_of(horizon=6)
+    with pytest.raises(ValueError) as err:
+        mpc.solve(*args)
+    assert str(err.value) == message
+    with pytest.raises(ValueError) as err:
+        mpc.state_vector(*args)
+    assert str(err.value) == message
+
+
+@pytest.mark.parametrize("d", [[1.0, 2.0, 3.0], [float("nan"), 0.0], [0.0, float("inf")], 5.0])
+def test_bad_disturbance_is_named(d):
+    mpc = mpc_of(horizon=6)
+    message = "MPC disturbance d must be 2 finite numbers [d_cart, d_pole] [N], got "
+    with pytest.raises(ValueError) as err:
+        mpc.solve(np.zeros(4), 0.0, 0.0, d)
+    assert str(err.value) == message + repr(np.asarray(d, dtype=float))  # solve names it as an array
+    with pytest.raises(ValueError) as err:
+        mpc.qp_vectors(np.zeros(4), 0.0, 0.0, d)
+    assert str(err.value) == message + repr(d)
+
+
+# -- the accessors the tools use (tools/bench) --------------------------------------------------------
+
+def test_state_vector_and_the_qp_data_matrix():
+    s = MPCSettings(horizon=8, control_horizon=5)
+    mpc = LinearMPC(linearize(np.pi / 6, s.Ts), s)  # away from upright: cd != 0, the constant 1 matters
+    X, xt, up = np.array([0.3, -0.2, 0.5, 0.1]), 1.5, 7.0
+    w = mpc.state_vector(X, xt, up)
+    np.testing.assert_array_equal(w, [0.3 - 1.5, -0.2, 0.5, 0.1, 7.0, 1.5, 1.0, 0.0, 0.0])
+    M = mpc.qp_data_matrix
+    assert not M.flags.writeable and M.shape == (8 + 8 + 3 + 8 + 3, 7)
+    q, lo, hi = mpc.split_qp_data(M @ w[:7])
+    q2, lo2, hi2, w2 = mpc.qp_vectors(X, xt, up)
+    np.testing.assert_array_equal(w2, w)
+    np.testing.assert_allclose(q, q2, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(lo, lo2, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(hi, hi2, rtol=1e-12, atol=1e-12)
+    assert len(q) == 8 and len(lo) == len(hi) == 8 + 3
+    np.testing.assert_array_equal(mpc.equality_rows, [False] * 8 + [True] * 3)
+    # the control-horizon rows are equalities, the bound rows u_max apart in u = Uw w + Uv v
+    np.testing.assert_array_equal(lo[8:], hi[8:])
+    np.testing.assert_allclose(hi[:8] - lo[:8], 2 * s.u_max)
+
+
+def test_first_move_is_what_solve_applies():
+    mpc = mpc_of(horizon=10, u_max=3.0)
+    us = []
+    for X, xt in (([0.0, 0.0, 0.02, 0.0], 0.0), ([0.0, 0.0, 0.0, 0.0], 30.0), ([0.0, 0.0, 0.0, 0.0], -30.0)):
+        r = mpc.solve(np.array(X), xt, 0.0)
+        v, _ = mpc.last_solution
+        assert mpc.first_move(mpc.state_vector(X, xt, 0.0)[:7], v) == r.u
+        us.append(r.u)
+    assert us[1:] == [3.0, -3.0]  # far targets: at the bound, on each side
+
+
+def test_warm_start_from_the_solution_takes_fewer_iterations():
+    """Primal and dual: with the bound active (a 30 m target) the dual matters; from both, OSQP
+    stops at its first termination check."""
+    from gsmpc.control.qp import CHECK_TERMINATION
+
+    for X, xt in ((np.array([0.2, 0.0, 0.1, 0.0]), 1.0), (np.zeros(4), 30.0)):
+        cold = mpc_of(horizon=10).solve(X, xt, 0.0)
+        mpc = mpc_of(horizon=10)
+        mpc.solve(X, xt, 0.0)
+        x, y = mpc.last_solution
+        mpc.reset()  # a fresh workspace, then warm-started from the answer
+        mpc.warm_start(x, y)
+        r = mpc.solve(X, xt, 0.0)
+        assert r.iterations <= CHECK_TERMINATION < cold.iterations
+        assert r.u == pytest.approx(cold.u, abs=1e-6)
+
+
+# -- the constant input disturbances d = [d_cart, d_pole] (offset-free prediction) ------------------
+
+def equilibrium_angle(d_pole, p=PARAMS):
+    """The pole pushed by a constant f_m rests leaning, tan theta = -f_m / (m g): to first order."""
+    return -d_pole / (p.m * p.g)
+
+
+def test_target_shift_is_the_leaning_equilibrium():
+    mpc = mpc_of(horizon=6)
+    want = np.zeros((4, 2))
+    want[2, 1] = equilibrium_angle(1.0)  # only theta moves, and only with d_pole
+    np.testing.assert_allclose(mpc.T, want, atol=1e-12)
+
+
+def reference_with_d(model, s, X, xt, u_prev, d):
+    """The MPC problem with d, written from its definition (bounds inactive: least squares)."""
+    p = s.horizon
+    Bdist = model.Bd[:, [2, 1]]  # d_cart acts like f_M (column 2), d_pole like f_m (column 1)
+    th_s = equilibrium_angle(d[1])
+
+    def residual(u):
+        Xj, r, prev = np.asarray(X, float), [], u_prev
+        for j in range(p):
+            r += [np.sqrt(s.w_u) * u[j], np.sqrt(s.w_du) * (u[j] - prev)]
+            prev = u[j]
+            Xj = model.Ad @ Xj + model.Bu * u[j] + Bdist @ d + model.cd
+            r += [np.sqrt(s.w_x) * (Xj[0] - xt), np.sqrt(s.w_theta) * (Xj[2] - th_s)]
+        return np.array(r)
+
+    r0 = residual(np.zeros(p))
+    R = np.column_stack([residual(e) - r0 for e in np.eye(p)])
+    return np.linalg.lstsq(R, -r0, rcond=None)[0]
+
+
+D = np.array([3.0, -1.5])
+
+
+@pytest.mark.parametrize("X, xt, up", [([0.0, 0.0, 0.02, 0.0], 0.1, 0.0), ([0.1, -0.2, -0.03, 0.1], -0.2, 4.0)])
+def test_a_step_with_d_is_the_problem_with_d(X, xt, up):
+    s = MPCSettings(horizon=12)
+    mpc = LinearMPC(linearize(0.0, s.Ts), s)
+    z = reference_with_d(mpc.model, s, X, xt, up, D)
+    assert np.abs(z).max() < s.u_max
+    r = mpc.solve(np.array(X), xt, up, D)
+    assert not r.fallback
+    assert r.u == pytest.approx(z[0], abs=1e-6)
+    np.testing.assert_allclose(r.plan, z, atol=1e-5)
+    # the same QP through qp_vectors, solved by DAQP
+    import daqp
+
+    q, lo, hi, w = mpc.qp_vectors(X, xt, up, D)
+    np.testing.assert_array_equal(w[7:], D)
+    v, _, flag, _ = daqp.solve(mpc.H, q, mpc.Acon, hi, lo, np.zeros(len(lo), dtype=np.int32), primal_tol=1e-12)
+    assert flag == 1
+    assert (mpc.Uw @ w + mpc.Uv @ v)[0] == pytest.approx(z[0], abs=1e-6)
+    # and d changes the answer
+    assert abs(mpc_of(horizon=12).solve(np.array(X), xt, up).u - r.u) > 1e-3
+
+
+def test_fallback_with_d_regulates_to_the_leaning_equilibrium():
+    mpc = failing(mpc_of(horizon=8))
+    X = np.array([0.1, 0.0, 0.01, 0.0])
+    r = mpc.solve(X, 0.0, 0.0, D)
+    e = X - [0.0, 0.0, equilibrium_angle(D[1]), 0.0]
+    assert r.fallback and r.u == pytest.approx(float(-mpc.K[0] @ e), rel=1e-9)
+    assert r.u != pytest.approx(lqr(mpc, X, 0.0), rel=1e-3)
+
+
+def test_fallback_shifts_the_plan_made_with_d():
+    mpc = mpc_of(horizon=P)
+    X = np.array([0.0, 0.0, 0.02, 0.0])
+    good = mpc.solve(X, 0.1, 0.0, D)
+    plan = good.plan.copy()
+    failing(mpc)
+    r = mpc.solve(X + [0.1, 0.2, 0.05, -0.1], 0.1, 0.0, D)
+    assert r.fallback and r.u == pytest.approx(plan[1], abs=1e-12)

@@ -59,6 +59,9 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     "scenarios": ("gsmpc/study/scenarios.py", ("tests/test_scenarios.py", "tests/test_scenario_files.py",
                                                "tests/test_disturbance_timing.py")),
     "mpc": ("gsmpc/control/mpc.py", ("tests/test_mpc.py", "tests/test_mpc_edges.py")),
+    "qp": ("gsmpc/control/qp.py", ("tests/test_qp.py",)),
+    "lqr": ("gsmpc/control/lqr.py", ("tests/test_lqr.py",)),
+    "estimator": ("gsmpc/control/estimator.py", ("tests/test_estimator_units.py", "tests/test_estimator.py")),
 }
 
 #: What the scratch copy needs: the package, the MJCF, the tests and the configuration.

@@ -446,8 +446,8 @@ class LinearMPC:
             self._last_plan = self._plan_of(*self._last)
         if self._last_plan is not None and self._plan_age + 1 < p:
             self._plan_age += 1
-            plan = np.concatenate([self._last_plan[self._plan_age:], np.zeros(self._plan_age)])
-            return np.clip(plan, -u_max, u_max)
+            # already within +-u_max: the plan was clipped when it was made (_plan_of)
+            return np.concatenate([self._last_plan[self._plan_age:], np.zeros(self._plan_age)])
         e0 = w[_W_E] if d is None else w[_W_E] - self.T @ d
         u = float(np.clip(-self.K[0] @ e0, -u_max, u_max))
         return np.full(p, u)
