@@ -344,9 +344,11 @@ def test_make_estimator_passes_everything_on():
     p = PARAMS.replace(M=1.6)
     kf = make_estimator("kalman", ENC, 0.05, params=p, model="paper", settings=DISTINCT)
     assert isinstance(kf, ScheduledKalman) and kf.Ts == 0.05 and kf.settings is DISTINCT and kf.sensor is ENC
-    mdl = linearize(0.0, 0.05, "paper", p)
-    np.testing.assert_allclose(kf.models[list(OPERATING_ANGLES).index(0.0)][0],
-                               augmented(mdl.Ad, mdl.Bd, mdl.cd)[0], rtol=1e-12)
+    for th, (Aa, Ba, ca) in zip(OPERATING_ANGLES, kf.models):  # the paper's models (no drift c)
+        mdl = linearize(th, 0.05, "paper", p)
+        np.testing.assert_allclose(Aa, augmented(mdl.Ad, mdl.Bd, mdl.cd)[0], rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(ca, augmented(mdl.Ad, mdl.Bd, mdl.cd)[2], atol=1e-15)
+    assert np.abs(make_estimator("kalman", ENC, 0.05, params=p).models[-1][2]).max() > 1e-3  # affine: drift
     ekf = make_estimator("ekf", ENC, 0.05, params=p, settings=DISTINCT)
     assert isinstance(ekf, ExtendedKalman) and ekf.params is p and ekf.settings is DISTINCT
     default = make_estimator("kalman")

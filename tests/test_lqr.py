@@ -61,7 +61,7 @@ def test_gain_is_the_riccati_gain_of_its_documented_weights():
     p = PARAMS.replace(M=1.7, m=0.6, l=0.4)
     cfg = ControllerConfig(kind="lqr", model="paper", mpc=MPCSettings(Ts=0.05, w_x=2.0, w_theta=3.0, u_max=40.0))
     ctrl = LQR(cfg, p)
-    assert ctrl.Ts == 0.05 and ctrl.u_max == 40.0
+    assert ctrl.Ts == 0.05 and ctrl.u_max == 40.0 and ctrl.params is p
     m = linearize(0.0, 0.05, "paper", p)
     want = riccati_gain(m.Ad, m.Bu, np.diag([2.0, 0.0, 3.0, 0.0]), 1e-3)
     np.testing.assert_allclose(ctrl.K, want, rtol=1e-9)
@@ -78,8 +78,22 @@ def test_step_is_minus_k_times_the_error_from_the_governed_target():
     e = X - [1.5, 0.0, 0.0, 0.0]
     assert d.diagnostics["u_lqr"] == pytest.approx(-ctrl.K @ e, rel=1e-12)
     assert abs(d.diagnostics["u_lqr"]) < 100.0 and d.u == d.diagnostics["u_lqr"]
-    assert d.diagnostics["controller"] == 0 and d.diagnostics["solve_time"] >= 0.0
+    assert d.diagnostics["controller"] == 0
     assert d.event is None
+
+
+def test_solve_time_is_the_wall_time_of_the_step():
+    import time
+
+    from gsmpc.control.lqr import LQR_FIELDS
+
+    ctrl = LQR(ControllerConfig(kind="lqr"))
+    t0 = time.perf_counter()
+    d = ctrl.step(np.array([0.1, 0.0, 0.0, 0.0]), 0.0)
+    t1 = time.perf_counter()
+    assert 0.0 <= d.diagnostics["solve_time"] <= t1 - t0
+    # the one field that is wall clock (not reproducible run to run), the others are
+    assert [f.name for f in LQR_FIELDS if f.wall_clock] == ["solve_time"]
 
 
 @pytest.mark.parametrize("sign", [+1, -1])

@@ -21,14 +21,23 @@ Y_STAR = np.array([-1.0, 0.0, 5.0])
 SETTINGS = dict(eps_abs=1e-8, eps_rel=1e-8, max_iter=4000, polish=False)
 
 
+#: The backends, and OSQP through its Python wrapper (the path taken if the extension object
+#: under the wrapper moves in a future OSQP: ``OsqpQP._ext`` None).
+BACKENDS = ["osqp", "osqp-wrapper", "daqp"]
+
+
 def make(name, **kw):
-    return make_qp_solver(name, H, Q, A, L, U, **{**SETTINGS, **kw})
+    qp = make_qp_solver(name.split("-")[0], H, Q, A, L, U, **{**SETTINGS, **kw})
+    if name == "osqp-wrapper":
+        assert qp._ext is not None
+        qp._ext = None
+    return qp
 
 
-@pytest.mark.parametrize("name", ["osqp", "daqp"])
+@pytest.mark.parametrize("name", BACKENDS)
 def test_solves_the_hand_solved_qp(name):
     qp = make(name)
-    assert qp.name == name
+    assert qp.name == name.split("-")[0]
     v, y, ok, status, iters = qp.solve(Q, L, U)
     assert ok is True and status == "solved"
     assert isinstance(iters, int) and iters >= 1
@@ -37,7 +46,7 @@ def test_solves_the_hand_solved_qp(name):
     np.testing.assert_allclose(H @ v + Q + A.T @ y, 0.0, atol=1e-5)
 
 
-@pytest.mark.parametrize("name", ["osqp", "daqp"])
+@pytest.mark.parametrize("name", BACKENDS)
 def test_new_vectors_each_solve(name):
     """q, l, u change between solves (H and A stay): the second QP's own optimum."""
     qp = make(name)
@@ -47,9 +56,18 @@ def test_new_vectors_each_solve(name):
     v, _, ok, _, _ = qp.solve(np.array([0.0, -8.0]), np.array([-1.0, -3.0, 2.5]), np.array([1.0, 3.0, 2.5]))
     assert ok
     np.testing.assert_allclose(v, [-0.5, 3.0], atol=1e-6)
+    # now the target (-4, -4) and the line v1 + v2 = -3 (rows that are equalities at setup stay
+    # equalities for DAQP): v = (-1.5, -1.5), beyond v1's bound, so v = (-1, -2)
+    v, _, ok, _, _ = qp.solve(np.array([8.0, 8.0]), np.array([-1.0, -3.0, -3.0]), np.array([1.0, 3.0, -3.0]))
+    assert ok
+    np.testing.assert_allclose(v, [-1.0, -2.0], atol=1e-6)
+    # and v1's lower bound raised to -0.5: v = (-0.5, -2.5)
+    v, _, ok, _, _ = qp.solve(np.array([8.0, 8.0]), np.array([-0.5, -3.0, -3.0]), np.array([1.0, 3.0, -3.0]))
+    assert ok
+    np.testing.assert_allclose(v, [-0.5, -2.5], atol=1e-6)
 
 
-@pytest.mark.parametrize("name", ["osqp", "daqp"])
+@pytest.mark.parametrize("name", BACKENDS)
 def test_iteration_cap_fails_the_solve_and_can_be_lifted(name):
     # from a cold start far from the answer, neither solver finishes in one iteration
     qp = make(name, max_iter=1)
@@ -63,7 +81,7 @@ def test_iteration_cap_fails_the_solve_and_can_be_lifted(name):
     np.testing.assert_allclose(v, V_STAR, atol=1e-6)
     qp.set_max_iter(1)
     _, _, ok, _, _ = qp.solve(far, L, U)
-    if name == "osqp":  # OSQP's warm start from the last answer does not reach the new one in 1
+    if name != "daqp":  # OSQP's warm start from the last answer does not reach the new one in 1
         assert not ok
 
 
@@ -74,13 +92,14 @@ def test_daqp_failure_status_names_its_exitflag():
     assert int(status.split()[1]) < 1
 
 
-def test_osqp_failure_status_is_osqps_own():
-    qp = make("osqp", max_iter=1)
+@pytest.mark.parametrize("name", ["osqp", "osqp-wrapper"])
+def test_osqp_failure_status_is_osqps_own(name):
+    qp = make(name, max_iter=1)
     _, _, ok, status, _ = qp.solve(np.array([40.0, -60.0]), L, U)
     assert not ok and "maximum iterations" in status
 
 
-@pytest.mark.parametrize("name", ["osqp", "daqp"])
+@pytest.mark.parametrize("name", BACKENDS)
 def test_a_non_finite_answer_is_not_solved(name):
     qp = make(name)
     v, _, ok, _, _ = qp.solve(np.array([math.nan, 0.0]), L, U)
@@ -96,6 +115,16 @@ def test_osqp_settings_reach_the_solver():
     assert make("osqp").solver.settings.polishing == 0
     qp.set_max_iter(7)
     assert qp.solver.settings.max_iter == 7
+
+
+@pytest.mark.parametrize("name", ["osqp", "osqp-wrapper"])
+def test_osqp_solves_without_warnings(name):
+    import warnings
+
+    qp = make(name)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # e.g. OSQP's PendingDeprecationWarning of raise_error's default
+        assert qp.solve(Q, L, U)[2]
 
 
 def test_osqp_uses_the_extension_fast_path_and_is_silent(capfd):
@@ -123,14 +152,53 @@ def _box_qp(Hn, q, lo, hi):
     return x
 
 
-def test_osqp_warm_start_from_the_answer_converges_at_once():
-    qp = make("osqp")
-    qp.solve(Q, L, U)
-    cold = make("osqp")
-    _, _, _, _, cold_iters = cold.solve(Q, L, U)
+@pytest.mark.parametrize("name", ["osqp", "osqp-wrapper"])
+def test_osqp_warm_start_from_primal_and_dual_converges_at_the_first_check(name):
+    """A fresh workspace, warm-started from the answer: done at the first termination check
+    (from the primal alone or the dual alone it is not: 50 iterations here)."""
+    _, _, _, _, cold_iters = make(name).solve(Q, L, U)
+    qp = make(name)
     qp.warm_start(V_STAR, Y_STAR)
-    _, _, ok, _, iters = qp.solve(Q, L, U)
-    assert ok and iters < cold_iters
+    v, _, ok, _, iters = qp.solve(Q, L, U)
+    assert ok and iters <= CHECK_TERMINATION < cold_iters
+    np.testing.assert_allclose(v, V_STAR, atol=1e-6)
+
+
+def test_ctrl_c_during_an_osqp_solve_reaches_the_program():
+    """OSQP catches SIGINT while it solves and stops; the backend raises it again, so the
+    program's handler runs (here Python's: KeyboardInterrupt). A QP that takes seconds (eps
+    1e-15, cond(H) = 1e16), interrupted after 0.3 s by another process."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    rng = np.random.default_rng(0)
+    n = 60
+    R, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    Hh = R @ np.diag(np.logspace(-8, 8, n)) @ R.T
+    Hh = (Hh + Hh.T) / 2
+    qh, Ah = 100 * rng.normal(size=n), rng.normal(size=(n, n))
+    lo, hi = -np.ones(n), np.ones(n)
+    qp = make_qp_solver("osqp", Hh, qh, Ah, lo, hi, eps_abs=1e-15, eps_rel=1e-15, max_iter=100000, polish=False)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        assert make("osqp").solve(Q, L, U)[2]  # a solve that is not interrupted raises nothing
+    except KeyboardInterrupt:
+        signal.signal(signal.SIGINT, previous)
+        pytest.fail("an uninterrupted OSQP solve raised SIGINT")
+    killer = subprocess.Popen([sys.executable, "-c", "import os, signal, sys, time; time.sleep(0.3); "
+                               "os.kill(int(sys.argv[1]), signal.SIGINT)", str(os.getpid())])
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            t0 = time.perf_counter()
+            while time.perf_counter() - t0 < 20.0:  # solves of ~1 s each until the signal lands
+                *_, ok, status, _ = qp.solve(qh, lo, hi)
+                assert status != "interrupted by user"  # OSQP's own status, never handed back
+    finally:
+        killer.wait()
+        signal.signal(signal.SIGINT, previous)
 
 
 def test_daqp_marks_equality_rows_and_takes_its_tolerances():
@@ -143,6 +211,15 @@ def test_daqp_marks_equality_rows_and_takes_its_tolerances():
     qp.set_max_iter(9)
     assert qp.model.settings["iter_limit"] == 9
     qp.warm_start(V_STAR, Y_STAR)  # a no-op: DAQP keeps its working set
+
+
+def test_daqp_missing_is_named_with_its_install_command(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "daqp", None)  # import daqp raises ImportError
+    with pytest.raises(ImportError) as err:
+        make("daqp")
+    assert str(err.value) == "the daqp QP backend needs the daqp package: pip install 'gsmpc[daqp]'"
 
 
 def test_daqp_setup_failure_is_an_error():

@@ -35,7 +35,6 @@ class OsqpQP:
         import osqp
         import scipy.sparse as sp  # here, not at the top: only OSQP needs it (import cost)
 
-        self._osqp = osqp
         self.solver = osqp.OSQP()
         self.solver.setup(P=sp.triu(sp.csc_matrix(H), format="csc"), q=q, A=sp.csc_matrix(A), l=l, u=u,
                           eps_abs=eps_abs, eps_rel=eps_rel, max_iter=max_iter, polishing=bool(polish),
@@ -62,7 +61,7 @@ class OsqpQP:
         """Set the step's q, l, u in the workspace (no solve)."""
         if self._ext is not None:
             self._ext.update_data_vec(q=q, l=l, u=u)
-        else:  # pragma: no cover - only with a future OSQP wrapper
+        else:  # only with a future OSQP wrapper (tests force this path)
             self.solver.update(q=q, l=l, u=u)
 
     def solve_only(self):
@@ -72,8 +71,8 @@ class OsqpQP:
             self._ext.solve()
             sol = self._ext.solution
             return sol.x, sol.y, self._ext.info  # fresh arrays on each access (osqp 1.x)
-        res = self.solver.solve(raise_error=False)  # pragma: no cover - only with a future OSQP wrapper
-        return res.x, res.y, res.info  # pragma: no cover
+        res = self.solver.solve(raise_error=False)  # only with a future OSQP wrapper (tests force it)
+        return res.x, res.y, res.info
 
     def warm_start(self, x, y) -> None:
         self.solver.warm_start(x=x, y=y)
