@@ -62,6 +62,9 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     "qp": ("gsmpc/control/qp.py", ("tests/test_qp.py",)),
     "lqr": ("gsmpc/control/lqr.py", ("tests/test_lqr.py",)),
     "estimator": ("gsmpc/control/estimator.py", ("tests/test_estimator_units.py", "tests/test_estimator.py")),
+    "trajectory": ("gsmpc/control/trajectory.py", ("tests/test_trajectory.py",)),
+    "tracking": ("gsmpc/control/tracking.py", ("tests/test_tracking.py",)),
+    "nmpc": ("gsmpc/control/nmpc.py", ("tests/test_nmpc.py",)),
 }
 
 #: What the scratch copy needs: the package, the MJCF, the tests and the configuration.
