@@ -128,3 +128,21 @@ def test_tracking_survives_10_percent_plant_errors(name, cache):
     r = run_case(sc, "D", MujocoPlant(sc.plant_params), Controller(ControllerConfig(kind="tracking")))
     assert r.passed, (name, r.failures)
     assert r.metrics["peak_theta"] <= PEAK_THETA_GOAL
+
+
+def test_settings_defaults_are_the_documented_ones():
+    """TrackingSettings' values, pinned to its docstring's reasons: heavy weights on position and
+    angle, light on the rates; r as the LQR baseline's; hand-over at 1 m or 60 deg off the plan;
+    a new plan only from rest (|x_dot| < 0.05 m/s, |theta| < 1 deg)."""
+    from gsmpc.control.lqr import LQR_R
+    from gsmpc.control.tracking import TRACKING_FIELDS
+    from gsmpc.control.trajectory import PlanSettings
+
+    s = TrackingSettings()
+    assert s.q == (100.0, 1.0, 100.0, 1.0)
+    assert s.r == LQR_R == 1e-3
+    assert s.max_x_error == 1.0 and s.max_theta_error == pytest.approx(math.radians(60.0), rel=1e-15)
+    assert s.rest_speed == 0.05 and s.rest_theta == pytest.approx(math.radians(1.0), rel=1e-15)
+    assert s.plan == PlanSettings()
+    assert TRACKER == 0  # the plan tracker is controller 0; GSMPC's MPC i is 1 + i
+    assert [f.name for f in TRACKING_FIELDS if f.wall_clock] == ["solve_time", "plan_time"]  # wall clock only
