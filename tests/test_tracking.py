@@ -160,3 +160,21 @@ def test_tracking_with_encoders_and_its_ekf_passes_the_20m_move_on_mujoco(case, 
     est = make_estimator(ctrl.ESTIMATOR, sc.sensor, ctrl.Ts)
     res = run_case(sc, case, MujocoPlant(), ctrl, estimator=est)
     assert res.passed, res.failures
+
+
+def test_settings_defaults_are_the_documented_ones():
+    """TrackingSettings' values, pinned to its docstring's reasons: heavy weights on position and
+    angle, light on the rates; r as the LQR baseline's; hand-over at 1 m or 60 deg off the plan;
+    a new plan only from rest (|x_dot| < 0.05 m/s, |theta| < 1 deg)."""
+    from gsmpc.control.lqr import LQR_R
+    from gsmpc.control.tracking import TRACKING_FIELDS
+    from gsmpc.control.trajectory import PlanSettings
+
+    s = TrackingSettings()
+    assert s.q == (100.0, 1.0, 100.0, 1.0)
+    assert s.r == LQR_R == 1e-3
+    assert s.max_x_error == 1.0 and s.max_theta_error == pytest.approx(math.radians(60.0), rel=1e-15)
+    assert s.rest_speed == 0.05 and s.rest_theta == pytest.approx(math.radians(1.0), rel=1e-15)
+    assert s.plan == PlanSettings()
+    assert TRACKER == 0  # the plan tracker is controller 0; GSMPC's MPC i is 1 + i
+    assert [f.name for f in TRACKING_FIELDS if f.wall_clock] == ["solve_time", "plan_time"]  # wall clock only
