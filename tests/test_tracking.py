@@ -178,3 +178,226 @@ def test_settings_defaults_are_the_documented_ones():
     assert s.plan == PlanSettings()
     assert TRACKER == 0  # the plan tracker is controller 0; GSMPC's MPC i is 1 + i
     assert [f.name for f in TRACKING_FIELDS if f.wall_clock] == ["solve_time", "plan_time"]  # wall clock only
+
+
+# --- the controller's step, reset, diagnostics and caching, step by step (no closed loop) ---
+
+@pytest.fixture(scope="module")
+def plans(tmp_path_factory):
+    """One plan cache for the tests below: the 1 m move is planned once."""
+    from gsmpc.control.trajectory import PlanCache
+
+    return PlanCache(tmp_path_factory.mktemp("plans"))
+
+
+def _ctrl(plans, **settings):
+    return Tracking(ControllerConfig(kind="tracking"), settings=TrackingSettings(**settings), cache=plans)
+
+
+def _gsmpc_twin(u_prev=0.0):
+    from gsmpc.control.gsmpc import GSMPC
+
+    g = GSMPC(ControllerConfig(kind="tracking"))
+    g.u_prev = u_prev
+    return g
+
+
+PLAN_KEYS = {"controller", "mode", "plan_step", "x_target", "theta_ref", "u_ff", "theta_i", "qp_status",
+             "solve_time", "qp_iter", "fallback", "plan_time"}
+
+
+def test_plan_mode_applies_the_tv_lqr_law_and_reports_the_plan(plans):
+    """u = u_ff_k - K_k (X - X_ref_k), the plan's references in the diagnostics, from an offset start."""
+    ctrl = _ctrl(plans)
+    g = ctrl.gains_for(1.0)
+    x0 = 0.5
+    err = np.array([0.01, -0.02, 0.003, 0.01])
+    for k in range(4):
+        X = g.plan.X[k] + np.array([x0, 0, 0, 0]) + err * k  # at rest at x0 for k = 0
+        dec = ctrl.step(X, x0 + 1.0)  # the same 1 m move from x = 0.5
+        e = err * k
+        u = float(g.plan.u[k]) - float(g.K[k] @ e)
+        assert dec.u == pytest.approx(u, abs=1e-9) and ctrl.u_prev == dec.u
+        dg = dec.diagnostics
+        assert dg["controller"] == TRACKER and dg["mode"] == "plan" and dg["plan_step"] == k
+        assert dg["x_target"] == pytest.approx(x0 + g.plan.X[k][0], abs=1e-12)
+        assert dg["theta_ref"] == float(g.plan.X[k][2]) and dg["u_ff"] == float(g.plan.u[k])
+        assert math.isnan(dg["theta_i"]) and dg["qp_status"] == "plan" and dg["qp_iter"] == 0
+        assert dg["fallback"] is False and dg["solve_time"] >= 0.0
+        assert (dg["plan_time"] > 0.0) == (k == 0)  # planning (a memory or disk lookup) only at the new target
+        assert dec.event is None
+    assert len(ctrl.plan_times) == 1
+
+
+def test_plan_mode_clips_to_the_force_limit(plans):
+    ctrl = _ctrl(plans)
+    g = ctrl.gains_for(1.0)
+    big = np.array([0.0, 0.0, 0.5, 0.0])  # 29 deg off the plan, inside the 60 deg hand-over
+    assert ctrl.step(np.zeros(4), 1.0).diagnostics["mode"] == "plan"
+    dec = ctrl.step(g.plan.X[1] + big, 1.0)
+    assert dec.diagnostics["mode"] == "plan"
+    raw = float(g.plan.u[1]) - float(g.K[1] @ big)
+    assert raw < -ctrl.u_max and dec.u == -ctrl.u_max
+    ctrl.reset()
+    ctrl.step(np.zeros(4), 1.0)
+    dec = ctrl.step(g.plan.X[1] - 1.6 * big, 1.0)  # 46 deg the other way
+    raw = float(g.plan.u[1]) + 1.6 * float(g.K[1] @ big)
+    assert raw > ctrl.u_max and dec.u == ctrl.u_max
+
+
+@pytest.mark.parametrize("which", [0, 2])
+def test_hand_over_at_the_error_threshold_and_beyond(plans, which):
+    """|e| equal to max_x_error (max_theta_error) keeps the plan; just beyond it (either sign) hands over
+    to GSMPC, bumpless from the last applied input, with the event naming the step."""
+    g = _ctrl(plans).gains_for(1.0)
+    Xr = g.plan.X[1]
+    off = 0.3
+    thr = float((Xr[which] + off) - Xr[which])  # the error exactly as step computes it
+    name = "max_x_error" if which == 0 else "max_theta_error"
+    for sign in (1.0, -1.0):
+        ctrl = _ctrl(plans, **{name: thr})
+        ctrl.step(np.zeros(4), 1.0)
+        X = Xr.copy()
+        X[which] = Xr[which] + off
+        dec = ctrl.step(X, 1.0)
+        assert dec.diagnostics["mode"] == "plan" and dec.diagnostics["plan_step"] == 1
+        ctrl = _ctrl(plans, **{name: thr})
+        u0 = ctrl.step(np.zeros(4), 1.0).u
+        X = Xr.copy()
+        X[which] = Xr[which] + sign * off * 1.01
+        dec = ctrl.step(X, 1.0)
+        assert dec.diagnostics["mode"] == "gsmpc" and dec.event == "tracking -> GSMPC (the state left the plan at step 1)"
+        twin = _gsmpc_twin(u0).step(X, 1.0)
+        assert dec.u == pytest.approx(twin.u, abs=1e-9)
+        assert ctrl.u_prev == dec.u
+        nxt = ctrl.step(X, 1.0)  # GSMPC keeps the move; no second hand-over
+        assert nxt.diagnostics["mode"] == "gsmpc" and nxt.event is None
+
+
+def test_spent_plan_hands_over_from_the_last_feedback_part(plans):
+    ctrl = _ctrl(plans)
+    g = ctrl.gains_for(1.0)
+    n = g.plan.n
+    for k in range(n):
+        X = g.plan.X[k] + (np.array([0.002, 0.0, 0.001, 0.0]) if k == n - 1 else 0.0)
+        last = ctrl.step(X, 1.0)
+        assert last.diagnostics["plan_step"] == k
+    u_fb = last.u - last.diagnostics["u_ff"]
+    assert abs(u_fb) > 0.01
+    X = g.plan.X[n]
+    dec = ctrl.step(X, 1.0)
+    assert dec.event == "tracking -> GSMPC (the plan is spent)"
+    assert dec.u == pytest.approx(_gsmpc_twin(u_fb).step(X, 1.0).u, abs=1e-9)
+    assert dec.u != pytest.approx(_gsmpc_twin(last.u).step(X, 1.0).u, abs=1e-6)
+
+
+def test_gsmpc_mode_reports_gsmpc_and_passes_d(plans):
+    ctrl = _ctrl(plans)
+    X = np.array([0.0, 0.0, math.radians(3.0), 0.0])  # not at rest: no plan
+    d = np.array([1.5, -2.0])
+    twin = _gsmpc_twin()
+    for i in range(3):
+        dec = ctrl.step(X, 1.0, d)
+        ref = twin.step(X, 1.0, d)
+        assert dec.u == ref.u and ctrl.u_prev == dec.u
+        dg, rg = dec.diagnostics, ref.diagnostics
+        assert set(dg) == PLAN_KEYS
+        assert dg["controller"] == 1 + rg["controller"] and dg["mode"] == "gsmpc" and dg["plan_step"] == -1
+        assert dg["x_target"] == rg["x_target"] and dg["theta_i"] == rg["theta_i"]
+        assert dg["qp_status"] == rg["qp_status"] and dg["qp_iter"] == rg["qp_iter"]
+        assert dg["fallback"] == rg["fallback"] and dg["theta_ref"] == 0.0 and dg["u_ff"] == 0.0
+        assert dg["plan_time"] == 0.0 and dg["solve_time"] >= 0.0 and dec.event == ref.event
+    assert ctrl.plan_times == []
+    assert _ctrl(plans).step(X, 1.0).u != pytest.approx(_ctrl(plans).step(X, 1.0, d).u, abs=1e-6)  # d is used
+
+
+@pytest.mark.parametrize("index, limit", [(1, "rest_speed"), (2, "rest_theta")])
+def test_rest_gates_a_new_plan(plans, index, limit):
+    """A new plan only when |x_dot| <= rest_speed and |theta| <= rest_theta (either sign); else GSMPC."""
+    s = TrackingSettings()
+    v = getattr(s, limit)
+    for value, planned in ((v, True), (-v, True), (v * 1.01, False), (-v * 1.01, False)):
+        ctrl = _ctrl(plans)
+        X = np.zeros(4)
+        X[index] = value
+        dec = ctrl.step(X, 1.0)
+        assert (dec.diagnostics["mode"] == "plan") == planned, (limit, value)
+    ctrl = _ctrl(plans, **{limit: 2 * v})
+    X = np.zeros(4)
+    X[index] = 1.5 * v
+    assert ctrl.step(X, 1.0).diagnostics["mode"] == "plan"
+
+
+def test_a_new_target_is_planned_from_the_current_position(plans):
+    ctrl = _ctrl(plans)
+    g = ctrl.gains_for(1.0)
+    ctrl.step(np.zeros(4), 1.0)
+    ctrl.step(g.plan.X[1], 1.0)
+    X = np.array([0.25, 0.0, 0.0, 0.0])
+    dec = ctrl.step(X, 1.25)  # a new target, 1 m from the current x: the same plan from its start
+    assert dec.diagnostics["plan_step"] == 0 and dec.diagnostics["x_target"] == pytest.approx(0.25 + g.plan.X[0][0])
+    assert dec.diagnostics["plan_time"] > 0.0
+    assert dec.u == pytest.approx(float(g.plan.u[0]) - float(g.K[0] @ (X - g.plan.X[0] - [0.25, 0, 0, 0])))
+    moving = ctrl.step(np.array([0.25, 1.0, 0.0, 0.0]), 2.25)  # a new target while moving: GSMPC, the plan dropped
+    assert moving.diagnostics["mode"] == "gsmpc" and moving.event is None
+    assert ctrl.step(np.zeros(4), 2.25).diagnostics["mode"] == "gsmpc"  # the same target is not replanned
+
+
+def test_reset_forgets_the_target_plan_and_step(plans):
+    ctrl = _ctrl(plans)
+    g = ctrl.gains_for(1.0)
+    X = np.array([0.0, 0.0, math.radians(3.0), 0.0])
+    ctrl.step(X, 1.0)  # GSMPC (not at rest) with a nonzero input
+    ctrl.step(np.zeros(4), 2.0)
+    ctrl.reset()
+    assert ctrl.u_prev == 0.0 and ctrl.gsmpc.u_prev == 0.0
+    dec = ctrl.step(np.zeros(4), 1.0)
+    assert dec.diagnostics["mode"] == "plan" and dec.diagnostics["plan_step"] == 0
+    assert dec.diagnostics["x_target"] == pytest.approx(g.plan.X[0][0], abs=1e-12)
+    ctrl.step(g.plan.X[1], 1.0)
+    ctrl.reset()
+    dec = ctrl.step(np.zeros(4), 1.0)  # the same target again after reset: planned anew, from step 0
+    assert dec.diagnostics["plan_step"] == 0 and dec.diagnostics["plan_time"] > 0.0
+    ctrl.reset()
+    dec = ctrl.step(np.array([0.0, 0.0, math.radians(3.0), 0.0]), 1.0)  # no plan after reset while moving
+    assert dec.diagnostics["mode"] == "gsmpc" and dec.event is None
+    assert dec.u == _gsmpc_twin().step(np.array([0.0, 0.0, math.radians(3.0), 0.0]), 1.0).u
+
+
+def test_gains_for_caches_per_distance_in_memory_then_on_disk(tmp_path):
+    from gsmpc.control.tracking import tracking_gains
+    from gsmpc.control.trajectory import PlanCache
+
+    ctrl = Tracking(ControllerConfig(kind="tracking"), cache=PlanCache(tmp_path))
+    g = ctrl.gains_for(1.0)
+    assert ctrl.gains_for(1.0) is g and len(ctrl.plan_times) == 1
+    dist, wall, disk = ctrl.plan_times[0]
+    assert dist == 1.0 and wall > 0.0 and disk is False
+    assert g.plan.distance == pytest.approx(1.0) and g.plan.Ts == ctrl.Ts
+    assert np.array_equal(g.K, tracking_gains(g.plan, ctrl.settings, ctrl.params).K)
+    other = Tracking(ControllerConfig(kind="tracking"), cache=PlanCache(tmp_path))
+    h = other.gains_for(1.0)
+    assert other.plan_times[0][0] == 1.0 and other.plan_times[0][2] is True and other.plan_times[0][1] > 0.0
+    assert np.array_equal(h.K, g.K)
+
+
+def test_settings_take_the_controllers_sample_time_and_info(plans):
+    from gsmpc.control.mpc import MPCSettings
+    from gsmpc.control.trajectory import PlanSettings
+
+    cfg = ControllerConfig(kind="tracking", mpc=MPCSettings(Ts=0.04, u_max=80.0))
+    s = TrackingSettings(plan=PlanSettings(Ts=0.01, force_reserve=12.0), q=(10.0, 2.0, 30.0, 4.0), r=0.01,
+                         max_x_error=0.5, max_theta_error=0.7, rest_speed=0.1, rest_theta=0.02)
+    ctrl = Tracking(cfg, settings=s, cache=plans)
+    assert ctrl.Ts == 0.04 and ctrl.u_max == 80.0 and ctrl.cache is plans and ctrl.config is cfg
+    assert ctrl.settings.plan == PlanSettings(Ts=0.04, force_reserve=12.0)
+    assert ctrl.settings == TrackingSettings(**{**s.__dict__, "plan": PlanSettings(Ts=0.04, force_reserve=12.0)})
+    same = TrackingSettings(plan=PlanSettings(Ts=0.04))
+    assert Tracking(cfg, settings=same, cache=plans).settings.plan is same.plan
+    info = ctrl.info()
+    assert info == {"operating_angles": ctrl.gsmpc.info()["operating_angles"], "tracker_index": TRACKER,
+                    "force_reserve": 12.0, "theta_limit": PlanSettings().theta_limit, "q": [10.0, 2.0, 30.0, 4.0],
+                    "r": 0.01, "max_x_error": 0.5, "max_theta_error": 0.7}
+    assert len(info["operating_angles"]) == 7
+    assert isinstance(Controller(cfg), Tracking) and Controller(cfg).settings == TrackingSettings(
+        plan=PlanSettings(Ts=0.04))
