@@ -2,6 +2,7 @@
 +-10 % plant errors (slow suite)."""
 
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -214,7 +215,9 @@ def test_plan_mode_applies_the_tv_lqr_law_and_reports_the_plan(plans):
     err = np.array([0.01, -0.02, 0.003, 0.01])
     for k in range(4):
         X = g.plan.X[k] + np.array([x0, 0, 0, 0]) + err * k  # at rest at x0 for k = 0
+        t0 = time.perf_counter()
         dec = ctrl.step(X, x0 + 1.0)  # the same 1 m move from x = 0.5
+        wall = time.perf_counter() - t0
         e = err * k
         u = float(g.plan.u[k]) - float(g.K[k] @ e)
         assert dec.u == pytest.approx(u, abs=1e-9) and ctrl.u_prev == dec.u
@@ -223,7 +226,7 @@ def test_plan_mode_applies_the_tv_lqr_law_and_reports_the_plan(plans):
         assert dg["x_target"] == pytest.approx(x0 + g.plan.X[k][0], abs=1e-12)
         assert dg["theta_ref"] == float(g.plan.X[k][2]) and dg["u_ff"] == float(g.plan.u[k])
         assert math.isnan(dg["theta_i"]) and dg["qp_status"] == "plan" and dg["qp_iter"] == 0
-        assert dg["fallback"] is False and dg["solve_time"] >= 0.0
+        assert dg["fallback"] is False and 0.0 < dg["solve_time"] <= wall and dg["plan_time"] <= wall
         assert (dg["plan_time"] > 0.0) == (k == 0)  # planning (a memory or disk lookup) only at the new target
         assert dec.event is None
     assert len(ctrl.plan_times) == 1
@@ -297,7 +300,9 @@ def test_gsmpc_mode_reports_gsmpc_and_passes_d(plans):
     d = np.array([1.5, -2.0])
     twin = _gsmpc_twin()
     for i in range(3):
+        t0 = time.perf_counter()
         dec = ctrl.step(X, 1.0, d)
+        wall = time.perf_counter() - t0
         ref = twin.step(X, 1.0, d)
         assert dec.u == ref.u and ctrl.u_prev == dec.u
         dg, rg = dec.diagnostics, ref.diagnostics
@@ -306,7 +311,7 @@ def test_gsmpc_mode_reports_gsmpc_and_passes_d(plans):
         assert dg["x_target"] == rg["x_target"] and dg["theta_i"] == rg["theta_i"]
         assert dg["qp_status"] == rg["qp_status"] and dg["qp_iter"] == rg["qp_iter"]
         assert dg["fallback"] == rg["fallback"] and dg["theta_ref"] == 0.0 and dg["u_ff"] == 0.0
-        assert dg["plan_time"] == 0.0 and dg["solve_time"] >= 0.0 and dec.event == ref.event
+        assert dg["plan_time"] == 0.0 and 0.0 < dg["solve_time"] <= wall and dec.event == ref.event
     assert ctrl.plan_times == []
     assert _ctrl(plans).step(X, 1.0).u != pytest.approx(_ctrl(plans).step(X, 1.0, d).u, abs=1e-6)  # d is used
 
@@ -369,10 +374,12 @@ def test_gains_for_caches_per_distance_in_memory_then_on_disk(tmp_path):
     from gsmpc.control.trajectory import PlanCache
 
     ctrl = Tracking(ControllerConfig(kind="tracking"), cache=PlanCache(tmp_path))
+    t0 = time.perf_counter()
     g = ctrl.gains_for(1.0)
+    elapsed = time.perf_counter() - t0
     assert ctrl.gains_for(1.0) is g and len(ctrl.plan_times) == 1
     dist, wall, disk = ctrl.plan_times[0]
-    assert dist == 1.0 and wall > 0.0 and disk is False
+    assert dist == 1.0 and 0.0 < wall <= elapsed and disk is False
     assert g.plan.distance == pytest.approx(1.0) and g.plan.Ts == ctrl.Ts
     assert np.array_equal(g.K, tracking_gains(g.plan, ctrl.settings, ctrl.params).K)
     other = Tracking(ControllerConfig(kind="tracking"), cache=PlanCache(tmp_path))
