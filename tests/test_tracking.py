@@ -408,3 +408,37 @@ def test_settings_take_the_controllers_sample_time_and_info(plans):
     assert len(info["operating_angles"]) == 7
     assert isinstance(Controller(cfg), Tracking) and Controller(cfg).settings == TrackingSettings(
         plan=PlanSettings(Ts=0.04))
+
+
+def _tv_lqr(plan, s, p):
+    """The TV-LQR of tracking_gains' docstring, written out with the exact ZOH (the reference)."""
+    from gsmpc.control.mpc import dlqr
+
+    Q, R = np.diag(s.q), np.array([[s.r]])
+    A, B = jacobians(np.zeros(4), np.zeros(3), p)
+    _, P = dlqr(*zoh(A, B[:, :1], plan.Ts), Q, R)
+    K = np.zeros((plan.n, 4))
+    for k in reversed(range(plan.n)):
+        A, B = jacobians(plan.X[k], np.array([plan.u[k], 0.0, 0.0]), p)
+        Ad, Bd = zoh(A, B[:, :1], plan.Ts)
+        K[k] = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)[0]
+        P = Q + Ad.T @ P @ (Ad - Bd @ K[k:k + 1])
+    return K
+
+
+def test_gains_are_the_tv_lqr_of_the_controllers_params_and_weights(plans):
+    """A heavier cart and other weights: the plan is the one of these params, the gains the TV-LQR of
+    these params and weights along it, and GSMPC's bank is built for the same params and config."""
+    from gsmpc.model.params import PARAMS
+
+    p = PARAMS.replace(M=1.1 * PARAMS.M)
+    from gsmpc.control.trajectory import PlanSettings
+
+    s = TrackingSettings(plan=PlanSettings(force_reserve=12.0), q=(50.0, 2.0, 200.0, 0.5), r=2e-3)
+    ctrl = Tracking(ControllerConfig(kind="tracking"), p, settings=s, cache=plans)
+    assert ctrl.params is p and ctrl.gsmpc.params is p and ctrl.gsmpc.config is ctrl.config
+    g = ctrl.gains_for(1.0)
+    assert g.plan.key == plans.get(1.0, p, s.plan).key != plans.get(1.0, p).key != plans.get(1.0).key
+    assert np.allclose(g.K, _tv_lqr(g.plan, s, p), rtol=1e-8, atol=1e-8)
+    assert not np.allclose(g.K, _tv_lqr(g.plan, TrackingSettings(), p), rtol=1e-3)
+    assert not np.allclose(g.K, _tv_lqr(g.plan, s, PARAMS), rtol=1e-3)
