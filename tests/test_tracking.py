@@ -442,3 +442,27 @@ def test_gains_are_the_tv_lqr_of_the_controllers_params_and_weights(plans):
     assert np.allclose(g.K, _tv_lqr(g.plan, s, p), rtol=1e-8, atol=1e-8)
     assert not np.allclose(g.K, _tv_lqr(g.plan, TrackingSettings(), p), rtol=1e-3)
     assert not np.allclose(g.K, _tv_lqr(g.plan, s, PARAMS), rtol=1e-3)
+
+
+def test_a_zero_move_hands_over_at_once_from_rest_and_reset_forgets_the_feedback(plans):
+    """A step target at the current x: the plan has no steps, so GSMPC takes over at once, bumpless
+    from the tracker's feedback part, which is 0 at the start and again after reset."""
+    ctrl = _ctrl(plans)
+    g = ctrl.gains_for(1.0)
+    ctrl.step(np.zeros(4), 1.0)
+    ctrl.step(g.plan.X[1] + np.array([0.01, 0.0, 0.01, 0.0]), 1.0)  # a tracked step with feedback
+    ctrl.reset()
+    X = np.array([0.3, 0.0, 0.0, 0.0])
+    dec = ctrl.step(X, 0.3)
+    assert dec.event == "tracking -> GSMPC (the plan is spent)" and dec.diagnostics["mode"] == "gsmpc"
+    assert dec.u == _gsmpc_twin(0.0).step(X, 0.3).u
+
+
+def test_the_move_distance_is_rounded_to_a_nanometre(plans):
+    """x_d - x is rounded to 1e-9 m: float noise in x at rest reuses the plan, a real 0.5 m stays 0.5 m."""
+    ctrl = _ctrl(plans)
+    ctrl.step(np.zeros(4), 0.5)
+    ctrl.reset()
+    ctrl.step(np.array([-3e-10, 0.0, 0.0, 0.0]), 0.5)  # 0.5000000003 m: the same 0.5 m plan
+    assert [d for d, _, _ in ctrl.plan_times] == [0.5]
+    assert ctrl.gains_for(0.5).plan.distance == pytest.approx(0.5)
