@@ -17,8 +17,8 @@ import numpy as np
 from ..control.base import Controller
 from ..control.estimator import Estimator, ExactState
 from ..logs.files import WriteError
-from ..model.dynamics import rest_angle
 from ..logs.records import CaseInfo, CaseSink, Field, record_fields
+from ..model.dynamics import rest_angle
 from ..plant import Plant, constant_runs
 from ..plant.sensors import Sensor
 from .disturbances import Disturbance

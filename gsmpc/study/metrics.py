@@ -177,22 +177,22 @@ def check_case(m: dict, case: str, noisy: bool, settle_by: float | None, c: Crit
         fails.append(f"run {m['duration']:.1f} s < {min_duration:g} s")
     if case == "A" and settle_by is not None and not (m["settle_time"] < settle_by):
         fails.append(f"case A settled at {m['settle_time']:.2f} s, not before {settle_by:g} s")
+    rest = m.get("rest_theta", 0.0)  # hand-made figures may not carry one: theta from upright
+    angle = "theta" if rest == 0 else "theta - theta_rest"
     if not noisy:
         for i, r in enumerate(m["recovery"]):
             if not (r <= c.recover_within):
                 fails.append(f"pulse {i + 1}: back in the band {r:.2f} s after it ended (> {c.recover_within:g} s)")
         key, what = ("final_mean_", f" (mean over the last {c.final_window:g} s)") if sensor_noise else ("final_", "")
-        rest = m.get("rest_theta", 0.0)
-        angle = "theta" if rest == 0 else f"theta - theta_rest ({math.degrees(rest):+.2f} deg)"
+        final_angle = angle if rest == 0 else f"{angle} ({math.degrees(rest):+.2f} deg)"
         if m[key + "x_err"] > c.final_x:
             fails.append(f"final |x - x_d|{what} {m[key + 'x_err']:.4f} m > {c.final_x} m")
         if m[key + "theta"] > c.final_theta:
-            fails.append(f"final |{angle}|{what} {math.degrees(m[key + 'theta']):.3f} deg > "
+            fails.append(f"final |{final_angle}|{what} {math.degrees(m[key + 'theta']):.3f} deg > "
                          f"{math.degrees(c.final_theta):g} deg")
         if m[key + "x_dot"] > c.final_x_dot:
             fails.append(f"final |x_dot|{what} {m[key + 'x_dot']:.4f} m/s > {c.final_x_dot} m/s")
     if noisy or sensor_noise:
-        angle = "theta" if m.get("rest_theta", 0.0) == 0 else "theta - theta_rest"
         if m["rms_x_last"] > c.rms_x:
             fails.append(f"RMS(x - x_d) over the last {c.rms_window:g} s {m['rms_x_last']:.3f} m > {c.rms_x} m")
         if m["rms_theta_last"] > c.rms_theta:
