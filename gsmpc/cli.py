@@ -155,7 +155,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help=f"reference-governor lead in m, or 'none' for the plain step (default: {GOVERNOR_LEAD})")
     ap.add_argument("--estimator", choices=list(ESTIMATORS), default=None,
                     help="; ".join(f"{k}: {h}" for k, (_, h) in ESTIMATORS.items())
-                    + " (default: the controller's own, Controller.ESTIMATOR)")
+                    + " (default: the scenario's [scenario.estimator]; without one, none for the exact sensor, "
+                      "as the paper ran it, else the controller's own filter)")
     ap.add_argument("--qp-solver", choices=["osqp", "daqp"], default="osqp",
                     help="QP backend of every MPC (default: osqp; daqp needs pip install 'gsmpc[daqp]')")
     ap.add_argument("--seed", type=int, help="noise seed (default: the scenario's, 0)")

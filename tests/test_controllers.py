@@ -184,13 +184,23 @@ def test_terminal_kind_in_the_config_dict():
 
 
 def test_each_controller_runs_with_its_own_estimator_unless_asked():
-    from gsmpc.control.estimator import ESTIMATORS
-    from gsmpc.study.runner import RunOptions
+    from dataclasses import replace
 
-    assert RunOptions().estimator == "kalman"  # gsmpc: the filter on its own scheduled models
-    assert RunOptions(config=ControllerConfig(kind="tracking")).estimator == "ekf"
-    assert RunOptions(config=ControllerConfig(kind="tracking"), estimator="kalman").estimator == "kalman"
-    assert RunOptions(estimator="none").estimator == "none"
+    from gsmpc.control.estimator import ESTIMATORS
+    from gsmpc.plant.sensors import ENCODERS, SensorSettings
+    from gsmpc.study.runner import RunOptions, estimator_name
+    from gsmpc.study.scenarios import SCENARIOS
+
+    paper = SCENARIOS["pulse_xd20"]  # the exact sensor: the paper's exact state, for every controller
+    encoders = replace(paper, sensor=SensorSettings(measure=ENCODERS))
+    gsmpc, tracking = RunOptions(), RunOptions(config=ControllerConfig(kind="tracking"))
+    assert estimator_name(paper, gsmpc) == estimator_name(paper, tracking) == "none"
+    assert estimator_name(encoders, gsmpc) == "kalman"  # gsmpc: the filter on its own scheduled models
+    assert estimator_name(encoders, tracking) == "ekf"
+    assert estimator_name(replace(paper, estimator="own"), tracking) == "ekf"  # a push, exact sensor
+    assert estimator_name(replace(paper, estimator="ekf"), gsmpc) == "ekf"  # the scenario names one
+    assert estimator_name(replace(paper, estimator="ekf"), RunOptions(estimator="kalman")) == "kalman"  # --estimator
+    assert estimator_name(encoders, RunOptions(estimator="ekf")) == "ekf"
     for kind in CONTROLLERS:
         assert controller_class(kind).ESTIMATOR in ESTIMATORS
 
@@ -255,3 +265,43 @@ def test_gsmpc_predicts_with_the_estimated_disturbance():
     u_push = ctrl.decide(X, 1.0, np.array([3.0, 0.0])).u
     assert u_zero == pytest.approx(u_none, abs=1e-9)
     assert u_push - u_none > 0.5  # a cart push along -x is met by more force along +x at once
+
+
+# -- what a controller refuses ---------------------------------------------------------------------
+
+BAD_STEP_INPUTS = [
+    ("x_d", dict(x_d=math.nan)), ("x_d", dict(x_d=math.inf)), ("x_d", dict(x_d=-math.inf)), ("x_d", dict(x_d="1")),
+    ("x_d", dict(x_d=None)), ("x_d", dict(x_d=True)),
+    ("X", dict(X=[0.0, 0.0, math.nan, 0.0])), ("X", dict(X=np.array([math.inf, 0, 0, 0]))),
+    ("X", dict(X=np.zeros(3))), ("X", dict(X=np.zeros((4, 1)))), ("X", dict(X="abcd")), ("X", dict(X=None)),
+    ("d", dict(d=np.array([math.nan, 0.0]))), ("d", dict(d=np.zeros(3))), ("d", dict(d=[0.0, math.inf])),
+]
+
+
+@pytest.fixture(scope="module")
+def every_controller():
+    """One of each registered controller, at a short horizon where it has one."""
+    pytest.importorskip("casadi")  # tracking and nmpc plan with CasADi (the test extra has it)
+    return {kind: Controller(ControllerConfig(kind=kind, mpc=FAST)) for kind in CONTROLLERS}
+
+
+@pytest.mark.parametrize("kind", list(CONTROLLERS))
+@pytest.mark.parametrize("name, bad", BAD_STEP_INPUTS, ids=[f"{n}={list(b.values())[0]!r}" for n, b in BAD_STEP_INPUTS])
+def test_every_controller_refuses_a_non_finite_or_misshapen_argument_by_name(every_controller, kind, name, bad):
+    c = every_controller[kind]
+    args = {"X": np.zeros(4), "x_d": 1.0, "d": np.zeros(2), **bad}
+    if name != "d":
+        with pytest.raises(ValueError, match=rf"^{name} \("):
+            c.step(args["X"], args["x_d"])
+    with pytest.raises(ValueError, match=rf"^{name} \("):
+        c.decide(args["X"], args["x_d"], args["d"])  # d checked also where the controller ignores it
+
+
+@pytest.mark.parametrize("kind", list(CONTROLLERS))
+def test_every_controller_takes_finite_lists_and_numpy_scalars(every_controller, kind):
+    c = every_controller[kind]
+    c.reset()
+    a = c.step(np.zeros(4), 0.0).u
+    c.reset()
+    b = c.decide([0.0, 0.0, 0.0, 0.0], np.float64(0.0), [0.0, 0.0]).u  # the same numbers, other types
+    assert math.isfinite(a) and a == b

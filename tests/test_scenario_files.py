@@ -188,3 +188,74 @@ def test_plant_mismatch_reaches_the_plant_only(tmp_path):
     assert isinstance(ctrl, Controller) and ctrl.params == PARAMS
     assert math.isclose(float(plant.model.body("cart").mass[0]), 1.2)
     _ = TriangularPulse
+
+
+# -- [scenario.estimator] ---------------------------------------------------------------------------
+
+ONE = '[[scenario]]\nname = "e"\nx_d = 1.0\ncases = ["A"]\nduration = 2.0\n'
+ENCODERS = 'sensor = { measure = ["x", "theta"] }\n'
+
+
+@pytest.mark.parametrize("kind", ["none", "kalman", "ekf", "own"])
+def test_a_scenario_names_its_estimator(tmp_path, kind):
+    (sc,) = load_scenarios(write(tmp_path, ONE + f'[scenario.estimator]\nkind = "{kind}"\n')).values()
+    assert sc.estimator == kind and f"estimator {kind}" in sc.description
+
+
+def test_without_an_estimator_table_the_sensor_decides():
+    from gsmpc.study.scenarios import all_shipped
+
+    shipped = all_shipped()
+    for name, sc in shipped.items():  # the paper's own: none named, exact sensor, so no estimator
+        assert (sc.estimator is None) == (sc.source == "paper.toml"), name
+    assert SCENARIOS["pulse_xd1"].estimator_for("kalman") == "none"
+    assert shipped["push_xd1"].estimator_for("ekf") == "ekf"  # beyond.toml: the controller's own
+    assert shipped["pulse_xd1_encoders"].estimator_for("kalman") == "kalman"
+
+
+@pytest.mark.parametrize("text, needle", [
+    ('[scenario.estimator]\nkind = "ukf"\n',
+     "scenario 'e': estimator.kind must be one of 'none', 'kalman', 'ekf', 'own', got 'ukf'"),
+    ('[scenario.estimator]\nkind = 3\n', "estimator.kind must be one of 'none', 'kalman', 'ekf', 'own', got 3"),
+    ('[scenario.estimator]\nq = 1.0\nkind = "ekf"\n', "estimator.q is not a key of [estimator]; valid keys: kind"),
+    ('[scenario.estimator]\n', "estimator.kind is required (one of 'none', 'kalman', 'ekf', 'own')"),
+    ('estimator = "ekf"\n', "estimator must be a table, got 'ekf'"),
+    (ENCODERS + '[scenario.estimator]\nkind = "none"\n',
+     "estimator.kind 'none' needs the full state, but the sensor measures only ['x', 'theta']"),
+])
+def test_a_bad_estimator_exits_2_naming_the_file_the_key_and_the_kinds(tmp_path, capsys, text, needle):
+    path = write(tmp_path, ONE + text)
+    with pytest.raises(SystemExit) as e:
+        main(["--scenario-file", str(path), "--out", str(tmp_path / "runs")])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert str(path) in err and needle in err, err
+
+
+def test_the_api_refuses_what_the_file_refuses():
+    from dataclasses import replace
+
+    from gsmpc.plant.sensors import ENCODERS as MEASURE_ENCODERS, SensorSettings
+
+    with pytest.raises(ValueError, match="estimator.kind must be one of 'none', 'kalman', 'ekf', 'own', got 'ukf'"):
+        replace(SCENARIOS["pulse_xd1"], estimator="ukf")
+    with pytest.raises(ValueError, match="needs the full state"):
+        replace(SCENARIOS["pulse_xd1"], estimator="none", sensor=SensorSettings(measure=MEASURE_ENCODERS))
+
+
+@pytest.mark.parametrize("text, cli, want", [
+    ("", [], "none"),  # the exact sensor: the paper's exact state
+    ('[scenario.estimator]\nkind = "kalman"\n', [], "kalman"),
+    ('[scenario.estimator]\nkind = "own"\n', ["--controller", "lqr"], "kalman"),
+    ('[scenario.estimator]\nkind = "kalman"\n', ["--estimator", "ekf"], "ekf"),  # the option overrides the file
+    (ENCODERS, [], "kalman"),
+])
+def test_the_run_uses_and_records_the_scenarios_estimator(tmp_path, text, cli, want):
+    out = tmp_path / "runs"
+    code = main(["--scenario-file", str(write(tmp_path, ONE + text)), "--out", str(out), "--quiet", "--no-mcap",
+                 "--no-rerun", "--no-figure", *cli])
+    assert code == 0
+    meta = json.loads((out / "e" / "metrics.json").read_text())
+    assert meta["estimator"] == want, meta
+    header = (out / "e" / "A.csv").read_text().splitlines()[0].split(",")
+    assert ("d_cart_hat" in header) == (want != "none"), header

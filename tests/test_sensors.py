@@ -158,7 +158,7 @@ def test_scenario_all_is_the_papers_six_and_names_find_every_shipped_file(tmp_pa
     assert [s.name for s in scs] == list(SCENARIOS)
     scs, opts = parse_options(["--scenario", "push_xd1", "--out", str(tmp_path), "--estimator", "ekf"])[:2]
     assert [s.name for s in scs] == ["push_xd1"] and scs[0].source == "beyond.toml" and opts.estimator == "ekf"
-    assert parse_options(["--scenario", "pulse_xd1", "--out", str(tmp_path)])[1].estimator == "kalman"
+    assert parse_options(["--scenario", "pulse_xd1", "--out", str(tmp_path)])[1].estimator is None  # the scenario's
 
 
 @pytest.mark.parametrize("key", ["x_resolution", "theta_resolution", "x_sigma", "theta_sigma"])

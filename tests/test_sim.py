@@ -29,8 +29,9 @@ def test_short_run_of_each_family(tmp_path, name, duration, capsys):
     with open(d / "D.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert list(rows[0].keys())[: len(CONTRACT)] == CONTRACT
-    # the default run has the estimator on: its estimate follows the diagnostics
-    assert tuple(rows[0].keys()) == csv_columns(record_fields(SCHEDULE_FIELDS, ESTIMATE_FIELDS))
+    # the paper's scenario, exact sensor: no estimator by default, the diagnostics end the row
+    assert tuple(rows[0].keys()) == csv_columns(record_fields(SCHEDULE_FIELDS, ()))
+    assert not {f.name for f in ESTIMATE_FIELDS} & set(rows[0])
     Ts = float(rows[1]["t"]) - float(rows[0]["t"])
     assert len(rows) == round(duration / Ts)
     t = np.array([float(r["t"]) for r in rows])

@@ -102,12 +102,56 @@ def test_rows_equal_run_case_for_the_same_settings(local_run):
         for p, sc in zip(spec.points, spec.scenarios):
             plant = make_plant("mujoco", sc.plant_params)  # a fresh plant: the workers' reuse must not matter
             res = run_case(sc, spec.case, plant, controller, stop_on_fall=True)
-            want = row_of(res, sc, spec.keys, p)
+            want = row_of(res, spec.keys, p, "none")  # the exact sensor: no estimator, as in the CLI
             got = rows[dataset.row_key(ctrl, p)]
             for k in dataset.METRICS:
                 if k != "wall_time":
                     assert same(got[k], want[k]), (ctrl, p, k, got[k], want[k])
             assert got["wall_time"] > 0
+
+
+ONE_CELL = """
+[sweep]
+name = "one"
+scenario = "{scenario}"
+case = "{case}"
+controllers = ["{controller}"]
+
+[[sweep.axis]]
+key = "seed"
+values = [0]
+"""
+
+
+@pytest.mark.parametrize("scenario, case, controller", [
+    ("pulse_xd20", "A", "gsmpc"),  # the paper's case: the exact state, no estimator
+    ("pulse_xd1_encoders", "B", "gsmpc"),  # encoders: the controller's own filter, in both
+    ("push_xd1", "D", "gsmpc"),  # a push with the exact sensor: the filter the scenario names
+    ("push_xd1", "C", "lqr"),  # the LQR is not offset-free: both say it fails
+])
+def test_a_sweep_cell_equals_the_cli_run_of_the_same_case(tmp_path, capsys, scenario, case, controller):
+    """One way to assemble and judge a case: the sweep's row and the CLI's metrics.json agree on
+    every figure and on the verdict (exactly: the same code on the same numbers)."""
+    import json
+
+    from gsmpc.cli import main as sim_main
+
+    spec = write(tmp_path, ONE_CELL.format(scenario=scenario, case=case, controller=controller))
+    assert main([str(spec), "--out", str(tmp_path / "sweeps"), "--workers", "1", "--quiet"]) == 0
+    (row,) = dataset.read_table(dataset.dataset_path(tmp_path / "sweeps", "one")).to_pylist()
+    assert sim_main(["--scenario", scenario, "--case", case, "--controller", controller, "--out",
+                     str(tmp_path / "runs"), "--quiet", "--no-mcap", "--no-rerun", "--no-figure"]) == 0
+    doc = json.loads((tmp_path / "runs" / scenario / "metrics.json").read_text())
+    cli = doc["cases"][case]
+    assert row["estimator"] == doc["estimator"]
+    assert row["passed"] == cli["passed"] == (controller != "lqr")
+    for col, key in [("settle_time", "settle_time"), ("peak_theta", "peak_theta"), ("peak_u", "peak_u"),
+                     ("iae_x", "iae_x"), ("final_x_err", "final_x_err"), ("final_theta", "final_theta"),
+                     ("rms_x", "rms_x_last"), ("rms_theta", "rms_theta_last"), ("sim_time", "duration")]:
+        want = math.nan if cli[key] is None else cli[key]  # metrics.json writes NaN as null
+        assert same(row[col], want), (col, row[col], want)
+    printed = capsys.readouterr().out  # the CLI's table: the same digits as the row
+    assert f"{row['settle_time']:.2f}" in printed and f"{math.degrees(row['peak_theta']):.1f}" in printed
 
 
 def free_port():

@@ -9,10 +9,13 @@ CLI's ``--controller`` choices, the logs and the metadata follow from these.
 
 from __future__ import annotations
 
+import functools
 import importlib
 import math
 from dataclasses import asdict, dataclass, field
 from typing import Any, ClassVar, NamedTuple
+
+import numpy as np
 
 from ..logs.records import CONTROLLER_FIELD, Field
 from ..model.linearize import ModelKind
@@ -21,7 +24,7 @@ from .estimator import DEFAULT_ESTIMATOR
 from .governor import GOVERNOR_LEAD
 from .mpc import MPCSettings
 
-__all__ = ["CONTROLLERS", "Controller", "ControllerConfig", "Decision", "controller_class"]
+__all__ = ["CONTROLLERS", "Controller", "ControllerConfig", "Decision", "controller_class", "check_step_inputs"]
 
 #: name -> ("module:class", one line of help). Imported on first use.
 CONTROLLERS: dict[str, tuple[str, str]] = {
@@ -82,6 +85,54 @@ class Decision(NamedTuple):
     event: str | None = None
 
 
+_REAL = (int, float, np.integer, np.floating)
+_SHAPE4, _SHAPE2, _F8 = (4,), (2,), np.dtype(np.float64)
+
+
+def _not_finite_vector(v, n: int) -> str | None:
+    """Why ``v`` is not a finite vector of ``n`` numbers (None: it is)."""
+    if isinstance(v, (str, bytes)):
+        return f"must be {n} finite numbers, got {v!r}"
+    try:
+        a = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):
+        return f"must be {n} finite numbers, got {v!r}"
+    if a.shape != (n,):
+        return f"must be {n} finite numbers (shape ({n},)), got shape {a.shape}"
+    if not math.isfinite(a.dot(a)) and not np.isfinite(a).all():  # the dot product: one fast test
+        return f"must be finite, got {a.tolist()}"
+    return None
+
+
+def check_step_inputs(X, x_d, d=None) -> None:
+    """Refuse what no controller can act on, naming the argument: X not four finite numbers
+    [x, x_dot, theta, theta_dot], x_d not a finite number [m], d (when given) not two finite
+    numbers [N]. Every controller's ``step`` runs it first (``Controller.__init_subclass__``)."""
+    if isinstance(x_d, bool) or not isinstance(x_d, _REAL) or not math.isfinite(x_d):
+        raise ValueError(f"x_d (the target) must be a finite number [m], got {x_d!r}")
+    # The loop's own case first (an array of four floats), at some 1 us of the controller's step
+    if not (type(X) is np.ndarray and X.shape == _SHAPE4 and X.dtype == _F8 and math.isfinite(X.dot(X))):
+        why = _not_finite_vector(X, 4)
+        if why:
+            raise ValueError(f"X (the state [x, x_dot, theta, theta_dot]) {why}")
+    if d is not None and not (type(d) is np.ndarray and d.shape == _SHAPE2 and d.dtype == _F8
+                              and math.isfinite(d.dot(d))):
+        why = _not_finite_vector(d, 2)
+        if why:
+            raise ValueError(f"d (the input disturbances [d_cart, d_pole] [N]) {why}")
+
+
+def _checked(step):
+    """``step`` behind ``check_step_inputs``."""
+
+    @functools.wraps(step)
+    def checked_step(self, X, x_d, *d):
+        check_step_inputs(X, x_d, d[0] if d else None)
+        return step(self, X, x_d, *d)
+
+    return checked_step
+
+
 def controller_class(kind: str) -> type["Controller"]:
     """The class registered as ``kind``."""
     try:
@@ -98,7 +149,9 @@ class Controller:
 
     Subclasses set ``FIELDS`` (their diagnostics, CONTROLLER_FIELD first), ``Ts`` [s], and
     implement ``reset()`` and ``step(X, x_d)``. ``info()`` returns what the logs' metadata should
-    say of the controller beyond its settings (e.g. its operating angles).
+    say of the controller beyond its settings (e.g. its operating angles). Every subclass's
+    ``step`` checks its arguments first (``check_step_inputs``: a ValueError naming X, x_d or d),
+    so a script that drives a controller directly meets the loop's checks.
     """
 
     FIELDS: ClassVar[tuple[Field, ...]] = (CONTROLLER_FIELD,)
@@ -111,6 +164,11 @@ class Controller:
     ESTIMATOR: ClassVar[str] = DEFAULT_ESTIMATOR
     Ts: float
     config: ControllerConfig
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if "step" in cls.__dict__:
+            cls.step = _checked(cls.__dict__["step"])
 
     def __new__(cls, config: ControllerConfig | None = None, p: Params = PARAMS):
         if cls is Controller:
@@ -138,7 +196,10 @@ class Controller:
 
     def decide(self, X, x_d: float, d=None) -> "Decision":
         """``step(X, x_d)``, handing the estimated disturbances d to a controller that uses them
-        (USES_DISTURBANCE); d None: no estimate (the exact state of today's loop)."""
+        (USES_DISTURBANCE); d None: no estimate (the exact state of today's loop). The arguments
+        are checked as ``step`` checks them, d included when the controller does not use it."""
+        if d is not None and not self.USES_DISTURBANCE:
+            check_step_inputs(X, x_d, d)
         if d is None or not self.USES_DISTURBANCE:
             return self.step(X, x_d)
         return self.step(X, x_d, d)

@@ -20,18 +20,16 @@ from pathlib import Path
 from typing import Any, Protocol, Sequence
 
 from ..control.base import Controller, ControllerConfig, controller_class
-from ..control.estimator import Estimator, make_estimator
+from ..control.estimator import Estimator
 from ..logs.files import WriteError, flatten, remove_stage, stage_dir, swap_in
 from ..logs.records import CaseInfo
 from ..logs.sinks import CASE, SCENARIO, SINKS, SinkContext, make_sink
-from ..model.params import Params
-from ..plant import make_plant
-from ..plant.sensors import SensorSettings
 from .loop import CaseResult, StopToken, control_steps, loop_fields, run_case
 from .pool import background_worker, run_pool, worker_stop
 from .scenarios import Scenario
+from .workshop import WORKSHOP, Workshop
 
-__all__ = ["RunOptions", "ScenarioRun", "StudyResult", "Reporter", "run_study", "run_unit", "case_info",
+__all__ = ["RunOptions", "ScenarioRun", "StudyResult", "Reporter", "run_study", "run_unit", "case_info", "estimator_name",
            "package_versions", "auto_jobs", "work_estimate", "AUTO_JOBS_SECONDS", "default_sinks", "BACKGROUND_SINKS"]
 
 #: --jobs auto: the estimated compute [CPU s] of a run below which it runs in this process. A pool
@@ -69,8 +67,8 @@ class RunOptions:
     duration None: each scenario's own; cases None: each scenario's own; jobs None: automatic
     (``auto_jobs``); sinks: names in ``gsmpc.logs.sinks.SINKS``; timings: also write the
     wall-clock diagnostics (solve times) into the CSV and MCAP rows; estimator: a name in
-    ``gsmpc.control.estimator.ESTIMATORS`` ("none": the controller sees the sensor's reading;
-    None: the controller's own, ``Controller.ESTIMATOR``: kalman for gsmpc, ekf for tracking).
+    ``gsmpc.control.estimator.ESTIMATORS`` for every scenario ("none": the controller sees the
+    sensor's reading), or None (the default): each scenario's own (``estimator_name``).
     """
 
     out: Path = Path("runs")
@@ -85,9 +83,14 @@ class RunOptions:
     timings: bool = False
     estimator: str | None = None
 
-    def __post_init__(self) -> None:
-        if self.estimator is None:
-            object.__setattr__(self, "estimator", controller_class(self.config.kind).ESTIMATOR)
+
+def estimator_name(scenario: Scenario, opts: RunOptions) -> str:
+    """The estimator a case of ``scenario`` runs with: ``opts.estimator`` when given (the CLI's
+    --estimator), else the scenario's (``Scenario.estimator_for``: none for the exact sensor, as
+    the paper ran it, else the controller's own filter)."""
+    if opts.estimator is not None:
+        return opts.estimator
+    return scenario.estimator_for(controller_class(opts.config.kind).ESTIMATOR)
 
 
 @dataclass
@@ -150,43 +153,11 @@ def case_info(scenario: Scenario, case: str, opts: RunOptions, controller: Contr
     """The identity of one case for the logs' metadata."""
     settings = flatten(opts.config.as_dict())
     if estimator is not None and estimator.fields:  # only when the run has a sensor or estimator
-        settings.update(flatten({"estimator": opts.estimator, **estimator.info()}))
+        settings.update(flatten({"estimator": estimator_name(scenario, opts), **estimator.info()}))
     return CaseInfo(scenario.name, case, opts.plant, opts.config.kind,
                     scenario.seed if opts.seed is None else opts.seed, scenario.x_d, duration, controller.Ts,
                     scenario.plant_params.l, loop_fields(controller, estimator), controller.info(),
                     settings, package_versions(), opts.timings, start_time_ns)
-
-
-class Workshop:
-    """Plants and controllers built once per process and reused: ``closed_loop`` resets both at
-    the start of every case, and a worker runs many cases (building seven MPCs costs 15-150 ms)."""
-
-    def __init__(self) -> None:
-        self._plants: dict[tuple[str, Params], Any] = {}
-        self._controllers: dict[ControllerConfig, Controller] = {}
-        self._estimators: dict[tuple, Estimator] = {}
-
-    def plant(self, name: str, params: Params):
-        key = (name, params)
-        if key not in self._plants:
-            self._plants[key] = make_plant(name, params)
-        return self._plants[key]
-
-    def controller(self, config: ControllerConfig) -> Controller:
-        if config not in self._controllers:
-            self._controllers[config] = Controller(config)
-        return self._controllers[config]
-
-    def estimator(self, name: str, sensor: SensorSettings, config: ControllerConfig) -> Estimator:
-        """The estimator ``name`` for a sensor and the controller of ``config`` (its Ts, model)."""
-        key = (name, sensor, config)
-        if key not in self._estimators:
-            c = self.controller(config)
-            self._estimators[key] = make_estimator(name, sensor, c.Ts, c.params, config.model)
-        return self._estimators[key]
-
-
-WORKSHOP = Workshop()  # this process's plants and controllers (a cache; it steers nothing)
 
 
 def scenario_duration(scenario: Scenario, opts: RunOptions, Ts: float) -> float:
@@ -195,29 +166,36 @@ def scenario_duration(scenario: Scenario, opts: RunOptions, Ts: float) -> float:
     return control_steps(requested, Ts) * Ts
 
 
-def run_unit(scenario: Scenario, case: str, opts: RunOptions, stage: Path, recording_id: str | None,
-             start_time_ns: int, stop: StopToken | None = None, reporter: Reporter | None = None
-             ) -> CaseResult | None:
-    """One case with its per-case sinks, written into the staging folder ``stage``; None when the
-    run was stopped before the case started (it leaves no files)."""
+def run_unit(scenario: Scenario, case: str, opts: RunOptions, stage: Path | None = None,
+             recording_id: str | None = None, start_time_ns: int = 0, stop: StopToken | None = None,
+             reporter: Reporter | None = None, stop_on_fall: bool = False,
+             workshop: Workshop = WORKSHOP) -> CaseResult | None:
+    """One case, assembled and judged as the study does it everywhere (the CLI, the API and the
+    sweeps): this process's plant and controller for ``opts``, the scenario's sensor, the
+    estimator of ``estimator_name``, the case's disturbances, ``run_case``'s verdict. With a
+    staging folder ``stage``, the per-case sinks of ``opts.sinks`` write into it; without, none
+    run. None when the run was stopped before the case started (it leaves no files)."""
     stop = stop if stop is not None else worker_stop()
     if stop is not None and stop.is_set():
         return None
-    plant = WORKSHOP.plant(opts.plant, scenario.plant_params)
-    controller = WORKSHOP.controller(opts.config)
+    plant = workshop.plant(opts.plant, scenario.plant_params)
+    controller = workshop.controller(opts.config)
     if stop is not None and stop.is_set():  # stopped while building: the case never started
         return None
     duration = scenario_duration(scenario, opts, controller.Ts)
-    ctx = SinkContext(Path(stage), scenario.name, recording_id, opts.rerun_connect)
-    names = [n for n in opts.sinks if SINKS[n].scope == CASE]
-    if opts.rerun_connect and "rerun-live" not in names:
-        names.append("rerun-live")
-    sinks = tuple(make_sink(n, ctx) for n in names)
-    estimator = WORKSHOP.estimator(opts.estimator, scenario.sensor, opts.config)
-    info = case_info(scenario, case, opts, controller, duration, start_time_ns, estimator)
+    estimator = workshop.estimator(estimator_name(scenario, opts), scenario.sensor, opts.config)
+    sinks: tuple = ()
+    info = None
+    if stage is not None:
+        ctx = SinkContext(Path(stage), scenario.name, recording_id, opts.rerun_connect)
+        names = [n for n in opts.sinks if SINKS[n].scope == CASE]
+        if opts.rerun_connect and "rerun-live" not in names:
+            names.append("rerun-live")
+        sinks = tuple(make_sink(n, ctx) for n in names)
+        info = case_info(scenario, case, opts, controller, duration, start_time_ns, estimator)
     progress = reporter.case_progress if reporter is not None else None
     return run_case(scenario, case, plant, controller, duration, opts.seed, sinks, info, stop, progress,
-                    estimator=estimator)
+                    stop_on_fall=stop_on_fall, estimator=estimator)
 
 
 def work_estimate(simulated: float, opts: RunOptions) -> float:
@@ -343,7 +321,7 @@ def _write_scenario(sc: Scenario, results: list[CaseResult], opts: RunOptions, s
         meta["duration_requested"] = requested
     if sc.source and sc.source != "paper.toml":
         meta["scenario_file"] = sc.source
-    meta["estimator"] = opts.estimator
+    meta["estimator"] = estimator_name(sc, opts)
     if not sc.sensor.exact:
         meta["sensor"] = sc.sensor.as_dict()
     run = ScenarioRun(sc, results, opts.plant, opts.config.as_dict(), opts.config.kind,

@@ -17,13 +17,14 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
+from ..control.estimator import ESTIMATORS
 from ..model.params import PARAMS, Params
 from ..plant.sensors import ENCODERS, FULL_STATE, MAX_DELAY, SensorSettings
 from .disturbances import DEFAULT_SEED, DISTURBANCES, Disturbance, DisturbanceSpec
 
 __all__ = ["CASES", "Scenario", "SCENARIOS", "SHIPPED_FILES", "get_scenario", "load_scenarios",
            "parse_scenarios", "shipped_scenarios", "all_shipped", "DEFAULT_DURATION", "MAX_DURATION", "UnknownScenario",
-           "ScenarioFileError", "SCENARIO_KEYS", "PLANT_KEYS", "INITIAL_KEYS"]
+           "ScenarioFileError", "SCENARIO_KEYS", "PLANT_KEYS", "INITIAL_KEYS", "ESTIMATOR_KINDS", "OWN_ESTIMATOR"]
 
 #: Simulated time per case [s]. The paper's figures are not labelled with a length; 30 s covers
 #: both pulses (8-9 s, 15-16 s), 5 s of recovery after each and the settling of x_d = 40 by 15 s,
@@ -44,6 +45,12 @@ INITIAL_KEYS = ("x", "x_dot", "theta", "theta_dot")
 
 NAME_RE = re.compile(r"^[a-z0-9_-]+$")
 
+#: ``[scenario.estimator] kind = "own"``: the controller's own filter (``Controller.ESTIMATOR``:
+#: kalman for the GSMPC, ekf for tracking), whichever controller runs the scenario.
+OWN_ESTIMATOR = "own"
+#: The estimator kinds a scenario may name: a registered estimator, or the controller's own.
+ESTIMATOR_KINDS = (*ESTIMATORS, OWN_ESTIMATOR)
+
 
 class UnknownScenario(KeyError):
     def __str__(self) -> str:
@@ -61,7 +68,10 @@ class Scenario:
     plant: parameters of the simulated plant that differ from Table 1 (the controller keeps the
     nominal model); initial: X0; settle_by: case A's settle deadline [s] (None: derived by
     ``gsmpc.study.metrics.settle_deadline``); sensor: what is measured, how finely, how noisily
-    and how late (``gsmpc.plant.sensors``; default the exact full state).
+    and how late (``gsmpc.plant.sensors``; default the exact full state); estimator: what turns
+    the reading into the state the controller sees, a name in ``ESTIMATOR_KINDS`` (None, the
+    default: none for the exact sensor, as the paper ran it, else the controller's own filter;
+    ``estimator_for``).
     """
 
     name: str
@@ -75,9 +85,27 @@ class Scenario:
     initial: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # X0 [m, m/s, rad, rad/s]
     settle_by: float | None = None  # [s]
     sensor: SensorSettings = SensorSettings()  # what the controller side reads (default: exact state)
+    estimator: str | None = None  # a name in ESTIMATOR_KINDS; None: estimator_for's default
     figure: str = ""
     text: str = ""  # the file's description, if it gives one
     source: str = field(default="", compare=False)  # the file it came from
+
+    def __post_init__(self) -> None:
+        if self.estimator is not None and self.estimator not in ESTIMATOR_KINDS:
+            raise ValueError(f"estimator.kind must be one of {', '.join(map(repr, ESTIMATOR_KINDS))}, "
+                             f"got {self.estimator!r}")
+        if self.estimator == "none" and not self.sensor.full:
+            raise ValueError(f"estimator.kind 'none' needs the full state, but the sensor measures only "
+                             f"{list(self.sensor.measure)}: name a filter ("
+                             f"{', '.join(repr(k) for k in ESTIMATOR_KINDS if k != 'none')})")
+
+    def estimator_for(self, own: str) -> str:
+        """The estimator a case of this scenario runs with, for a controller whose own filter is
+        ``own`` (``Controller.ESTIMATOR``): the scenario's, else none when the sensor is exact
+        (the paper's exact state), else the controller's own."""
+        if self.estimator is None:
+            return "none" if self.sensor.exact else own
+        return own if self.estimator == OWN_ESTIMATOR else self.estimator
 
     @property
     def plant_params(self) -> Params:
@@ -102,6 +130,8 @@ class Scenario:
             extra.append("X0 = [" + ", ".join(f"{v:g}" for v in self.initial) + "]")
         if not self.sensor.exact:
             extra.append(_sensor_text(self.sensor))
+        if self.estimator is not None:
+            extra.append(f"estimator {self.estimator}")
         cases = "".join(self.cases)
         cases = "A-D" if cases == "ABCD" else ", ".join(self.cases)
         fig = f" ({self.figure})" if self.figure else ""
@@ -295,6 +325,19 @@ def _sensor(v, err):
     return {"sensor": SensorSettings(**values)}  # it makes ``measure`` a tuple
 
 
+def _estimator_kind(v):
+    if v not in ESTIMATOR_KINDS:
+        return f"must be one of {', '.join(map(repr, ESTIMATOR_KINDS))}, got {v!r}"
+    return None
+
+
+def _estimator(v, err):
+    values = _keys(_table(v, "estimator", err), {"kind": _estimator_kind}, "estimator", err)
+    if "kind" not in values:
+        raise err("estimator.kind", f"is required (one of {', '.join(map(repr, ESTIMATOR_KINDS))})")
+    return {"estimator": values["kind"]}
+
+
 def _plant(v, err):
     values = _keys(_table(v, "plant", err), _PLANT_RULES, "plant", err)
     return {"plant": tuple((k, values[k]) for k in PLANT_KEYS if k in values)}
@@ -306,7 +349,7 @@ def _initial(v, err):
 
 
 SUBTABLES.update({"f_m": partial(_disturbance, "f_m"), "f_M": partial(_disturbance, "f_M"), "plant": _plant,
-                  "initial": _initial, "sensor": _sensor})
+                  "initial": _initial, "sensor": _sensor, "estimator": _estimator})
 
 
 def parse_scenarios(doc: Mapping[str, Any], source: str) -> dict[str, Scenario]:
@@ -350,7 +393,10 @@ def parse_scenarios(doc: Mapping[str, Any], source: str) -> dict[str, Scenario]:
             kw["cases"] = tuple(kw["cases"])
         if "description" in kw:
             kw["text"] = kw.pop("description")
-        out[kw["name"]] = Scenario(**kw, source=source)
+        try:  # the rules that tie keys together live in Scenario itself
+            out[kw["name"]] = Scenario(**kw, source=source)
+        except ValueError as e:
+            raise ScenarioFileError(f"{source}: {label}: {e}") from None
     return out
 
 

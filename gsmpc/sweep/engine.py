@@ -16,22 +16,21 @@ import math
 import os
 import time
 import uuid
-from collections import OrderedDict, defaultdict
-from dataclasses import dataclass, field, replace
+from collections import defaultdict
+from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
-from ..control.base import Controller, ControllerConfig
-from ..model.params import Params
-from ..plant import make_plant
-from ..study.loop import CaseResult, run_case
-from ..study.metrics import CRITERIA, check_case, settle_deadline
+from ..control.base import ControllerConfig
+from ..study.loop import CaseResult
+from ..study.runner import RunOptions, estimator_name, run_unit
 from ..study.scenarios import Scenario
+from ..study.workshop import WORKSHOP, Workshop
 from . import dataset
 from .spec import SweepSpec
 
-__all__ = ["WorkerCache", "WORKER_CACHE", "Run", "Batch", "run_batch", "row_of", "passed", "plan", "batch_size",
+__all__ = ["WORKER_CACHE", "Run", "Batch", "run_batch", "run_one", "row_of", "options", "plan", "batch_size",
            "SweepResult", "run_sweep", "TASK_SECONDS", "SECONDS_PER_SIMULATED_SECOND", "BATCHES_PER_WORKER",
-           "STOP_GRACE", "PLANT_CACHE", "FLUSH_SECONDS", "FLUSH_ROWS"]
+           "STOP_GRACE", "FLUSH_SECONDS", "FLUSH_ROWS"]
 
 #: Target compute per task [s]. A Dask task costs of the order of 1-10 ms (scheduling, pickling a
 #: batch of scenarios and its rows); 4 s of runs puts that well under the 5 % goal, and is short
@@ -51,40 +50,9 @@ FLUSH_SECONDS = 10.0  # [s]
 FLUSH_ROWS = 20_000
 #: After a stop, how long to wait for the running batches to end their current run [s].
 STOP_GRACE = 30.0  # [s]
-#: Plants a worker keeps built (by plant name and parameters), least recently used dropped. A
-#: MuJoCo plant is some 10 ms to build; the runs are ordered so that one plant serves all its runs.
-PLANT_CACHE = 32
-
-
-class WorkerCache:
-    """Plants and controllers built once per worker process: ``run_case`` resets both at the start
-    of every case, so one of each serves every run."""
-
-    def __init__(self, max_plants: int = PLANT_CACHE) -> None:
-        self.max_plants = max_plants
-        self.plants: OrderedDict[tuple[str, Params], Any] = OrderedDict()
-        self.controllers: dict[ControllerConfig, Controller] = {}
-        self.builds = 0  # plants and controllers built by this process (for tests and benchmarks)
-
-    def plant(self, name: str, params: Params):
-        key = (name, params)
-        if key in self.plants:
-            self.plants.move_to_end(key)
-        else:
-            self.plants[key] = make_plant(name, params)
-            self.builds += 1
-            while len(self.plants) > self.max_plants:
-                self.plants.popitem(last=False)
-        return self.plants[key]
-
-    def controller(self, config: ControllerConfig) -> Controller:
-        if config not in self.controllers:
-            self.controllers[config] = Controller(config)
-            self.builds += 1
-        return self.controllers[config]
-
-
-WORKER_CACHE = WorkerCache()  # this process's plants and controllers (a cache; it steers nothing)
+#: This worker's plants, controllers and estimators: the study's own workshop, so that a sweep's
+#: run is assembled exactly as the CLI assembles a case (``gsmpc.study.runner.run_unit``).
+WORKER_CACHE = WORKSHOP
 
 
 @dataclass(frozen=True)
@@ -109,19 +77,15 @@ class Batch:
     stop_event: str | None = None
 
 
-def passed(result: CaseResult, scenario: Scenario) -> bool:
-    """The study's criteria (``check_case``), with the run's requested length as the minimum
-    duration: a sweep that shortens its runs (10 s in the region of attraction) is judged on them."""
-    if result.interrupted or not result.metrics:
-        return False
-    c = replace(CRITERIA, min_duration=min(CRITERIA.min_duration, scenario.duration))
-    deadline = settle_deadline(scenario, c) if result.case == "A" else None
-    return not check_case(result.metrics, result.case, scenario.noisy, deadline, c,
-                          sensor_noise=scenario.sensor.noisy)
+def options(controller: str, batch: Batch) -> RunOptions:
+    """The run options of one sweep run: the CLI's defaults for this controller and plant, no
+    outputs (a sweep's output is its row)."""
+    return RunOptions(plant=batch.plant, config=ControllerConfig(kind=controller), sinks=())
 
 
-def row_of(result: CaseResult, scenario: Scenario, keys: Sequence[str], values: Sequence[Any]) -> dict[str, Any]:
-    """The dataset row of one run: its axis values and its metrics (``dataset.METRICS``)."""
+def row_of(result: CaseResult, keys: Sequence[str], values: Sequence[Any], estimator: str) -> dict[str, Any]:
+    """The dataset row of one run: its axis values, its metrics and verdict (``dataset.METRICS``)
+    and the estimator it ran with."""
     m = result.metrics
     row: dict[str, Any] = dict(zip(keys, values))
     row.update({
@@ -131,17 +95,19 @@ def row_of(result: CaseResult, scenario: Scenario, keys: Sequence[str], values: 
         "final_x_err": m["final_x_err"], "final_theta": m["final_theta"],
         "rms_x": m["rms_x_last"], "rms_theta": m["rms_theta_last"],
         "wall_time": result.wall_time,
-        "passed": passed(result, scenario),
+        "passed": result.passed,
         "sim_time": m["duration"],
+        "estimator": estimator,
     })
     return row
 
 
-def run_one(run: Run, batch: Batch, cache: WorkerCache = WORKER_CACHE) -> CaseResult:
-    """One run as the sweep runs it: ``run_case`` with no sinks on this process's plant and controller."""
-    plant = cache.plant(batch.plant, run.scenario.plant_params)
-    controller = cache.controller(ControllerConfig(kind=run.controller))
-    return run_case(run.scenario, batch.case, plant, controller, stop_on_fall=batch.stop_on_fall)
+def run_one(run: Run, batch: Batch, cache: Workshop = WORKER_CACHE) -> tuple[CaseResult, str]:
+    """One run as the study runs a case (``run_unit``, no outputs) on this process's plant and
+    controller; with the estimator it ran with."""
+    opts = options(run.controller, batch)
+    res = run_unit(run.scenario, batch.case, opts, stop_on_fall=batch.stop_on_fall, workshop=cache)
+    return res, estimator_name(run.scenario, opts)
 
 
 def run_batch(batch: Batch) -> dict[str, Any]:
@@ -157,9 +123,9 @@ def run_batch(batch: Batch) -> dict[str, Any]:
     for run in batch.runs:
         if stop is not None and stop.is_set():
             break
-        res = run_one(run, batch)
+        res, estimator = run_one(run, batch)
         busy += res.wall_time
-        rows[run.controller].append(row_of(res, run.scenario, batch.keys, run.values))
+        rows[run.controller].append(row_of(res, batch.keys, run.values, estimator))
     return {"rows": dict(rows), "wall": time.perf_counter() - t0, "cpu": time.process_time() - c0, "busy": busy,
             "pid": os.getpid()}
 
@@ -267,6 +233,8 @@ def _check_resumable(root, spec: SweepSpec) -> None:
     want = {"axes": {a.key: dataset.axis_type(a.values) for a in spec.axes}, "scenario": spec.scenario,
             "case": spec.case, "set": dict(spec.settings), "plant": spec.plant, "stop_on_fall": spec.stop_on_fall}
     differ = [f"{k} {meta.get(k)!r} there, {v!r} here" for k, v in want.items() if meta.get(k) != v]
+    if list(meta.get("metrics", {})) != list(dataset.METRICS):  # written by another version's columns
+        differ.append(f"columns {list(meta.get('metrics', {}))} there, {list(dataset.METRICS)} here")
     if differ:
         raise ValueError(f"{root} holds a different sweep ({'; '.join(differ)}); --resume needs the same sweep, "
                          "or run without --resume to replace it")
