@@ -11,11 +11,12 @@ Entity paths (timeline ``sim_time``, a duration in seconds of simulation time):
 * ``cases/<case>/events``: ``rr.TextLog`` at each event() (controller switch, disturbance start or
   end) and at the end of the case (its metrics, or that it was interrupted).
 * ``world/<case>``: one 3D scene per case, case k (A, B, C, D) shifted by k * 1 m along y; the
-  blueprint gives each case its own 3D view, whose camera frames the cart and follows it
-  (``rrb.EyeControls3D(tracking_entity=...)``). Static: ``world/<case>/rail`` (box),
-  ``world/<case>/target`` (a vertical line at x_d), ``world/<case>/cart`` (box),
-  ``world/<case>/cart/pole`` (line from the pivot to the tip) and ``.../pole/bob`` (the point
-  mass). Animated through ``send_columns``: the ``Transform3D`` translation (x, 0, 0) of the cart,
+  blueprint gives each case its own 3D view, whose camera frames the cart and the whole pole and
+  follows the cart (``rrb.EyeControls3D(tracking_entity=...)`` on ``world/<case>/cart/frame``).
+  Static: ``world/<case>/rail`` (box), ``world/<case>/target`` (a vertical line at x_d),
+  ``world/<case>/cart`` (box), ``world/<case>/cart/frame`` (two points of radius 0, not drawn: the
+  corners of the region the camera frames, see ``frame_corners``), ``world/<case>/cart/pole``
+  (line from the pivot to the tip) and ``.../pole/bob`` (the point mass). Animated through ``send_columns``: the ``Transform3D`` translation (x, 0, 0) of the cart,
   the rotation of the pole about (0, -1, 0) by theta (as a quaternion), and the force arrow
   ``world/<case>/cart/force`` (``Arrows3D``, 1 m per 100 N).
 
@@ -51,7 +52,7 @@ from .scene import ARROW_OFFSET, CASE_COLORS, COLORS, FORCE_SCALE, GEOMETRY
 
 __all__ = ["RerunRecorder", "RerunFileSink", "RerunLiveSink", "probe_viewer", "verify_rrd", "replay",
            "DEFAULT_CONNECT_URL", "TIMELINE", "CASE_SPACING", "series_path", "PLOTTED_FIELDS",
-           "CAMERA_DISTANCE", "CAMERA_HEIGHT", "CAMERA_TARGET_HEIGHT"]
+           "CAMERA_DISTANCE", "CAMERA_HEIGHT", "CAMERA_TARGET_HEIGHT", "FRAME_HALF_WIDTH", "frame_corners"]
 
 #: The URL a plain ``rerun`` viewer listens at (rerun 0.41).
 DEFAULT_CONNECT_URL = "rerun+http://127.0.0.1:9876/proxy"
@@ -68,6 +69,27 @@ PLOTTED_FIELDS = (("x", "x [m]"), ("theta", "theta [rad]"), ("u", "u [N]"),
 CAMERA_DISTANCE = 2.5
 CAMERA_HEIGHT = 0.6
 CAMERA_TARGET_HEIGHT = 0.4
+#: Half the width of the region the camera frames, along x [m]: the pole's reach (1 m) and more.
+FRAME_HALF_WIDTH = 1.2
+
+#: The viewer's rule for a tracked entity (rerun 0.41, re_view_spatial's eye.rs): once the entity
+#: has a bounding box, the eye looks at the box's centre from 1.5 x the box's half-diagonal, in
+#: the blueprint's direction. Until then (a viewer that draws before the data is in, as the web
+#: viewer does) the blueprint's own eye distance stays. Tracking the cart box itself (half-diagonal
+#: 0.24 m) put the native viewer's eye 0.36 m from the cart.
+_TRACKING_DISTANCE_PER_HALF_DIAGONAL = 1.5
+
+
+def frame_corners() -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """The two opposite corners, in the cart frame, of the region the case view frames: the
+    ``cart/frame`` entity the camera tracks. Centred on the point the camera looks at,
+    FRAME_HALF_WIDTH to either side, and as high as makes the viewer's tracking distance (1.5 x the
+    half-diagonal) the blueprint's eye distance, so that both viewers show the same view."""
+    eye_distance = float(np.hypot(CAMERA_DISTANCE, CAMERA_HEIGHT))
+    half_diagonal = eye_distance / _TRACKING_DISTANCE_PER_HALF_DIAGONAL
+    half_height = float(np.sqrt(half_diagonal ** 2 - FRAME_HALF_WIDTH ** 2))
+    z = CAMERA_TARGET_HEIGHT
+    return (-FRAME_HALF_WIDTH, 0.0, z - half_height), (FRAME_HALF_WIDTH, 0.0, z + half_height)
 
 _CASE_COLORS = CASE_COLORS
 _DEFAULT_CASES = ("A", "B", "C", "D")
@@ -261,9 +283,12 @@ class RerunRecorder:
     @staticmethod
     def case_view(case: str) -> rrb.Spatial3DView:
         """The 3D view of one case: its scene only, the camera framing the cart and following it
-        (EyeControls3D tracking the cart entity) at CAMERA_DISTANCE, from the side and a little
-        above, so that the cart, the pole and the force arrow fill the view."""
-        cart = f"/world/{case}/cart"
+        (EyeControls3D tracking ``cart/frame``, which moves with the cart) at CAMERA_DISTANCE, from
+        the side and a little above, so that the cart, the whole pole and the force arrow are in
+        view. Tracking the cart box itself put the native viewer's eye 0.36 m from the cart (the
+        viewer frames the tracked entity's bounding box as soon as it has one; see
+        frame_corners)."""
+        frame = f"/world/{case}/cart/frame"
         target = (0.0, 0.0, CAMERA_TARGET_HEIGHT)
         eye = (0.0, -CAMERA_DISTANCE, CAMERA_TARGET_HEIGHT + CAMERA_HEIGHT)
         return rrb.Spatial3DView(
@@ -271,7 +296,7 @@ class RerunRecorder:
             origin=f"/world/{case}",
             contents=f"/world/{case}/**",
             eye_controls=rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=eye, look_target=target,
-                                           eye_up=(0.0, 0.0, 1.0), tracking_entity=cart),
+                                           eye_up=(0.0, 0.0, 1.0), tracking_entity=frame),
         )
 
     def _send_blueprint(self) -> None:
@@ -294,6 +319,8 @@ class RerunRecorder:
                                                   labels=[f"{c}: x_d = {x_d:g} m"])),
             (f"world/{c}/cart", rr.Boxes3D(half_sizes=[GEOMETRY.cart_half_size], colors=[color],
                                            labels=[c], fill_mode=rr.components.FillMode.Solid)),
+            # two points of radius 0 (not drawn): only their bounding box counts, see frame_corners
+            (f"world/{c}/cart/frame", rr.Points3D(frame_corners(), radii=0.0)),
             (f"world/{c}/cart/pole", rr.LineStrips3D([[[0.0, 0.0, 0.0], [0.0, 0.0, 2 * l]]],
                                                      radii=GEOMETRY.pole_radius, colors=[_rgb("pole")])),
             (f"world/{c}/cart/pole/bob", rr.Points3D([[0.0, 0.0, l]], radii=GEOMETRY.bob_radius,
