@@ -1,8 +1,9 @@
 """The logs of a short run in real viewers: every MCAP read by Foxglove's official TypeScript reader
-(@mcap/core, node), and the .rrd loaded in Rerun's web viewer in headless Chromium (Selenium with
-Debian's chromium-driver). Each test skips, naming what is missing, where a tool is absent.
+(@mcap/core, node), the .rrd loaded in Rerun's web viewer in headless Chromium (Selenium with
+Debian's chromium-driver), and the .rrd opened in Rerun's native viewer under Xvfb (software
+Vulkan: Mesa's lavapipe). Each test skips, naming what is missing, where a tool is absent.
 
-``GSMPC_SCREENSHOTS=DIR`` keeps the browser's screenshots there (docs/img/ comes from them).
+``GSMPC_SCREENSHOTS=DIR`` keeps the viewers' screenshots there (docs/img/ comes from them).
 """
 
 from __future__ import annotations
@@ -296,3 +297,149 @@ def test_the_rrd_in_rerun_web_viewer(short_run, tmp_path):
             # (the viewer's telemetry and example-manifest requests fail offline: harmless, allowed)
         finally:
             driver.quit()
+
+
+# -- Rerun's native viewer under Xvfb ---------------------------------------------------------------
+
+#: The native viewer's window (logical points; its screenshot has 2 pixels per point), and where
+#: the blueprint puts each case's 3D view in it, below the view's title bar (fractions of width,
+#: height: x0, x1, y0, y1).
+NATIVE_WINDOW = "1280x800"
+NATIVE_VIEWS = {"A": (0.16, 0.30, 0.085, 0.30), "B": (0.315, 0.455, 0.085, 0.30),
+                "C": (0.16, 0.30, 0.35, 0.565), "D": (0.315, 0.455, 0.35, 0.565)}
+#: How long the native viewer may take to start, load the file and take its screenshot [s].
+NATIVE_TIMEOUT = 300.0
+#: Words in the viewer's output when it found no graphics adapter to draw with.
+_NO_GPU = re.compile(r"adapter|gpu|vulkan|egl|glx|opengl|surface", re.IGNORECASE)
+
+
+@contextlib.contextmanager
+def _xvfb():
+    """An Xvfb server on a free display; yields its DISPLAY. Stopped at the end."""
+    exe = shutil.which("Xvfb")
+    if exe is None:
+        pytest.skip("Xvfb is not installed (Debian: apt-get install xvfb)")
+    read, write = os.pipe()
+    log = tempfile.TemporaryFile()
+    proc = subprocess.Popen([exe, "-displayfd", str(write), "-screen", "0", "1600x1000x24", "-nolisten", "tcp"],
+                            pass_fds=(write,), stdout=subprocess.DEVNULL, stderr=log, start_new_session=True)
+    os.close(write)
+    try:
+        with os.fdopen(read) as f:
+            number = f.readline().strip()  # the display's number, written once it accepts clients
+        if not number.isdigit():
+            log.seek(0)
+            pytest.skip(f"Xvfb did not start: {log.read().decode(errors='replace')[-300:]}")
+        yield f":{number}"
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, 15)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, 9)
+            proc.wait(10)
+        log.close()
+
+
+def _native_screenshot(rrd: Path, display: str, out: Path, tmp_path: Path) -> tuple[np.ndarray, str]:
+    """`rerun FILE.rrd --window-size W x H --screenshot-to PNG` (the command a user types, plus the
+    screenshot the viewer takes of itself and quits), on a free port: the image and the renderer
+    that drew it. Vulkan first (Mesa's lavapipe without a GPU), then GL (llvmpipe); skips when
+    neither finds an adapter."""
+    from PIL import Image
+
+    runtime = tmp_path / "xdg-runtime"
+    runtime.mkdir(mode=0o700, exist_ok=True)
+    env = dict(os.environ, DISPLAY=display, XDG_RUNTIME_DIR=str(runtime), BROWSER="true")
+    env.pop("WAYLAND_DISPLAY", None)
+    errors = []
+    for renderer in ("vulkan", "gl"):
+        out.unlink(missing_ok=True)
+        cmd = [rerun_exe(), str(rrd), "--window-size", NATIVE_WINDOW, "--screenshot-to", str(out),
+               "--renderer", renderer, "--port", str(free_port()), "--bind", "127.0.0.1", "--hide-welcome-screen"]
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env,
+                                start_new_session=True)
+        try:
+            _, err = proc.communicate(timeout=NATIVE_TIMEOUT)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, 9)
+            _, err = proc.communicate()
+            pytest.fail(f"the native viewer took no screenshot in {NATIVE_TIMEOUT:.0f} s ({renderer})")
+        finally:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, 9)  # its children, if any are left
+        text = err.decode(errors="replace")
+        if proc.returncode == 0 and out.is_file():
+            assert "panicked" not in text, text[-2000:]
+            return np.asarray(Image.open(out).convert("RGB")), renderer
+        tail = "\n".join(line for line in text.splitlines() if "ERROR" in line or "rror" in line)[-600:] or text[-600:]
+        if not _NO_GPU.search(text):
+            pytest.fail(f"the native viewer ({renderer}) exited with {proc.returncode}: {tail}")
+        errors.append(f"{renderer}: {tail}")
+    pytest.skip("no graphics backend for the native viewer (Debian: apt-get install mesa-vulkan-drivers "
+                "libvulkan1, or libgl1-mesa-dri libegl1): " + " | ".join(errors))
+
+
+def _native_view(img: np.ndarray, case: str) -> np.ndarray:
+    h, w, _ = img.shape
+    x0, x1, y0, y1 = NATIVE_VIEWS[case]
+    return img[int(y0 * h):int(y1 * h), int(x0 * w):int(x1 * w)].astype(int)
+
+
+def _pole_pixels(view: np.ndarray) -> np.ndarray:
+    """Where the pole's colour is (lines are drawn unshaded: within 30 per channel)."""
+    from gsmpc.logs.scene import COLORS
+
+    pole = np.array([round(255 * c) for c in COLORS["pole"]])
+    return np.abs(view - pole).max(axis=2) < 30
+
+
+def _framing(view: np.ndarray) -> list[str]:
+    """What is wrong with how a case's 3D view frames its pole (an empty list: nothing). The pole
+    (1 m) is drawn, wholly inside the view (its pixels keep off the view's border), long enough to
+    see (a fifth of the view's height or more) and thin (its rows at most 4 % of the view's width;
+    the old view, 0.36 m from the cart, drew it as a bar 12 % wide and cut at the top)."""
+    h, w, _ = view.shape
+    pole = _pole_pixels(view)
+    if pole.sum() < 100:
+        return [f"no pole drawn ({pole.sum()} pixels of its colour)"]
+    ys, xs = np.nonzero(pole)
+    problems = []
+    if ys.min() < 3 or xs.min() < 3 or ys.max() > h - 4 or xs.max() > w - 4:
+        problems.append(f"the pole reaches the view's border (rows {ys.min()}-{ys.max()} of {h}, "
+                        f"columns {xs.min()}-{xs.max()} of {w})")
+    if ys.max() - ys.min() < 0.2 * h:
+        problems.append(f"the pole is {ys.max() - ys.min()} px high in a view {h} px high: too far away")
+    rows = pole.sum(axis=1)
+    width = float(np.median(rows[rows > 0]))
+    if width > 0.04 * w:
+        problems.append(f"the pole is {width:.0f} px thick in a view {w} px wide: a bar, too close")
+    return problems
+
+
+def _cart_a(view: np.ndarray) -> tuple[int, float]:
+    """Case A's blue cart (shaded): its pixel count, and the mean row it is in."""
+    r, g, b = (view[..., k] for k in range(3))
+    blue = (b > r + 40) & (b > g + 10)
+    ys, _ = np.nonzero(blue)
+    return int(blue.sum()), float(ys.mean()) if len(ys) else float("nan")
+
+
+def test_the_rrd_in_rerun_native_viewer_frames_cart_and_pole(short_run, tmp_path):
+    run, _ = short_run
+    rrd = run / f"{SCENARIO}.rrd"
+    with _xvfb() as display:
+        img, renderer = _native_screenshot(rrd, display, tmp_path / "native.png", tmp_path)
+    keep = os.environ.get("GSMPC_SCREENSHOTS")
+    if keep:
+        Path(keep).mkdir(parents=True, exist_ok=True)
+        shutil.copy(tmp_path / "native.png", Path(keep) / "rerun-native-viewer.png")
+    problems = {case: _framing(_native_view(img, case)) for case in NATIVE_VIEWS}
+    assert not any(problems.values()), f"{renderer}: {problems}"
+    # case A's cart is in view below the pole's top, and small: the view is not filled by it
+    view = _native_view(img, "A")
+    blue, row = _cart_a(view)
+    top = np.nonzero(_pole_pixels(view))[0].min()
+    assert 0.002 * view[..., 0].size < blue < 0.1 * view[..., 0].size, (blue, view.shape)
+    assert row > top, (row, top)
