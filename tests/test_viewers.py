@@ -303,10 +303,14 @@ def test_the_rrd_in_rerun_web_viewer(short_run, tmp_path):
 
 #: The native viewer's window (logical points; its screenshot has 2 pixels per point), and where
 #: the blueprint puts each case's 3D view in it, below the view's title bar (fractions of width,
-#: height: x0, x1, y0, y1).
+#: height: x0, x1, y0, y1), without and with the video (whose "3D | video" tabs take a row).
 NATIVE_WINDOW = "1280x800"
-NATIVE_VIEWS = {"A": (0.16, 0.30, 0.085, 0.30), "B": (0.315, 0.455, 0.085, 0.30),
-                "C": (0.16, 0.30, 0.35, 0.565), "D": (0.315, 0.455, 0.35, 0.565)}
+NATIVE_VIEWS = {
+    False: {"A": (0.16, 0.30, 0.085, 0.30), "B": (0.315, 0.455, 0.085, 0.30),
+            "C": (0.16, 0.30, 0.35, 0.565), "D": (0.315, 0.455, 0.35, 0.565)},
+    True: {"A": (0.16, 0.30, 0.12, 0.32), "B": (0.315, 0.455, 0.12, 0.32),
+           "C": (0.16, 0.30, 0.37, 0.565), "D": (0.315, 0.455, 0.37, 0.565)},
+}
 #: How long the native viewer may take to start, load the file and take its screenshot [s].
 NATIVE_TIMEOUT = 300.0
 #: Words in the viewer's output when it found no graphics adapter to draw with.
@@ -381,9 +385,9 @@ def _native_screenshot(rrd: Path, display: str, out: Path, tmp_path: Path) -> tu
                 "libvulkan1, or libgl1-mesa-dri libegl1): " + " | ".join(errors))
 
 
-def _native_view(img: np.ndarray, case: str) -> np.ndarray:
+def _native_view(img: np.ndarray, case: str, video: bool) -> np.ndarray:
     h, w, _ = img.shape
-    x0, x1, y0, y1 = NATIVE_VIEWS[case]
+    x0, x1, y0, y1 = NATIVE_VIEWS[video][case]
     return img[int(y0 * h):int(y1 * h), int(x0 * w):int(x1 * w)].astype(int)
 
 
@@ -427,7 +431,7 @@ def _cart_a(view: np.ndarray) -> tuple[int, float]:
 
 
 def test_the_rrd_in_rerun_native_viewer_frames_cart_and_pole(short_run, tmp_path):
-    run, _ = short_run
+    run, video = short_run
     rrd = run / f"{SCENARIO}.rrd"
     with _xvfb() as display:
         img, renderer = _native_screenshot(rrd, display, tmp_path / "native.png", tmp_path)
@@ -435,11 +439,11 @@ def test_the_rrd_in_rerun_native_viewer_frames_cart_and_pole(short_run, tmp_path
     if keep:
         Path(keep).mkdir(parents=True, exist_ok=True)
         shutil.copy(tmp_path / "native.png", Path(keep) / "rerun-native-viewer.png")
-    problems = {case: _framing(_native_view(img, case)) for case in NATIVE_VIEWS}
+    problems = {case: _framing(_native_view(img, case, video)) for case in NATIVE_VIEWS[video]}
     assert not any(problems.values()), f"{renderer}: {problems}"
-    # case A's cart is in view below the pole's top, and small: the view is not filled by it
-    view = _native_view(img, "A")
+    # case A's cart (and its blue label) in view below the pole's top, and small: not filling the view
+    view = _native_view(img, "A", video)
     blue, row = _cart_a(view)
     top = np.nonzero(_pole_pixels(view))[0].min()
-    assert 0.002 * view[..., 0].size < blue < 0.1 * view[..., 0].size, (blue, view.shape)
+    assert 0.005 * view[..., 0].size < blue < 0.1 * view[..., 0].size, (blue, view.shape)
     assert row > top, (row, top)
