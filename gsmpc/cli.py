@@ -21,7 +21,7 @@ from .logs.sinks import SINKS
 from .model.linearize import ModelKind
 from .plant import PLANTS
 from .study.loop import CaseResult, StopToken
-from .study.scenarios import (CASES, MAX_DURATION, SCENARIOS, Scenario, ScenarioFileError, UnknownScenario,
+from .study.scenarios import (CASES, MAX_DURATION, MIN_DURATION, SCENARIOS, Scenario, ScenarioFileError, UnknownScenario,
                               all_shipped, get_scenario, load_scenarios)
 
 __all__ = ["main", "build_parser", "parse_options", "summary_table", "EXIT_BAD_INPUT", "EXIT_FAILED_CHECK"]
@@ -49,12 +49,14 @@ def _num(v, digits):
 
 
 def _deg(r: CaseResult, key: str, digits: int) -> str:
-    return _num(math.degrees(r.metrics[key]) if r.metrics else None, digits)
+    v = r.metrics.get(key)
+    return _num(math.degrees(v) if v is not None else None, digits)
 
 
 SUMMARY_COLUMNS = (
     ("case", "", lambda r: r.case),
-    ("pass", "", lambda r: "yes" if r.passed else ("stopped" if r.interrupted else "NO")),
+    ("pass", "", lambda r: "yes" if r.passed else ("stopped" if r.interrupted else
+                                                   "DIVERGED" if r.metrics.get("diverged") is not None else "NO")),
     ("settle", "s", lambda r: _num(r.metrics.get("settle_time"), 2)),
     ("overshoot", "m", lambda r: _num(r.metrics.get("overshoot"), 3)),
     ("peak|θ|", "deg", lambda r: _deg(r, "peak_theta", 1)),
@@ -280,8 +282,10 @@ def parse_options(argv: Sequence[str] | None = None):
         Ts = config.mpc.Ts
         if a.duration is not None:
             d = a.duration
-            if not math.isfinite(d) or d < Ts - 1e-12:
-                raise BadInput(f"--duration must be at least one control period ({Ts:g} s), got {d}")
+            shortest = max(MIN_DURATION, 2 * Ts)
+            if not math.isfinite(d) or d < shortest - 1e-12:
+                raise BadInput(f"--duration must be at least {shortest:g} s (two control periods of {Ts:g} s, and "
+                               f"MIN_DURATION), got {d}")
             if d > MAX_DURATION:
                 raise BadInput(f"--duration must be at most {MAX_DURATION:g} s, got {d}")
             whole = round(d / Ts) * Ts
@@ -289,7 +293,7 @@ def parse_options(argv: Sequence[str] | None = None):
                 notes.append(f"--duration {d:g} s is not a whole number of control periods ({Ts:g} s): "
                              f"running {whole:g} s")
         for sc in scenarios:
-            if a.case and a.case not in sc.cases and a.scenario_file is not None:
+            if a.case and a.case not in sc.cases:
                 raise BadInput(f"--case {a.case}: scenario {sc.name!r} has cases {', '.join(sc.cases)}")
             try:
                 sc.sensor.delay_steps(Ts)

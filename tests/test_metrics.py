@@ -80,7 +80,8 @@ def test_settle_deadline_comes_from_the_scenario():
     assert settle_deadline(Scenario("s", -60.0)) == pytest.approx(22.5)
     # the scenario's own deadline wins, whatever the move
     assert settle_deadline(Scenario("s", 40.0, settle_by=3.5)) == 3.5
-    assert settle_deadline(Scenario("s", 1.0, settle_by=0.0)) == 0.0  # 0 is a deadline, not "none"
+    from types import SimpleNamespace  # a Scenario refuses settle_by = 0; settle_deadline must not read it as "none"
+    assert settle_deadline(SimpleNamespace(x_d=1.0, initial=(0.0,) * 4, settle_by=0.0)) == 0.0
     # the criteria passed in are the ones used
     assert settle_deadline(Scenario("s", 40.0), Criteria(settle_base=1.0, settle_pace=1.0)) == 40.0
 

@@ -134,9 +134,9 @@ def test_bad_out_paths_exit_2_naming_the_option(tmp_path, out_kind, needle):
 
 
 @pytest.mark.parametrize("args, needle", [
-    (["--duration", "0.001"], "--duration must be at least one control period (0.02 s)"),
+    (["--duration", "0.001"], "--duration must be at least 0.1 s (two control periods of 0.02 s, and MIN_DURATION)"),
     (["--duration", "1e6"], "--duration must be at most 3600 s"),
-    (["--duration", "nan"], "--duration must be at least one control period"),
+    (["--duration", "nan"], "--duration must be at least 0.1 s"),
     (["--seed", str(2**63)], "--seed must be an integer in 0 .. 2**63-1"),
     (["--rerun-connect", "http//nowhere"], "--rerun-connect 'http//nowhere': expected rerun+http://"),
     (["--rerun-connect", "rerun+http://127.0.0.1:99999/proxy"], "--rerun-connect"),

@@ -7,7 +7,7 @@ import pytest
 
 from gsmpc.model.params import PARAMS
 from gsmpc.study.disturbances import DisturbanceSpec, HeldGaussian, Step, TriangularPulse, Zero
-from gsmpc.study.scenarios import (CASES, DEFAULT_DURATION, INITIAL_KEYS, MAX_DURATION, PLANT_KEYS, SCENARIO_KEYS,
+from gsmpc.study.scenarios import (CASES, DEFAULT_DURATION, INITIAL_KEYS, MAX_DURATION, MIN_DURATION, PLANT_KEYS, SCENARIO_KEYS,
                                    SCENARIOS, SHIPPED_FILES, Scenario, ScenarioFileError, UnknownScenario,
                                    get_scenario, load_scenarios, parse_scenarios, shipped_scenarios)
 
@@ -93,7 +93,7 @@ def test_get_scenario_names_the_valid_ones():
 # -- edges accepted ---------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("table", [
-    dict(x_d=1e4), dict(x_d=-1e4), dict(x_d=0), dict(duration=MAX_DURATION), dict(duration=1e-3),
+    dict(x_d=1e4), dict(x_d=-1e4), dict(x_d=0), dict(duration=MAX_DURATION), dict(duration=MIN_DURATION),
     dict(seed=0), dict(seed=2 ** 63 - 1), dict(settle_by=1e-6), dict(cases=["C"]), dict(name="a_b-9"),
     dict(plant={"eta": 0.0}), dict(plant={"l": 1e-3}), dict(initial={"theta": 1.5707}),
     dict(initial={"theta": -1.5707}), dict(initial={"x": 1e4, "x_dot": -50.0, "theta_dot": 9.0}),
@@ -110,7 +110,8 @@ def test_edge_values_are_accepted(table):
 @pytest.mark.parametrize("table, needle", [
     (dict(x_d=1e4 + 1), "x_d must be finite, |x_d| <= 1e4"), (dict(x_d=math.inf), "x_d must be finite"),
     (dict(x_d="1"), "x_d must be a number"), (dict(x_d=True), "x_d must be a number"),
-    (dict(duration=0), "duration must be > 0 and <= 3600"), (dict(duration=MAX_DURATION + 1), "duration must be"),
+    (dict(duration=0), "duration must be >= 0.1 and <= 3600"),
+    (dict(duration=MIN_DURATION * 0.99), "duration must be >= 0.1 and <= 3600"), (dict(duration=MAX_DURATION + 1), "duration must be"),
     (dict(seed=-1), "seed must be an integer in 0 .. 2**63-1"), (dict(seed=2 ** 63), "seed must be"),
     (dict(seed=1.0), "seed must be"), (dict(seed=True), "seed must be"),
     (dict(settle_by=0), "settle_by must be > 0"), (dict(settle_by=-1), "settle_by must be > 0"),
@@ -134,7 +135,8 @@ def test_edge_values_are_accepted(table):
     (dict(f_m={"sigma": 1}), "f_m.kind must be one of"), (dict(f_m=2), "f_m must be a table"),
     (dict(f_m={"kind": "gauss"}), "f_m.sigma is required for kind = 'gauss' (keys: sigma, hold)"),
     (dict(f_m={"kind": "gauss", "sigma": -1}), "f_m.sigma must be >= 0"),
-    (dict(f_m={"kind": "gauss", "sigma": 1, "hold": 0}), "f_m.hold must be > 0"),
+    (dict(f_m={"kind": "gauss", "sigma": 1, "hold": 0}), "f_m.hold must be >= 0.001 (the physics step)"),
+    (dict(f_m={"kind": "gauss", "sigma": 1, "hold": 1e-12}), "f_m.hold must be >= 0.001 (the physics step)"),
     (dict(f_M={"kind": "pulse", "t_start": 2, "t_peak": 1, "t_end": 3, "peak": 1}), "f_M pulse times must satisfy"),
     (dict(f_M={"kind": "pulse", "t_start": -1, "t_peak": 1, "t_end": 3, "peak": 1}), "f_M.t_start must be >= 0"),
     (dict(f_M={"kind": "step", "value": math.inf}), "f_M.value must be finite"),
@@ -168,7 +170,7 @@ def test_files_are_read_and_bad_files_named(tmp_path):
         load_scenarios(bad)
     binary = tmp_path / "bin.toml"
     binary.write_bytes(b"\xff\xfe")
-    with pytest.raises(ScenarioFileError, match="malformed TOML"):
+    with pytest.raises(ScenarioFileError, match="bin.toml: is not UTF-8 text"):
         load_scenarios(binary)
 
 

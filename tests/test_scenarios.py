@@ -51,7 +51,7 @@ def test_list_prints_one_line_each(capsys):
         (["--scenario", "gauss_xd1", "--case", "E"], "invalid choice: 'E'"),
         (["--scenario", "gauss_xd1", "--plant", "bullet"], "invalid choice: 'bullet'"),
         (["--scenario", "gauss_xd1", "--controller", "no-such-controller"], "invalid choice: 'no-such-controller'"),
-        (["--scenario", "gauss_xd1", "--duration", "-1"], "--duration must be at least one control period"),
+        (["--scenario", "gauss_xd1", "--duration", "-1"], "--duration must be at least 0.1 s (two control periods of 0.02 s, and MIN_DURATION)"),
         (["--scenario", "gauss_xd1", "--seed", "-3"], "--seed must be an integer in 0 .. 2**63-1"),
         (["--scenario", "gauss_xd1", "--governor", "far"], "--governor must be"),
     ],

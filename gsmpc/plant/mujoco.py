@@ -18,6 +18,10 @@ class MujocoPlant:
         self.params = params
         if params != PARAMS:
             self._apply_params(params)
+        # A diverging state must stay visible: MuJoCo would reset it to qpos0 with one warning
+        # line, and the run would go on from rest as if nothing had happened. The loop stops a
+        # case whose state is no longer finite (gsmpc.study.loop, DIVERGED_STATE).
+        self.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
         self.data = mujoco.MjData(self.model)
         self.dt = float(self.model.opt.timestep)
         self._slider = self.model.joint("slider")

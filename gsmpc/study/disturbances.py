@@ -128,6 +128,11 @@ PULSE_F_M = TriangularPulse(8.0, 8.5, 9.0, 2.0, "f_m")  # [s, s, s, N]
 PULSE_F_CART = TriangularPulse(15.0, 15.5, 16.0, 3.0, "f_M")  # [s, s, s, N]
 
 
+#: The shortest noise hold [s]: the physics step (1 ms), at which the plant samples a force anyway,
+#: so a shorter hold adds no information; it also bounds a case's samples (an hour: 3.6e6, 29 MB).
+MIN_HOLD = 1e-3  # [s]
+
+
 class HeldGaussian(Disturbance):
     """Zero-mean white noise with standard deviation ``sigma`` [N], a new sample every ``hold``
     [s] (sample k holds on [k*hold, (k+1)*hold)), drawn from ``numpy.random.default_rng([seed,
@@ -141,8 +146,8 @@ class HeldGaussian(Disturbance):
                  duration: float = 60.0, name: str = "f", stream: int = 0):
         if not (np.isfinite(sigma) and sigma >= 0):
             raise ValueError(f"noise sigma must be >= 0 [N], got {sigma!r}")
-        if not (np.isfinite(hold) and hold > 0):
-            raise ValueError(f"noise hold time must be > 0 [s], got {hold!r}")
+        if not (np.isfinite(hold) and hold >= MIN_HOLD):
+            raise ValueError(f"noise hold time must be >= {MIN_HOLD:g} s (the physics step), got {hold!r}")
         if isinstance(seed, bool) or not (isinstance(seed, (int, np.integer)) and seed >= 0):
             raise ValueError(f"noise seed must be a non-negative integer, got {seed!r}")
         self.sigma, self.hold, self.seed, self.name = float(sigma), float(hold), int(seed), name

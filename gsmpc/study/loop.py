@@ -22,11 +22,16 @@ from ..model.dynamics import rest_angle
 from ..plant import Plant, constant_runs
 from ..plant.sensors import Sensor
 from .disturbances import Disturbance
-from .metrics import CRITERIA, case_metrics, check_case, settle_deadline
+from .metrics import CRITERIA, case_metrics, check_case, diverged_text, settle_deadline
 from .scenarios import Scenario
 
 __all__ = ["StopToken", "Trace", "closed_loop", "CaseResult", "run_case", "hold_steps", "control_steps",
-           "loop_fields"]
+           "loop_fields", "DIVERGED_STATE"]
+
+#: A state with a component beyond this [m, m/s, rad, rad/s], or not finite, has left physics: the
+#: integrator diverged (a plant too stiff for the 1 ms step). MuJoCo's own bound (mjMAXVAL).
+DIVERGED_STATE = 1e10
+_DIVERGED_SQ = DIVERGED_STATE ** 2
 
 _perf_counter = time.perf_counter
 
@@ -56,7 +61,8 @@ class Trace:
     """Per-control-step records of one run, preallocated; ``n`` rows are filled so far.
 
     ``step_time`` [s] is the wall time of each controller step (not a row field: it is measured
-    by the loop, for every controller alike)."""
+    by the loop, for every controller alike). ``diverged`` is the time [s] at which the plant's
+    state left physics (``DIVERGED_STATE``), None while it has not."""
 
     _dtypes = {"number": float, "integer": np.int64, "boolean": bool, "string": object}
 
@@ -66,6 +72,7 @@ class Trace:
         self.cols = {f.name: np.zeros(capacity, dtype=self._dtypes[f.kind]) for f in fields}
         self.step_time = np.zeros(capacity)
         self.stopped = False
+        self.diverged: float | None = None
 
     def append(self, row: dict) -> None:
         k = self.n
@@ -109,7 +116,9 @@ def closed_loop(plant: Plant, controller: Controller, x_d: float, f_m: Disturban
     controller sees, the controller decides (govern, schedule, solve), then u is held over Ts on
     the physics step, the disturbances applied at every physics step. Without a sensor or an
     estimator the controller sees the exact state. Stops early, at a step boundary, when
-    ``stop`` is set (``trace.stopped``) or, with ``stop_on_fall``, when the pole falls."""
+    ``stop`` is set (``trace.stopped``), when the plant's state diverges (``trace.diverged``: the
+    time of the first state beyond ``DIVERGED_STATE``; no row is recorded for it) or, with
+    ``stop_on_fall``, when the pole falls."""
     if not (isinstance(x_d, (int, float)) and math.isfinite(x_d)):
         raise ValueError(f"the target x_d must be a finite number [m], got {x_d!r}")
     dt, Ts = plant.dt, controller.Ts
@@ -134,6 +143,9 @@ def closed_loop(plant: Plant, controller: Controller, x_d: float, f_m: Disturban
             break
         t, i0 = k * Ts, k * n_hold
         X = plant.state  # the true state (logged)
+        if not X.dot(X) < _DIVERGED_SQ:  # NaN fails the test too
+            trace.diverged = t
+            break
         y = sensor.read(X)  # measure
         est = estimator.update(y, u)  # estimate
         t0 = _perf_counter()
@@ -154,6 +166,10 @@ def closed_loop(plant: Plant, controller: Controller, x_d: float, f_m: Disturban
             on_row(row)
         if stop_on_fall and abs(X[2]) >= fall:
             break
+    else:  # the last period's physics, never read by a control step
+        X = plant.state
+        if not X.dot(X) < _DIVERGED_SQ:
+            trace.diverged = n_ctrl * Ts
     return trace
 
 
@@ -190,8 +206,13 @@ def run_case(scenario: Scenario, case: str, plant: Plant, controller: Controller
     sensor reads the plant; ``estimator`` (built for that sensor; None: none) feeds the
     controller. A stopped run returns its rows with ``interrupted`` set."""
     duration = scenario.duration if duration is None else duration
+    if case not in scenario.cases:
+        raise ValueError(f"case {case!r} is not one of scenario {scenario.name!r}'s cases ({', '.join(scenario.cases)})")
     f_m, f_M = scenario.disturbances(case, seed, duration)
     n_total = control_steps(duration, controller.Ts)
+    if n_total < 2:
+        raise ValueError(f"duration {duration} s is shorter than two control periods (Ts = {controller.Ts} s): "
+                         "a case needs two steps to be judged")
     sensor = Sensor(scenario.sensor, controller.Ts, scenario.seed if seed is None else seed)
     if estimator is None:
         estimator = ExactState(scenario.sensor, controller.Ts)
@@ -233,8 +254,12 @@ def run_case(scenario: Scenario, case: str, plant: Plant, controller: Controller
     rest = rest_angle(f_m.mean(duration), scenario.plant_params)
     metrics = case_metrics(arrays, scenario.x_d, _pulses(f_m, f_M), step_time=trace.step_time[:trace.n],
                            rest_theta=rest) if trace.n > 1 else {}
+    metrics["diverged"] = trace.diverged
     if trace.stopped:
         failures = ["interrupted"]
+    elif trace.n < 2:
+        failures = [diverged_text(trace.diverged)] if trace.diverged is not None else [
+            f"the run recorded {trace.n} control step(s): too short to judge"]
     else:
         deadline = settle_deadline(scenario) if "A" == case else None
         failures = check_case(metrics, case, scenario.noisy, deadline, min_duration=scenario.duration,

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..model.params import PARAMS
 
-__all__ = ["Criteria", "CRITERIA", "case_metrics", "check_case", "in_band", "settle_deadline"]
+__all__ = ["Criteria", "CRITERIA", "case_metrics", "check_case", "diverged_text", "in_band", "settle_deadline"]
 
 
 @dataclass(frozen=True)
@@ -155,6 +155,12 @@ def case_metrics(trace: dict, x_d: float, pulses: list[tuple[float, float]] = ()
     return out
 
 
+def diverged_text(t: float) -> str:
+    """The failure of a run whose physics diverged at ``t`` [s]."""
+    return (f"diverged: the simulated state left physics at t = {t:.2f} s (not finite, or beyond 1e10; "
+            "the plant is too stiff for the 1 ms step, docs/scenarios.md)")
+
+
 def check_case(m: dict, case: str, noisy: bool, settle_by: float | None, c: Criteria = CRITERIA,
                min_duration: float | None = None, sensor_noise: bool = False) -> list[str]:
     """The criteria a case fails (empty: it passes).
@@ -169,6 +175,8 @@ def check_case(m: dict, case: str, noisy: bool, settle_by: float | None, c: Crit
     """
     min_duration = c.min_duration if min_duration is None else min_duration
     fails = []
+    if m.get("diverged") is not None:
+        fails.append(diverged_text(m["diverged"]))
     if m["fell"]:
         fails.append(f"fell: peak |theta| {math.degrees(m['peak_theta']):.1f} deg")
     if m["peak_u"] > c.u_max + 1e-9:

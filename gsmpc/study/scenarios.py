@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import re
+import stat
 import tomllib
 from dataclasses import dataclass, field
 from functools import partial
@@ -18,18 +19,29 @@ from pathlib import Path
 from typing import Any, Callable, Mapping
 
 from ..control.estimator import ESTIMATORS
+from ..control.mpc import MPCSettings
 from ..model.params import PARAMS, Params
 from ..plant.sensors import ENCODERS, FULL_STATE, MAX_DELAY, SensorSettings
-from .disturbances import DEFAULT_SEED, DISTURBANCES, Disturbance, DisturbanceSpec
+from .disturbances import DEFAULT_SEED, DISTURBANCES, MIN_HOLD, Disturbance, DisturbanceSpec
 
 __all__ = ["CASES", "Scenario", "SCENARIOS", "SHIPPED_FILES", "get_scenario", "load_scenarios",
            "parse_scenarios", "shipped_scenarios", "all_shipped", "DEFAULT_DURATION", "MAX_DURATION", "UnknownScenario",
-           "ScenarioFileError", "SCENARIO_KEYS", "PLANT_KEYS", "INITIAL_KEYS", "ESTIMATOR_KINDS", "OWN_ESTIMATOR"]
+           "ScenarioFileError", "SCENARIO_KEYS", "PLANT_KEYS", "INITIAL_KEYS", "ESTIMATOR_KINDS", "OWN_ESTIMATOR",
+           "MAX_PLANT_RATE", "MIN_DURATION", "MAX_NAME", "read_toml", "MAX_FILE_BYTES", "validate"]
 
 #: Simulated time per case [s]. The paper's figures are not labelled with a length; 30 s covers
 #: both pulses (8-9 s, 15-16 s), 5 s of recovery after each and the settling of x_d = 40 by 15 s,
 #: and meets the study's >= 30 s criterion.
 DEFAULT_DURATION = 30.0  # [s]
+
+#: Shortest simulated case [s]: five control periods at the default Ts = 0.02 s. A case must
+#: record at least two control steps to have figures to judge (settling, the final state); and a
+#: controller with a longer period is held to two of its own periods at run time.
+MIN_DURATION = 0.1  # [s]
+
+#: Longest scenario name [characters]: it names a folder (most file systems take 255 bytes), and
+#: the staging folder adds a prefix and a suffix.
+MAX_NAME = 100
 
 #: Longest simulated case [s]. One hour is 180 000 control steps at Ts = 0.02 s (a trace of about
 #: 25 MB); beyond it a typo (an extra zero or two) would silently ask for gigabytes.
@@ -44,6 +56,18 @@ PLANT_KEYS = ("M", "m", "l", "eta")
 INITIAL_KEYS = ("x", "x_dot", "theta", "theta_dot")
 
 NAME_RE = re.compile(r"^[a-z0-9_-]+$")
+
+#: The default controller's period [s], against which a scenario's sensor delay must be whole
+#: periods when it is read (a controller with another period is checked again at run time).
+DEFAULT_TS = MPCSettings().Ts
+
+#: The fastest rate [1/s] a scenario's plant may have, so that the 1 ms RK4 step integrates it:
+#: RK4 is stable for |lambda dt| up to 2.79 on the real axis and 2.83 on the imaginary one, i.e.
+#: 2785 1/s at dt = 1 ms (measured on MuJoCo: eta / M = 2700 1/s integrates, 3000 1/s diverges).
+#: The plant's fastest rates are the slider's damping on the cart alone, eta / M (the pole adds
+#: mass only away from upright), and the pole's swing, sqrt(g (M + m) / (M l)). 2000 1/s keeps a
+#: margin of 1.4; beyond it a run would diverge, which the loop reports (``DIVERGED_STATE``).
+MAX_PLANT_RATE = 2000.0  # [1/s]
 
 #: ``[scenario.estimator] kind = "own"``: the controller's own filter (``Controller.ESTIMATOR``:
 #: kalman for the GSMPC, ekf for tracking), whichever controller runs the scenario.
@@ -91,6 +115,15 @@ class Scenario:
     source: str = field(default="", compare=False)  # the file it came from
 
     def __post_init__(self) -> None:
+        validate(self)
+        if self.plant:
+            p = self.plant_params
+            rates = {"eta / M": p.eta / p.M, "sqrt(g (M + m) / (M l))": math.sqrt(p.g * (p.M + p.m) / (p.M * p.l))}
+            for what, rate in rates.items():
+                if not rate <= MAX_PLANT_RATE:
+                    raise ValueError(f"plant: {what} = {rate:.4g} 1/s is faster than the 1 ms physics step "
+                                     f"integrates (at most {MAX_PLANT_RATE:g} 1/s, docs/scenarios.md); "
+                                     f"with M = {p.M:g} kg, m = {p.m:g} kg, l = {p.l:g} m, eta = {p.eta:g} kg/s")
         if self.estimator is not None and self.estimator not in ESTIMATOR_KINDS:
             raise ValueError(f"estimator.kind must be one of {', '.join(map(repr, ESTIMATOR_KINDS))}, "
                              f"got {self.estimator!r}")
@@ -204,6 +237,8 @@ def _string(v):
 def _name(v):
     if not isinstance(v, str) or not NAME_RE.match(v):
         return f"must be lowercase letters, digits, '_' and '-', got {v!r}"
+    if len(v) > MAX_NAME:
+        return f"must be at most {MAX_NAME} characters (it names a folder), got {len(v)}"
     if v == "all":
         return "must not be 'all' (it means every scenario on the command line)"
     return None
@@ -230,7 +265,7 @@ def _cases(v):
 SCENARIO_KEYS: dict[str, tuple[Callable[[Any], str | None], str, str]] = {
     "name": (_name, "", "required; lowercase letters, digits, '_' and '-'"),
     "x_d": (_Number(lambda v: abs(v) <= 1e4, "finite, |x_d| <= 1e4"), "m", "required; the target cart position"),
-    "duration": (_Number(lambda v: 0 < v <= MAX_DURATION, f"> 0 and <= {MAX_DURATION:g}"), "s",
+    "duration": (_Number(lambda v: MIN_DURATION <= v <= MAX_DURATION, f">= {MIN_DURATION:g} and <= {MAX_DURATION:g}"), "s",
                  f"simulated time per case (default {DEFAULT_DURATION:g})"),
     "cases": (_cases, "", "cases to run (default [\"A\",\"B\",\"C\",\"D\"])"),
     "seed": (_seed, "", f"noise seed (default {DEFAULT_SEED})"),
@@ -291,7 +326,7 @@ def _disturbance(key: str, v, err) -> dict[str, Any]:
     rules = {k: _time_or_force(unit) for k, (unit, _) in cls.KEYS.items()}
     if kind == "gauss":
         rules["sigma"] = _Number(lambda x: x >= 0, ">= 0")
-        rules["hold"] = _Number(lambda x: x > 0, "> 0")
+        rules["hold"] = _Number(lambda x: x >= MIN_HOLD, f">= {MIN_HOLD:g} (the physics step)")
     values = _keys(table, rules, key, err)
     missing = [k for k, (_, default) in cls.KEYS.items() if default is None and k not in values]
     if missing:
@@ -323,6 +358,61 @@ _SENSOR_RULES = {
 def _sensor(v, err):
     values = _keys(_table(v, "sensor", err), _SENSOR_RULES, "sensor", err)
     return {"sensor": SensorSettings(**values)}  # it makes ``measure`` a tuple
+
+
+def validate(sc: "Scenario") -> None:
+    """The rules of a scenario, the same whether it comes from a file, a sweep's point or a
+    script (``Scenario(...)`` runs them): each key's rule of the tables above, the disturbance
+    kinds' own checks, and the delay in whole control periods. Raises ValueError naming the key.
+    (Normalizes ``cases`` and ``initial`` to tuples.)"""
+
+    def check(key: str, rule, value) -> None:
+        msg = rule(value)
+        if msg:
+            raise ValueError(f"{key} {msg}")
+
+    for key in ("name", "x_d", "duration", "seed"):
+        check(key, SCENARIO_KEYS[key][0], getattr(sc, key))
+    if not isinstance(sc.cases, (list, tuple)):
+        raise ValueError(f"cases must be a list of case letters from {list(CASES)}, got {sc.cases!r}")
+    check("cases", _cases, list(sc.cases))
+    object.__setattr__(sc, "cases", tuple(sc.cases))
+    if sc.settle_by is not None:
+        check("settle_by", SCENARIO_KEYS["settle_by"][0], sc.settle_by)
+    for key in ("figure", "text"):
+        check(key, _string, getattr(sc, key))
+    plant = sc.plant
+    if not isinstance(plant, tuple) or not all(isinstance(kv, tuple) and len(kv) == 2 for kv in plant):
+        raise ValueError(f"plant must be (key, value) pairs of {', '.join(PLANT_KEYS)}, got {plant!r}")
+    keys = [k for k, _ in plant]
+    if len(set(keys)) != len(keys):
+        raise ValueError(f"plant sets a key twice: {keys}")
+    for k, v in plant:
+        if k not in _PLANT_RULES:
+            raise ValueError(f"plant.{k} is not a plant key; valid keys: {', '.join(PLANT_KEYS)}")
+        check(f"plant.{k}", _PLANT_RULES[k], v)
+    initial = tuple(sc.initial) if isinstance(sc.initial, (list, tuple)) else sc.initial
+    if not isinstance(initial, tuple) or len(initial) != len(INITIAL_KEYS):
+        raise ValueError(f"initial must be the four numbers [{', '.join(INITIAL_KEYS)}], got {sc.initial!r}")
+    for k, v in zip(INITIAL_KEYS, initial):
+        check(f"initial.{k}", _INITIAL_RULES[k], v)
+    object.__setattr__(sc, "initial", tuple(float(v) for v in initial))
+    for key in ("f_m", "f_M"):
+        spec = getattr(sc, key)
+        if not isinstance(spec, DisturbanceSpec):
+            raise ValueError(f"{key} must be a DisturbanceSpec, got {spec!r}")
+        if spec.kind not in DISTURBANCES:
+            raise ValueError(f"{key}.kind must be one of {', '.join(map(repr, DISTURBANCES))}, got {spec.kind!r}")
+        try:  # the kind's own checks (its keys, times in order, the noise's hold)
+            spec.build(key, 0, 0, 1.0)
+        except (ValueError, TypeError, KeyError) as e:
+            raise ValueError(f"{key}: {e}") from None
+    if not isinstance(sc.sensor, SensorSettings):
+        raise ValueError(f"sensor must be a SensorSettings, got {sc.sensor!r}")
+    try:
+        sc.sensor.delay_steps(DEFAULT_TS)
+    except ValueError as e:
+        raise ValueError(f"sensor.delay: {e}") from None
 
 
 def _estimator_kind(v):
@@ -400,17 +490,42 @@ def parse_scenarios(doc: Mapping[str, Any], source: str) -> dict[str, Scenario]:
     return out
 
 
+#: The largest scenario or sweep file read [bytes]: they are text of a few kB, and the bound keeps a
+#: wrong path (a device such as /dev/zero) from filling the memory.
+MAX_FILE_BYTES = 10 * 2**20
+
+
+def read_toml(path) -> dict[str, Any]:
+    """A TOML file of the user's, parsed: a regular file of at most MAX_FILE_BYTES of UTF-8 (a
+    byte-order mark is allowed). Raises OSError when it cannot be read, ValueError naming what is
+    wrong otherwise (a FIFO, a device or a folder; too large; not UTF-8; malformed TOML)."""
+    p = Path(path)
+    st = p.stat()
+    if not stat.S_ISREG(st.st_mode):
+        raise ValueError("is not a regular file (a folder, a FIFO or a device)")
+    if st.st_size > MAX_FILE_BYTES:
+        raise ValueError(f"is {st.st_size} bytes, more than a TOML file of this kind can be ({MAX_FILE_BYTES} bytes)")
+    with open(p, "rb") as fh:
+        data = fh.read(MAX_FILE_BYTES + 1)
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise ValueError(f"is not UTF-8 text: {e}") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ValueError(f"malformed TOML: {e}") from None
+
+
 def load_scenarios(path) -> dict[str, Scenario]:
     """The scenarios of a TOML file, by name, in file order."""
     path = Path(path)
     try:
-        data = path.read_bytes()
+        doc = read_toml(path)
     except OSError as e:
         raise ScenarioFileError(f"{path}: cannot read the scenario file ({e.strerror or e})") from None
-    try:
-        doc = tomllib.loads(data.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise ScenarioFileError(f"{path}: malformed TOML: {e}") from None
+    except ValueError as e:
+        raise ScenarioFileError(f"{path}: {e}") from None
     return parse_scenarios(doc, str(path))
 
 

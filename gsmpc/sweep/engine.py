@@ -87,16 +87,22 @@ def row_of(result: CaseResult, keys: Sequence[str], values: Sequence[Any], estim
     """The dataset row of one run: its axis values, its metrics and verdict (``dataset.METRICS``)
     and the estimator it ran with."""
     m = result.metrics
+
+    def num(key: str) -> float:  # a run that diverged in its first period has no figures
+        v = m.get(key)
+        return math.nan if v is None else float(v)
+
     row: dict[str, Any] = dict(zip(keys, values))
     row.update({
-        "fell": bool(m["fell"]),
-        "settle_time": float(m["settle_time"]),
-        "peak_theta": m["peak_theta"], "peak_u": m["peak_u"], "iae_x": m["iae_x"],
-        "final_x_err": m["final_x_err"], "final_theta": m["final_theta"],
-        "rms_x": m["rms_x_last"], "rms_theta": m["rms_theta_last"],
+        "fell": bool(m.get("fell", False)),
+        "settle_time": num("settle_time"),
+        "peak_theta": num("peak_theta"), "peak_u": num("peak_u"), "iae_x": num("iae_x"),
+        "final_x_err": num("final_x_err"), "final_theta": num("final_theta"),
+        "rms_x": num("rms_x_last"), "rms_theta": num("rms_theta_last"),
         "wall_time": result.wall_time,
         "passed": result.passed,
-        "sim_time": m["duration"],
+        "sim_time": num("duration"),
+        "diverged": num("diverged"),
         "estimator": estimator,
     })
     return row

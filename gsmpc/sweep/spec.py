@@ -35,7 +35,7 @@ import numpy as np
 from ..control.base import CONTROLLERS
 from ..logs.files import flatten
 from ..plant import PLANTS
-from ..study.scenarios import CASES, SHIPPED_FILES, Scenario, ScenarioFileError, parse_scenarios
+from ..study.scenarios import CASES, SHIPPED_FILES, Scenario, ScenarioFileError, parse_scenarios, read_toml
 
 __all__ = ["SweepFileError", "Axis", "SweepSpec", "load_sweep", "parse_sweep", "shipped_sweeps",
            "SWEEP_KEYS", "AXIS_KEYS", "DISTRIBUTIONS", "MAX_POINTS", "apply_values"]
@@ -146,11 +146,11 @@ def _base_table(name: str, scenario_file: Path | None, source: str) -> tuple[dic
     pool: dict[str, tuple[dict, str]] = {k: (t, "paper.toml") for k, t in _shipped_tables().items()}
     if scenario_file is not None:
         try:
-            doc = tomllib.loads(scenario_file.read_text(encoding="utf-8"))
+            doc = read_toml(scenario_file)
         except OSError as e:
             raise _err(source, "sweep.scenario_file", f"cannot be read: {e.strerror or e} ({scenario_file})") from None
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-            raise _err(source, "sweep.scenario_file", f"is malformed TOML: {e} ({scenario_file})") from None
+        except ValueError as e:
+            raise _err(source, "sweep.scenario_file", f"{e} ({scenario_file})") from None
         try:
             parse_scenarios(doc, str(scenario_file))  # the whole file must be valid
         except ScenarioFileError as e:
@@ -296,6 +296,12 @@ def _axis(t: Any, i: int, source: str) -> Axis:
         if len(vals) > MAX_POINTS:
             raise _err(source, where, f"has {len(vals)} values; at most {MAX_POINTS}")
         vals = tuple(_plain(v) for v in vals)
+        if key == "cases":
+            raise _err(source, "axis 'cases'", "cannot be swept: a sweep runs one case (sweep.case); run one "
+                       "sweep per case")
+        lists = [v for v in vals if isinstance(v, (list, dict))]
+        if lists:
+            raise _err(source, where, f"must be numbers or strings, got {lists[0]!r}")
     if len(set(vals)) != len(vals) and kind != "random":
         raise _err(source, where, "repeats a value (each point is a row, keyed by its values)")
     return Axis(key, tuple(vals))
@@ -424,16 +430,12 @@ def load_sweep(path) -> SweepSpec:
         res = resources.files(__package__).joinpath(shipped_sweeps()[str(path)])
         return parse_sweep(tomllib.loads(res.read_text(encoding="utf-8")), f"{path} (shipped)")
     try:
-        text = p.read_bytes().decode("utf-8")
+        doc = read_toml(p)
     except OSError as e:
         raise SweepFileError(f"{p}: cannot read the sweep file ({e.strerror or e}); shipped sweeps: "
                              f"{', '.join(shipped_sweeps())}") from None
-    except UnicodeDecodeError as e:
-        raise SweepFileError(f"{p}: not UTF-8 text: {e}") from None
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise SweepFileError(f"{p}: malformed TOML: {e}") from None
+    except ValueError as e:
+        raise SweepFileError(f"{p}: {e}") from None
     return parse_sweep(doc, str(p), p.parent)
 
 

@@ -1,0 +1,118 @@
+"""A simulation whose physics diverges fails, loudly: the loop stops at the first state that left
+physics (not finite, or beyond DIVERGED_STATE), the case is marked with the time and fails the
+study's criteria, and the sweep's row says so; a scenario cannot ask for a plant the 1 ms step
+cannot integrate."""
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gsmpc.control import Controller, ControllerConfig
+from gsmpc.control.mpc import MPCSettings
+from gsmpc.model.params import PARAMS
+from gsmpc.plant.mujoco import MujocoPlant
+from gsmpc.plant.ode import OdePlant
+from gsmpc.study.loop import DIVERGED_STATE, run_case
+from gsmpc.study.scenarios import MAX_PLANT_RATE, Scenario, ScenarioFileError, load_scenarios
+
+STIFF = PARAMS.replace(eta=1e12)  # eta / M = 1e12 1/s: RK4 at 1 ms diverges in its first step
+TILTED = Scenario("tilted", 0.0, cases=("A",), duration=2.0, initial=(0.0, 0.0, 0.3, 0.0))
+
+
+@pytest.fixture(scope="module")
+def controller():
+    return Controller(ControllerConfig())  # the shipped tuning
+
+
+@pytest.mark.parametrize("plant_cls", [MujocoPlant, OdePlant])
+def test_a_diverged_run_fails_with_the_time_it_diverged(plant_cls, controller):
+    res = run_case(TILTED, "A", plant_cls(STIFF), controller)
+    assert res.metrics["diverged"] == pytest.approx(0.02)  # the first control step after the blow-up
+    assert not res.passed and res.failures[0].startswith("diverged: the simulated state left physics at t = 0.02 s")
+    assert len(res.trace["t"]) == 1  # no row of the diverged state
+    assert np.isfinite(res.trace["x"]).all()
+
+
+def test_mujoco_does_not_hide_a_divergence_by_resetting_the_state():
+    plant = MujocoPlant(STIFF)
+    plant.reset([0.0, 0.0, 0.3, 0.0])
+    plant.hold(0.0, [(20, 0.0, 0.0)])
+    X = plant.state
+    assert not (np.isfinite(X).all() and np.abs(X).max() < DIVERGED_STATE)  # not the reset state [0, 0, 0, 0]
+
+
+def test_a_sane_plant_never_diverges_and_says_so(controller):
+    res = run_case(Scenario("near", 0.0, cases=("A",), duration=5.0, initial=(0.0, 0.0, 0.1, 0.0)), "A",
+                   MujocoPlant(), controller)
+    assert res.metrics["diverged"] is None and res.passed, res.failures
+
+
+def test_a_divergence_in_the_last_period_is_seen():
+    from gsmpc.study.loop import Trace, closed_loop
+    from gsmpc.study.disturbances import Zero
+
+    class LateBlowUp:
+        """The ODE plant, whose state is lost after its fifth period's physics."""
+
+        def __init__(self):
+            self.inner = OdePlant()
+            self.dt, self.params, self.k = self.inner.dt, self.inner.params, 0
+
+        def reset(self, X0):
+            self.k = 0
+            return self.inner.reset(X0)
+
+        def hold(self, u, runs):
+            self.inner.hold(u, runs)
+            self.k += 1
+
+        @property
+        def state(self):
+            return np.full(4, np.nan) if self.k >= 5 else self.inner.state
+
+    c = Controller(ControllerConfig(mpc=MPCSettings(horizon=10)))
+    trace = closed_loop(LateBlowUp(), c, 0.0, Zero(), Zero(), 0.1)
+    assert trace.n == 5 and trace.diverged == pytest.approx(0.1)
+
+
+def test_the_sweeps_row_of_a_diverged_run_never_passes(controller):
+    pytest.importorskip("pyarrow")
+    from gsmpc.sweep.engine import row_of
+
+    res = run_case(TILTED, "A", MujocoPlant(STIFF), controller)
+    row = row_of(res, ("plant.eta",), (1e12,), "none")
+    assert row["passed"] is False and row["diverged"] == pytest.approx(0.02)
+    assert math.isnan(row["settle_time"]) and math.isnan(row["peak_theta"])  # one row: no figures
+
+
+@pytest.mark.parametrize("plant, what", [
+    ("eta = 1e12", "eta / M = 1e+12 1/s"), ("eta = 2500.0", "eta / M = 2500 1/s"),
+    ("M = 0.001", "eta / M = 1e+04 1/s"), ("l = 1e-6", "sqrt(g (M + m) / (M l)) = 4429 1/s"),
+])
+def test_a_plant_too_stiff_for_the_physics_step_is_refused_by_the_parser(tmp_path, plant, what):
+    path = tmp_path / "s.toml"
+    path.write_text(f'[[scenario]]\nname = "s"\nx_d = 0.0\n[scenario.plant]\n{plant}\n')
+    with pytest.raises(ScenarioFileError) as e:
+        load_scenarios(path)
+    assert str(path) in str(e.value) and f"plant: {what} is faster than the 1 ms physics step" in str(e.value)
+    assert f"at most {MAX_PLANT_RATE:g} 1/s" in str(e.value)
+
+
+def test_the_edge_of_the_bound_integrates(controller):
+    """eta / M at the bound: the plant stays finite (RK4's limit is 2785 1/s at 1 ms)."""
+    sc = Scenario("edge", 0.0, cases=("A",), duration=2.0, initial=(0.0, 0.0, 0.3, 0.0),
+                  plant=(("eta", MAX_PLANT_RATE),))
+    res = run_case(sc, "A", MujocoPlant(sc.plant_params), controller)
+    assert res.metrics["diverged"] is None
+
+
+def test_the_red_teams_file_exits_2_naming_the_key(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text('[[scenario]]\nname = "s"\nx_d = 0.0\n[scenario.plant]\neta = 1e12\n'
+                    '[scenario.initial]\ntheta = 0.3\n')
+    p = subprocess.run([sys.executable, "-m", "gsmpc.sim", "--scenario-file", str(path), "--check", "--out",
+                        str(tmp_path / "runs")], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and "plant: eta / M = 1e+12 1/s" in p.stderr and "Traceback" not in p.stderr
