@@ -14,7 +14,16 @@ multiple shooting with an RK4 integrator:
 The motion is invariant under a shift of x, so a plan depends on the distance only; it is
 cached under a hash of the distance, the plant parameters, the settings and the planner's code
 version (``plan_key``), in ``cache_dir()``: $GSMPC_CACHE, else the user's cache folder
-(``$XDG_CACHE_HOME`` or ``~/.cache``) + ``gsmpc/plans``. Files are written atomically.
+(``$XDG_CACHE_HOME`` or ``~/.cache``) + ``gsmpc/plans``.
+
+The cache heals itself (``PlanCache``): an entry is written to a temporary name in its folder,
+read back and checked, then renamed (nothing incomplete carries a final name); an entry carries
+what its key was made of, and on load it must hash to its file's name, match the lookup's
+distance, plant parameters and settings, and hold finite arrays of the right shapes that start at
+rest at 0 and end at rest at the distance. Anything else (unreadable, truncated, another key's,
+wrong shapes, NaN) is a miss: planned again and overwritten. A folder that cannot be read or
+written costs one warning line per process (``gsmpc: warning: plan cache FOLDER ...``) and the run
+goes on uncached.
 
 CasADi is an optional dependency: ``pip install "gsmpc[plan]"``.
 """
@@ -26,8 +35,10 @@ import io
 import json
 import math
 import os
+import stat
+import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -263,12 +274,21 @@ def plan_move(distance: float, p: Params = PARAMS, settings: PlanSettings = Plan
                     f"{GRID_RETRIES} steps of T* = {T:.3f} s: {last}")
 
 
+def _key_doc(distance: float, p: Params = PARAMS, settings: PlanSettings = PlanSettings(),
+             code_version: str | None = None) -> dict:
+    """What a plan's key is made of (also stored in its cache entry, and compared on load)."""
+    return {"distance": repr(float(distance)), "params": asdict(p), "settings": asdict(settings),
+            "code": CODE_VERSION if code_version is None else code_version}
+
+
+def _hash_doc(doc: dict) -> str:
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:32]
+
+
 def plan_key(distance: float, p: Params = PARAMS, settings: PlanSettings = PlanSettings(),
              code_version: str | None = None) -> str:
     """Hash of everything that shapes the plan: distance, plant parameters, settings, code."""
-    doc = {"distance": repr(float(distance)), "params": asdict(p), "settings": asdict(settings),
-           "code": CODE_VERSION if code_version is None else code_version}
-    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:32]
+    return _hash_doc(_key_doc(distance, p, settings, code_version))
 
 
 def cache_dir() -> Path:
@@ -280,45 +300,192 @@ def cache_dir() -> Path:
     return Path(base) / "gsmpc" / "plans"
 
 
+#: Largest cache entry read [bytes]: a 60 s plan at Ts = 1 ms is about 2.4 MB; anything far
+#: larger is not a plan, and is not read into memory.
+MAX_ENTRY_BYTES = 64 << 20
+
+#: Slack of the load checks: the plan's end points [m, m/s, rad, rad/s] (IPOPT meets them to
+#: ~1e-27), its input bound [N] (met to ~1e-6) and theta bound [rad].
+_END_TOL, _U_TOL, _THETA_TOL = 1e-6, 1e-3, 1e-6
+
+#: Cache folders already warned about in this process: one line each, however many plans and
+#: PlanCache objects (a tracking controller makes one per case) meet the problem.
+_WARNED: set[str] = set()
+
+
+class BadEntry(ValueError):
+    """A cache entry that is not the plan of its key (the message says why)."""
+
+
+def _warn_once(folder: Path, text: str) -> None:
+    if str(folder) in _WARNED:
+        return
+    _WARNED.add(str(folder))
+    print(f"gsmpc: warning: plan cache {folder} {text}", file=sys.stderr, flush=True)
+
+
+def _reason(e: OSError, folder: Path) -> str:
+    """Why ``folder`` cannot be used, in words: the folder (or a parent) is a file, else the OS's."""
+    for d in (folder, *folder.parents):
+        if d.exists() or d.is_symlink():
+            if not d.is_dir():
+                return "it is a file, not a folder" if d == folder else f"{d} is a file, not a folder"
+            break
+    return e.strerror or str(e) or type(e).__name__
+
+
+def _check(plan: Plan, doc: dict) -> None:
+    """Raise BadEntry unless ``plan`` is a plausible plan of ``doc`` (a ``_key_doc``)."""
+    X, u = plan.X, plan.u
+    if not (X.dtype.kind == "f" and u.dtype.kind == "f"):
+        raise BadEntry(f"arrays of type {X.dtype}/{u.dtype}, not floats")
+    if X.ndim != 2 or X.shape[1] != 4 or u.ndim != 1 or X.shape[0] != u.shape[0] + 1:
+        raise BadEntry(f"X of shape {X.shape} and u of shape {u.shape}, not (n+1, 4) and (n,)")
+    distance = float(doc["distance"])
+    s, p = doc["settings"], doc["params"]
+    if plan.distance != distance:
+        raise BadEntry(f"a {plan.distance!r} m plan, not {distance!r} m")
+    if plan.Ts != s["Ts"]:
+        raise BadEntry(f"Ts = {plan.Ts!r} s, not {s['Ts']!r} s")
+    if (plan.n == 0) != (abs(distance) < 1e-9):
+        raise BadEntry(f"{plan.n} steps for a {distance!r} m move")
+    if not (np.isfinite(X).all() and np.isfinite(u).all()
+            and math.isfinite(plan.t_min) and math.isfinite(plan.solve_time)):
+        raise BadEntry("non-finite values")
+    if np.abs(X[0]).max() > _END_TOL or np.abs(X[-1] - [distance, 0.0, 0.0, 0.0]).max() > _END_TOL:
+        raise BadEntry(f"does not go from rest at 0 to rest at {distance!r} m")
+    if u.size and np.abs(u).max() > p["u_max"] - s["force_reserve"] + _U_TOL:
+        raise BadEntry("the input passes its bound")
+    if s["theta_limit"] is not None and np.abs(X[:, 2]).max() > s["theta_limit"] + _THETA_TOL:
+        raise BadEntry("theta passes its bound")
+    if not (0.0 <= plan.t_min <= plan.duration + 1e-9 and plan.solve_time >= 0.0):
+        raise BadEntry(f"t_min = {plan.t_min!r} s outside [0, {plan.duration!r}] s")
+
+
+def _encode(plan: Plan, doc: dict) -> bytes:
+    meta = {"distance": plan.distance, "Ts": plan.Ts, "t_min": plan.t_min, "solve_time": plan.solve_time,
+            "key_doc": doc}
+    buf = io.BytesIO()
+    np.savez(buf, X=np.asarray(plan.X, dtype=float), u=np.asarray(plan.u, dtype=float),
+             meta=np.array(json.dumps(meta, allow_nan=False)))
+    return buf.getvalue()
+
+
+def _decode(raw: bytes, key: str, expected: dict | None) -> Plan:
+    """The plan in an entry's bytes, checked against its key; raises on anything else."""
+    with np.load(io.BytesIO(raw), allow_pickle=False) as z:
+        missing = {"X", "u", "meta"} - set(z.files)
+        if missing:
+            raise BadEntry(f"no {', '.join(sorted(missing))} in it")
+        X, u, meta = z["X"], z["u"], z["meta"]
+    if meta.shape != () or meta.dtype.kind != "U":
+        raise BadEntry("its meta is not one string")
+    meta = json.loads(str(meta))
+    doc = meta["key_doc"] if isinstance(meta, dict) else None
+    if not isinstance(doc, dict) or _hash_doc(doc) != key:
+        raise BadEntry("it was stored for another key")
+    if expected is not None and json.dumps(doc, sort_keys=True) != json.dumps(expected, sort_keys=True):
+        raise BadEntry("its distance, plant or settings differ from the lookup's")
+    plan = Plan(float(meta["distance"]), float(meta["Ts"]), X, u, float(meta["t_min"]),
+                float(meta["solve_time"]), key, True)
+    _check(plan, doc)
+    return plan
+
+
 class PlanCache:
-    """Plans on disk, one ``KEY.npz`` each; ``hits`` and ``misses`` count this object's lookups."""
+    """Plans on disk, one ``KEY.npz`` each; ``hits`` and ``misses`` count this object's lookups.
+
+    A lookup never fails for the cache's sake: an entry that is absent, unreadable or not its key's
+    plan is a miss (``last_miss`` says why), planned again and overwritten; a folder that cannot be
+    read or written is warned about once per process (``problem`` holds the reason) and the plan
+    is computed without it."""
 
     def __init__(self, folder: Path | None = None):
         self.folder = Path(folder) if folder is not None else None
         self.hits = 0
         self.misses = 0
+        self.last_miss: str | None = None
+        self.problem: str | None = None
 
     def path(self, key: str) -> Path:
         return (self.folder or cache_dir()) / f"{key}.npz"
 
-    def load(self, key: str) -> Plan | None:
+    def _read(self, path: Path) -> bytes | None:
         try:
-            with np.load(self.path(key), allow_pickle=False) as z:
-                meta = json.loads(str(z["meta"]))
-                return Plan(meta["distance"], meta["Ts"], z["X"], z["u"], meta["t_min"], meta["solve_time"],
-                            key, True)
-        except (OSError, KeyError, ValueError):  # missing or unreadable: plan again
+            st = path.stat()
+            if not stat.S_ISREG(st.st_mode):
+                self.last_miss = "not a regular file"
+                return None
+            if st.st_size > MAX_ENTRY_BYTES:
+                self.last_miss = f"{st.st_size} bytes, more than a plan"
+                return None
+            return path.read_bytes()
+        except FileNotFoundError:
+            self.last_miss = "absent"
+        except OSError as e:
+            folder = path.parent
+            if not (folder.is_dir() and os.access(folder, os.R_OK | os.X_OK)) or isinstance(e, NotADirectoryError):
+                self.problem = f"cannot be read ({_reason(e, folder)})"
+                _warn_once(folder, f"{self.problem}; planning without it")
+            self.last_miss = f"unreadable ({e.strerror or e})"
+        return None
+
+    def load(self, key: str, distance: float | None = None, p: Params = PARAMS,
+             settings: PlanSettings = PlanSettings()) -> Plan | None:
+        """The entry of ``key`` if it is that key's plan, else None (``last_miss`` says why). With
+        ``distance``, the entry must also be the plan of (distance, p, settings)."""
+        raw = self._read(self.path(key))
+        if raw is None:
+            return None
+        expected = None if distance is None else _key_doc(distance, p, settings)
+        try:
+            return _decode(raw, key, expected)
+        except Exception as e:  # truncated, garbage, another key's, wrong shapes, NaN: a miss
+            self.last_miss = f"rejected: {type(e).__name__}: {e}"
             return None
 
-    def store(self, plan: Plan) -> None:
-        path = self.path(plan.key)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        meta = {"distance": plan.distance, "Ts": plan.Ts, "t_min": plan.t_min, "solve_time": plan.solve_time}
-        buf = io.BytesIO()
-        np.savez(buf, X=plan.X, u=plan.u, meta=np.array(json.dumps(meta)))
-        with atomic_write(path, "wb") as fh:
-            fh.write(buf.getvalue())
+    def store(self, plan: Plan, p: Params = PARAMS, settings: PlanSettings = PlanSettings()) -> Path | None:
+        """Write ``plan`` (of ``p`` and ``settings``) atomically and read it back; the path, or None
+        when the folder cannot be written (warned once) or the plan is not storable."""
+        doc = _key_doc(plan.distance, p, settings)
+        key = _hash_doc(doc)
+        if plan.key and plan.key != key:
+            raise ValueError(f"plan key {plan.key} is not the key of its distance, plant and settings ({key})")
+        plan = replace(plan, key=key)
+        try:
+            _check(plan, doc)
+        except BadEntry as e:
+            self.last_miss = f"not stored: {e}"
+            return None
+        raw = _encode(plan, doc)
+
+        def verify(tmp: Path) -> None:
+            back = _decode(Path(tmp).read_bytes(), key, doc)
+            if not (np.array_equal(back.X, plan.X) and np.array_equal(back.u, plan.u)):
+                raise BadEntry("the entry read back differs from the plan")
+
+        path = self.path(key)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with atomic_write(path, "wb", verify=verify) as fh:
+                fh.write(raw)
+        except OSError as e:
+            cause = e.__cause__ if isinstance(e.__cause__, OSError) else e
+            self.problem = f"cannot be written ({_reason(cause, path.parent)})"
+            _warn_once(path.parent, f"{self.problem}; plans are not kept")
+            return None
+        return path
 
     def get(self, distance: float, p: Params = PARAMS, settings: PlanSettings = PlanSettings()) -> Plan:
         key = plan_key(distance, p, settings)
-        plan = self.load(key)
+        plan = self.load(key, distance, p, settings)
         if plan is not None:
             self.hits += 1
             return plan
         self.misses += 1
-        plan = plan_move(distance, p, settings)
-        plan = Plan(plan.distance, plan.Ts, plan.X, plan.u, plan.t_min, plan.solve_time, key, False)
-        self.store(plan)
+        # the distance asked (a -0.0 or 1e-10 m move is planned as 0.0, its key is the one asked)
+        plan = replace(plan_move(distance, p, settings), distance=float(distance), key=key, cached=False)
+        self.store(plan, p, settings)
         return plan
 
 
