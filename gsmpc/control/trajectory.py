@@ -381,7 +381,7 @@ def _decode(raw: bytes, key: str, expected: dict | None) -> Plan:
     if meta.shape != () or meta.dtype.kind != "U":
         raise BadEntry("its meta is not one string")
     meta = json.loads(str(meta))
-    doc = meta["key_doc"] if isinstance(meta, dict) else None
+    doc = meta.get("key_doc") if isinstance(meta, dict) else None  # None: an entry older than it
     if not isinstance(doc, dict) or _hash_doc(doc) != key:
         raise BadEntry("it was stored for another key")
     if expected is not None and json.dumps(doc, sort_keys=True) != json.dumps(expected, sort_keys=True):
