@@ -236,19 +236,36 @@ def test_an_unreadable_folder_warns_once_and_plans_uncached(golden, tmp_path, ca
     assert len(lines) == 1 and "cannot be read (Permission denied)" in lines[0], lines
 
 
+def cli(cache: Path, out: Path) -> subprocess.CompletedProcess:
+    """The red team's command (1 s is enough: the plan is looked up at the first step)."""
+    env = {**os.environ, tj.CACHE_ENV: str(cache)}
+    return subprocess.run([sys.executable, "-m", "gsmpc.sim", "--scenario", "pulse_xd1", "--case", "A",
+                           "--controller", "tracking", "--duration", "1", "--out", str(out),
+                           "--quiet", "--no-mcap", "--no-rerun", "--no-figure"],
+                          capture_output=True, text=True, timeout=300, env=env)
+
+
 def test_the_cli_runs_uncached_with_one_warning_line(tmp_path):
-    """The red team's command (1 s is enough: the plan is looked up at the first step) with
-    $GSMPC_CACHE a file: exit 0, one warning line, no traceback."""
+    """$GSMPC_CACHE a file: exit 0, one warning line, no traceback."""
     blocker = tmp_path / "cache"
     blocker.write_bytes(b"")
-    env = {**os.environ, tj.CACHE_ENV: str(blocker)}
-    r = subprocess.run([sys.executable, "-m", "gsmpc.sim", "--scenario", "pulse_xd1", "--case", "A",
-                        "--controller", "tracking", "--duration", "1", "--out", str(tmp_path / "runs"),
-                        "--quiet", "--no-mcap", "--no-rerun", "--no-figure"],
-                       capture_output=True, text=True, timeout=300, env=env)
+    r = cli(blocker, tmp_path / "runs")
     assert r.returncode == 0, r.stderr
     assert "Traceback" not in r.stderr, r.stderr
     warnings = [ln for ln in r.stderr.splitlines() if "warning" in ln.lower()]
     assert warnings == [f"gsmpc: warning: plan cache {blocker} cannot be read (it is a file, not a folder); "
                         "planning without it"], r.stderr
     assert blocker.read_bytes() == b""
+
+
+def test_the_cli_heals_a_truncated_entry(golden, tmp_path):
+    """The red team's first finding, end to end: a truncated entry under the run's key."""
+    key = tj.plan_key(1.0, PARAMS, tj.PlanSettings())  # pulse_xd1's move with the tracking defaults
+    folder = tmp_path / "plans"
+    folder.mkdir()
+    (folder / f"{key}.npz").write_bytes(golden["raw"][:100])
+    r = cli(folder, tmp_path / "runs")
+    assert r.returncode == 0 and "Traceback" not in r.stderr and "warning" not in r.stderr, r.stderr
+    assert [p.name for p in folder.iterdir()] == [f"{key}.npz"]  # that key, overwritten, nothing else
+    later = tj.PlanCache(folder)
+    assert later.load(key, 1.0, PARAMS, tj.PlanSettings()) is not None, later.last_miss
