@@ -368,6 +368,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     for n in notes:
         err.print(f"note: {n}", markup=False)
+    from .study.pool import end_helpers
     from .study.runner import run_study
 
     n_units = sum(len(opts.cases or sc.cases) for sc in scenarios)
@@ -383,6 +384,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return EXIT_FAILED_CHECK
         finally:
             term.close()
+            end_helpers()  # the fork server: no process of the run outlives the command
     for sc in scenarios:
         rows = [r for r in study.results if r.scenario == sc.name]
         if rows:

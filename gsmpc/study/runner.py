@@ -306,8 +306,8 @@ def run_study(scenarios: Sequence[Scenario], opts: RunOptions, stop: StopToken |
             text = text.replace(str(st), str(Path(opts.out) / name))
         raise WriteError(text) from e
     finally:
-        for ex in bg.values():
-            ex.shutdown(wait=False, cancel_futures=True)
+        for ex in bg.values():  # waited for: no process of the run outlives it
+            ex.shutdown(wait=True, cancel_futures=True)
         for st in stages.values():
             remove_stage(st)
     results = [done[(sc.name, c)] for sc, c in units if (sc.name, c) in done]
@@ -352,7 +352,13 @@ def _write_scenario(sc: Scenario, results: list[CaseResult], opts: RunOptions, s
     ctx = SinkContext(stage, sc.name, recording_id, opts.rerun_connect)
     names = [n for n in opts.sinks if SINKS[n].scope == SCENARIO]
     bg = bg or {}
-    aside = {n: bg[n].submit(_write_background, n, ctx, run) for n in names if n in bg}
+    aside = {}
+    for n in names:
+        if n in bg:
+            try:
+                aside[n] = bg[n].submit(_write_background, n, ctx, run)
+            except (cf.process.BrokenProcessPool, RuntimeError):  # it is gone (or shut down): written here
+                pass
     for name in names:
         if name not in aside:
             make_sink(name, ctx).write(run)
