@@ -3,7 +3,12 @@ code is in ``gsmpc.cli``)."""
 
 import sys
 
-from .cli import main
+from ._early_stop import exit_on_stop_signals
+
+if __name__ == "__main__":
+    exit_on_stop_signals("gsmpc.sim")  # until the command's own handlers: a signal is a clean exit
+
+from .cli import main  # noqa: E402
 
 __all__ = ["main"]
 

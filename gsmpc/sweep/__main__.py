@@ -2,7 +2,12 @@
 
 import sys
 
-from .cli import main
+from .._early_stop import exit_on_stop_signals
+
+if __name__ == "__main__":
+    exit_on_stop_signals("gsmpc.sweep")  # until the command's own handlers: a signal is a clean exit
+
+from .cli import main  # noqa: E402
 
 __all__: list[str] = []
 

@@ -4,12 +4,16 @@
     python -m gsmpc.sweep plot RESULTS [--x KEY --y KEY] [--kind auto|heatmap|roa|cdf] [--out DIR]
 
 Exit status: 0 done, 2 bad input (the message names the key), 1 a failure while running or
-writing, 128 + N when stopped by signal N (the finished rows are kept; ``--resume`` goes on).
+writing (also a ``--scheduler`` that is not a Dask scheduler or does not answer within
+``engine.SCHEDULER_TIMEOUT``: the address is well formed, the peer is at fault), 128 + N when
+stopped by signal N, at any moment, the LocalCluster's start included (the finished rows are
+kept; ``--resume`` goes on). ``--workers`` above the number of cores is capped, and said.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import time
@@ -40,7 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", metavar="tcp://HOST:8786",
                    help="run on this existing Dask cluster (default: a LocalCluster started and stopped here)")
     p.add_argument("--workers", type=int, metavar="N",
-                   help="LocalCluster worker processes (default: one per core); with --scheduler, wait for N workers")
+                   help="LocalCluster worker processes (default and at most: one per core); with --scheduler, wait "
+                        "for N workers")
     p.add_argument("--resume", action="store_true", help="keep the rows already in the dataset and run the rest")
     p.add_argument("--batch", type=int, metavar="N", help="runs per task (default: sized to ~4 s of compute)")
     p.add_argument("--flush", type=float, metavar="S", default=None,
@@ -129,9 +134,37 @@ def _summary(res) -> str:
 
 
 def run_main(argv: Sequence[str]) -> int:
+    args = build_parser().parse_args(argv)
+    stop = StopToken()
+    caught: list[int] = []
+
+    def on_signal(signum, frame):
+        if caught:  # a second signal: stop waiting
+            raise KeyboardInterrupt
+        caught.append(signum)
+        stop.set(signal.Signals(signum).name)
+        print(f"\ngsmpc.sweep: {signal.Signals(signum).name}: stopping; the finished rows are kept "
+              "(--resume runs the rest)", file=sys.stderr, flush=True)
+
+    # From the start: a stop signal is a clean stop at every moment (the imports, the start of the
+    # cluster, the runs), never a traceback.
+    previous = {}
+    for name in STOP_SIGNALS:
+        if hasattr(signal, name):
+            sig = getattr(signal, name)
+            previous[sig] = signal.signal(sig, on_signal)
+    try:
+        return _run(args, stop, caught)
+    except KeyboardInterrupt:
+        return 128 + (caught[0] if caught else signal.SIGINT)
+    finally:
+        for sig, h in previous.items():
+            signal.signal(sig, h)
+
+
+def _run(args, stop: StopToken, caught: list[int]) -> int:
     from .spec import SweepFileError, load_sweep
 
-    args = build_parser().parse_args(argv)
     if args.workers is not None and args.workers < 1:
         return _fail(f"--workers must be >= 1, got {args.workers}")
     if args.batch is not None and args.batch < 1:
@@ -144,46 +177,33 @@ def run_main(argv: Sequence[str]) -> int:
         spec = load_sweep(args.spec)
     except SweepFileError as e:
         return _fail(str(e))
+    cpus = os.cpu_count() or 1
+    if args.scheduler is None and args.workers is not None and args.workers > cpus:
+        print(f"gsmpc.sweep: note: --workers {args.workers} is more than the {cpus} cores here: using {cpus}",
+              file=sys.stderr, flush=True)
+        args.workers = cpus
     try:
         import distributed  # noqa: F401
         import pyarrow  # noqa: F401
     except ImportError as e:
         return _fail(f"{e.name} is missing: install the sweep extra, pip install \".[sweep]\"")
     from ..logs.files import WriteError
-    from .engine import FLUSH_SECONDS, run_sweep
+    from .engine import FLUSH_SECONDS, SchedulerError, run_sweep
 
-    stop = StopToken()
-    caught: list[int] = []
-
-    def on_signal(signum, frame):
-        if caught:  # a second signal: stop waiting
-            raise KeyboardInterrupt
-        caught.append(signum)
-        stop.set(signal.Signals(signum).name)
-        print(f"\ngsmpc.sweep: {signal.Signals(signum).name}: stopping; the finished rows are kept "
-              "(--resume runs the rest)", file=sys.stderr, flush=True)
-
-    previous = {}
-    for name in STOP_SIGNALS:
-        if hasattr(signal, name):
-            sig = getattr(signal, name)
-            previous[sig] = signal.signal(sig, on_signal)
     progress = _Progress(args.quiet)
     print(f"gsmpc.sweep: {spec.name}: {len(spec.points)} point(s) x {len(spec.controllers)} controller(s) "
           f"({', '.join(spec.controllers)}) on {spec.scenario} case {spec.case}", file=sys.stderr, flush=True)
     try:
         res = run_sweep(spec, args.out, args.scheduler, args.workers, args.resume, stop, progress.start,
                         progress.update, args.batch, FLUSH_SECONDS if args.flush is None else args.flush)
+    except SchedulerError as e:
+        return _fail(f"--scheduler: {e}", EXIT_FAILED)
     except ValueError as e:  # a dataset of another sweep under --resume
         return _fail(str(e))
     except (WriteError, OSError) as e:
         return _fail(str(e), EXIT_FAILED)
-    except KeyboardInterrupt:
-        return 128 + (caught[0] if caught else signal.SIGINT)
     finally:
         progress.stop()
-        for sig, h in previous.items():
-            signal.signal(sig, h)
     print(_summary(res), file=sys.stderr, flush=True)
     if res.stopped:
         return 128 + int(caught[0] if caught else signal.SIGINT)

@@ -31,7 +31,7 @@ from .spec import SweepSpec
 
 __all__ = ["WorkerCache", "WORKER_CACHE", "Run", "Batch", "run_batch", "row_of", "passed", "plan", "batch_size",
            "SweepResult", "run_sweep", "TASK_SECONDS", "SECONDS_PER_SIMULATED_SECOND", "BATCHES_PER_WORKER",
-           "STOP_GRACE", "PLANT_CACHE", "FLUSH_SECONDS", "FLUSH_ROWS"]
+           "STOP_GRACE", "PLANT_CACHE", "FLUSH_SECONDS", "FLUSH_ROWS", "SCHEDULER_TIMEOUT", "SchedulerError"]
 
 #: Target compute per task [s]. A Dask task costs of the order of 1-10 ms (scheduling, pickling a
 #: batch of scenarios and its rows); 4 s of runs puts that well under the 5 % goal, and is short
@@ -51,6 +51,12 @@ FLUSH_SECONDS = 10.0  # [s]
 FLUSH_ROWS = 20_000
 #: After a stop, how long to wait for the running batches to end their current run [s].
 STOP_GRACE = 30.0  # [s]
+#: ``scheduler=``: the peer must have answered as a Dask scheduler (a connection, Dask's handshake
+#: and an ``identity`` reply) within this time [s], or the sweep fails with ``SchedulerError``
+#: before anything is written: a peer that is not a Dask scheduler (an HTTP server, a service
+#: that answers garbage) or does not answer would otherwise hang the client, or fail deep in
+#: its decoder.
+SCHEDULER_TIMEOUT = 5.0  # [s]
 #: Plants a worker keeps built (by plant name and parameters), least recently used dropped. A
 #: MuJoCo plant is some 10 ms to build; the runs are ordered so that one plant serves all its runs.
 PLANT_CACHE = 32
@@ -221,24 +227,133 @@ def _dashboard_available() -> bool:
     return True
 
 
-def _local_cluster(n: int):
-    """A LocalCluster of n single-threaded worker processes that ignore SIGINT: Ctrl-C in a
-    terminal reaches the whole process group, and it is this process that stops the sweep (the
-    workers finish their current run and return their rows) instead of each worker dying."""
-    import signal
+class SchedulerError(Exception):
+    """``scheduler=`` cannot be used: nothing listens there, or the peer is not a Dask scheduler, or
+    it did not answer within SCHEDULER_TIMEOUT."""
+
+
+def _stopped(stop) -> bool:
+    return stop is not None and stop.is_set()
+
+
+def _local_cluster(n: int, stop=None, spare: frozenset = frozenset()):
+    """A LocalCluster of n single-threaded worker processes that ignore the stop signals; None
+    when ``stop`` was set while it started (it is closed again).
+
+    A terminal's Ctrl-C, ``timeout`` or a closing terminal signals the whole process group, and
+    it is this process that stops the sweep (the workers finish their current run and return
+    their rows) instead of each worker dying. The cluster is started by a thread of its own
+    inside ``helpers_ignore_signals``: the stop signals are blocked in that thread, in the threads
+    it creates (Dask's event loop and process watchers) and so in the worker processes they
+    spawn; this thread keeps handling signals meanwhile, so a stop works during the start too.
+    A second signal while it starts (the handler raises KeyboardInterrupt) kills the workers
+    started so far (not the children of ``spare``, pids started before)."""
     import threading
 
     from distributed import LocalCluster
+
+    from ..study.pool import helpers_ignore_signals
 
     kw = dict(n_workers=n, threads_per_worker=1, processes=True, silence_logs=logging.ERROR,
               dashboard_address=":0" if _dashboard_available() else None)
     if threading.current_thread() is not threading.main_thread():
         return LocalCluster(**kw)
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # inherited by the spawned workers
+    box: dict[str, Any] = {}
+
+    def start() -> None:
+        try:
+            with helpers_ignore_signals():
+                box["cluster"] = LocalCluster(**kw)
+        except BaseException as e:  # noqa: BLE001 - raised in the caller's thread
+            box["error"] = e
+
+    t = threading.Thread(target=start, name="gsmpc-cluster-start", daemon=True)
+    t.start()
     try:
-        return LocalCluster(**kw)
-    finally:
-        signal.signal(signal.SIGINT, previous)
+        while t.is_alive():
+            t.join(0.1)  # signal handlers run in this thread meanwhile
+    except BaseException:
+        _kill_children(spare, until=t)
+        raise
+    if "error" in box:
+        raise box["error"]
+    cluster = box["cluster"]
+    if _stopped(stop):
+        cluster.close()
+        _kill_children(spare)
+        return None
+    return cluster
+
+
+def _child_pids() -> frozenset:
+    import multiprocessing as mp
+
+    return frozenset(p.pid for p in mp.active_children())
+
+
+def _kill_children(spare: frozenset = frozenset(), until=None, grace: float = 5.0) -> None:
+    """SIGKILL this process's multiprocessing children but those in ``spare`` (the LocalCluster's
+    worker processes, which ignore SIGTERM) that are still alive, also those a starting thread
+    ``until`` spawns before it ends (at most ``grace`` seconds)."""
+    import multiprocessing as mp
+
+    deadline = time.monotonic() + grace
+    while True:
+        for p in mp.active_children():
+            if p.pid not in spare:
+                p.kill()
+                p.join(1.0)
+        if until is None or not until.is_alive() or time.monotonic() > deadline:
+            return
+        until.join(0.1)
+
+
+def _check_scheduler(address: str, stop=None, timeout: float = SCHEDULER_TIMEOUT) -> bool:
+    """That the peer at ``address`` is a Dask scheduler, within ``timeout`` seconds; False when
+    ``stop`` was set meanwhile. Raises SchedulerError."""
+    import asyncio
+
+    from distributed.comm import connect
+
+    async def identity() -> dict:
+        comm = await connect(address, timeout=timeout)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    async def bounded():
+        task = asyncio.ensure_future(identity())
+        t0 = time.monotonic()
+        try:
+            while not task.done():
+                await asyncio.wait({task}, timeout=0.1)
+                if _stopped(stop):
+                    return None
+                if time.monotonic() - t0 > timeout:
+                    raise SchedulerError(f"{address} did not answer as a Dask scheduler within {timeout:g} s")
+            return task.result()
+        finally:
+            if not task.done():
+                task.cancel()
+                await asyncio.gather(task, return_exceptions=True)
+
+    try:
+        info = asyncio.run(bounded())
+    except SchedulerError:
+        raise
+    except MemoryError:  # Dask read a frame length out of bytes that are not its protocol
+        raise SchedulerError(f"{address} is not a Dask scheduler: it answered bytes that are not Dask's "
+                             "protocol") from None
+    except Exception as e:  # noqa: BLE001 - refused, reset, or bytes Dask cannot decode
+        text = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+        raise SchedulerError(f"{address} is not a Dask scheduler that answers ({text[:200]})") from None
+    if info is None:
+        return False
+    if not isinstance(info, dict) or info.get("type") != "Scheduler":
+        raise SchedulerError(f"{address} answered, but not as a Dask scheduler")
+    return True
 
 
 def _leave_terminal_group() -> int:
@@ -286,25 +401,40 @@ def run_sweep(spec: SweepSpec, out, scheduler: str | None = None, workers: int |
     root = dataset.dataset_path(out, spec.name)
     if resume:
         _check_resumable(root, spec)
-        skip = dataset.done_keys(root, spec.keys)
-    else:
-        dataset.clear(root)
-        skip = set()
     res = SweepResult(root, total=spec.runs)
-    res.skipped = sum(1 for p in spec.points for c in spec.controllers if dataset.row_key(c, p) in skip)
-    dataset.write_meta(root, _meta(spec, scheduler, workers or 0))
-    axes = {a.key: dataset.axis_type(a.values) for a in spec.axes}
     t0 = time.perf_counter()
+    if _stopped(stop):  # stopped before it began
+        res.stopped, res.stop_reason = True, getattr(stop, "reason", None)
+        return res
+    # The cluster first: nothing in the dataset is touched when it cannot be contacted (or the
+    # sweep is stopped meanwhile).
     cluster = None
     if scheduler is None:
         n = workers or os.cpu_count() or 1
-        cluster = _local_cluster(n)
+        spare = _child_pids()
+        cluster = _local_cluster(n, stop, spare)
+        if cluster is None:
+            res.stopped, res.stop_reason = True, getattr(stop, "reason", None)
+            res.wall = time.perf_counter() - t0
+            return res
         client = Client(cluster)
         client.run(_leave_terminal_group)
     else:
+        if not _check_scheduler(scheduler, stop):
+            res.stopped, res.stop_reason = True, getattr(stop, "reason", None)
+            res.wall = time.perf_counter() - t0
+            return res
         client = Client(scheduler, timeout="10s")
     flush = None
     try:
+        if resume:
+            skip = dataset.done_keys(root, spec.keys)
+        else:
+            dataset.clear(root)
+            skip = set()
+        res.skipped = sum(1 for p in spec.points for c in spec.controllers if dataset.row_key(c, p) in skip)
+        dataset.write_meta(root, _meta(spec, scheduler, workers or 0))
+        axes = {a.key: dataset.axis_type(a.values) for a in spec.axes}
         if scheduler is not None and workers:
             client.wait_for_workers(workers, timeout=60)
         n_workers = len(client.scheduler_info(n_workers=-1)["workers"]) or 1
@@ -377,6 +507,7 @@ def run_sweep(spec: SweepSpec, out, scheduler: str | None = None, workers: int |
         client.close()
         if cluster is not None:
             cluster.close()
+            _kill_children(spare)  # any worker process the close left: none outlives the sweep
     res.wall = time.perf_counter() - t0
     return res
 
