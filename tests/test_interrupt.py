@@ -54,7 +54,6 @@ def cases_with_rows(out, n):
                                               (signal.SIGTERM, 2, 1), (signal.SIGHUP, 2, 1), (signal.SIGINT, 2, 2)])
 def test_a_signal_leaves_every_file_readable(tmp_path, sig, jobs, times):
     out = tmp_path / "runs"
-    d = out / "gauss_xd20"
     proc = start(out, jobs, *([] if times > 1 else ["--no-figure"]))
     try:
         # generous: under load (two suites at once) the start-up alone can take seconds
@@ -70,6 +69,14 @@ def test_a_signal_leaves_every_file_readable(tmp_path, sig, jobs, times):
             proc.kill()
     assert proc.returncode == 128 + sig, err
     assert "interrupted" in err and "Traceback" not in err, err
+    assert_every_file_valid(out, figure=times > 1)
+
+
+def assert_every_file_valid(out, figure=True, name="gauss_xd20"):
+    """Every started case's MCAP (summary, /state rows) and CSV (the same rows), metrics.json
+    (interrupted, the same cases), the .rrd (``rerun rrd verify``) and, with ``figure``, the PNG;
+    no .part file or staging folder left."""
+    d = out / name
     assert not list(out.rglob("*.part")) and not list(out.glob(".*.tmp")), list(out.rglob("*"))
     mcaps = sorted(d.glob("*.mcap"))
     assert mcaps, list(d.iterdir())
@@ -83,9 +90,9 @@ def test_a_signal_leaves_every_file_readable(tmp_path, sig, jobs, times):
         assert csv.is_file() and len(csv.read_text().splitlines()) == n + 1  # the CSV has the same rows
     m = json.loads((d / "metrics.json").read_text())
     assert m["interrupted"] is True and set(m["cases"]) == {f.stem for f in mcaps}
-    verify(d / "gauss_xd20.rrd")
-    if times > 1:
-        assert (d / "gauss_xd20.png").stat().st_size > 10_000
+    verify(d / f"{name}.rrd")
+    if figure:
+        assert (d / f"{name}.png").stat().st_size > 10_000
 
 
 def _children(pid):

@@ -316,7 +316,7 @@ def _check_scheduler(address: str, stop=None, timeout: float = SCHEDULER_TIMEOUT
     from distributed.comm import connect
 
     async def identity() -> dict:
-        comm = await connect(address, timeout=timeout)
+        comm = await connect(address, timeout=0.8 * timeout)  # its own error first: refused, unreachable
         try:
             await comm.write({"op": "identity", "reply": True})
             return await comm.read()
@@ -339,6 +339,9 @@ def _check_scheduler(address: str, stop=None, timeout: float = SCHEDULER_TIMEOUT
                 task.cancel()
                 await asyncio.gather(task, return_exceptions=True)
 
+    quiet = logging.getLogger("distributed")
+    level = quiet.level
+    quiet.setLevel(logging.CRITICAL)  # the connector logs each failed attempt with its traceback
     try:
         info = asyncio.run(bounded())
     except SchedulerError:
@@ -349,6 +352,8 @@ def _check_scheduler(address: str, stop=None, timeout: float = SCHEDULER_TIMEOUT
     except Exception as e:  # noqa: BLE001 - refused, reset, or bytes Dask cannot decode
         text = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
         raise SchedulerError(f"{address} is not a Dask scheduler that answers ({text[:200]})") from None
+    finally:
+        quiet.setLevel(level)
     if info is None:
         return False
     if not isinstance(info, dict) or info.get("type") != "Scheduler":

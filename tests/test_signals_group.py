@@ -1,0 +1,260 @@
+"""A stop signal to the run's whole process group (a terminal's Ctrl-C, ``timeout``, a CI runner's
+cancel) ends a run exactly like one to its main process: exit 128 + the signal, every started
+case's files valid, one line on stderr and no traceback, and no process of the run left 5 s after
+it exited (its helpers ignore the signal; the main process ends them). The same for
+``python -m gsmpc.sweep`` on a real LocalCluster, also while the cluster starts; and its
+``--scheduler`` fails in bounded time when the peer is not a Dask scheduler."""
+
+import os
+import shutil
+import signal
+import socket
+import socketserver
+import subprocess
+import sys
+import threading
+import time
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+
+import pytest
+
+from test_interrupt import assert_every_file_valid, cases_begun, start, wait_for
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+
+ROOT = Path(__file__).resolve().parents[1]
+LINGER = 5.0  # [s] after the run exits, no process of its session may be left
+
+
+def session_members(sid):
+    """The live (not zombie) processes of the session ``sid`` (a command started with
+    ``start_new_session=True`` leads its own session: everything it starts belongs to it)."""
+    out = []
+    for p in os.listdir("/proc"):
+        if p.isdigit():
+            try:
+                with open(f"/proc/{p}/stat") as fh:
+                    fields = fh.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[3]) == sid and fields[0] != "Z":
+                out.append(int(p))
+    return out
+
+
+def finish(proc, timeout=120):
+    """The exit code and stderr; then, 5 s after the exit, the processes of its session left
+    (killed, so that a failing test leaves nothing behind)."""
+    try:
+        _, err = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    wait_for(lambda: not session_members(proc.pid), LINGER)
+    left = session_members(proc.pid)
+    for p in left:
+        try:
+            os.kill(p, signal.SIGKILL)
+        except OSError:
+            pass
+    return proc.returncode, err, left
+
+
+def signal_run(proc, sig, target):
+    if target == "group":
+        os.killpg(proc.pid, sig)
+    else:
+        proc.send_signal(sig)
+
+
+# -- python -m gsmpc.sim ------------------------------------------------------------------------
+
+# The fast suite: the combination that lost every file (the background figure process died);
+# SIGINT to the group with 2 jobs is test_under_timeout's.
+SIM = [(signal.SIGTERM, 1, "group"),
+       pytest.param(signal.SIGHUP, 2, "group", marks=pytest.mark.slow),
+       pytest.param(signal.SIGINT, 1, "group", marks=pytest.mark.slow),
+       pytest.param(signal.SIGINT, 2, "group", marks=pytest.mark.slow),
+       pytest.param(signal.SIGTERM, 2, "group", marks=pytest.mark.slow),
+       pytest.param(signal.SIGHUP, 1, "group", marks=pytest.mark.slow),
+       pytest.param(signal.SIGHUP, 1, "main", marks=pytest.mark.slow)]
+
+
+@pytest.mark.parametrize("sig, jobs, target", SIM)
+def test_a_group_signal_ends_the_run_like_one_to_the_main_process(tmp_path, sig, jobs, target):
+    out = tmp_path / "runs"
+    proc = start(out, jobs)  # with the figure, written by the background process
+    try:
+        assert wait_for(cases_begun(out, jobs), 120), f"{jobs} case(s) did not get going"
+        time.sleep(0.5)
+        signal_run(proc, sig, target)
+    finally:
+        code, err, left = finish(proc)
+    assert code == 128 + sig, err
+    assert f"interrupted ({sig.name})" in err and "Traceback" not in err, err
+    assert not left, f"processes of the run left {LINGER} s after it exited: {left}"
+    assert_every_file_valid(out)
+
+
+@pytest.mark.skipif(shutil.which("timeout") is None, reason="GNU timeout is not installed")
+@pytest.mark.parametrize("preserve", [True, pytest.param(False, marks=pytest.mark.slow)])
+def test_under_timeout(tmp_path, preserve):
+    """GNU ``timeout -s INT``: when the time is up (SIGALRM, sent here so that the cases have surely
+    begun) it signals the command and then its own process group, i.e. the command's helpers
+    too. The run stops cleanly; ``timeout`` exits 124, or with --preserve-status the run's 130."""
+    out = tmp_path / "runs"
+    cmd = [sys.executable, "-m", "gsmpc.sim", "--scenario", "gauss_xd20", "--out", str(out), "--duration", "3600",
+           "--jobs", "2", "--quiet"]
+    proc = subprocess.Popen(["timeout", *(["--preserve-status"] if preserve else []), "-s", "INT", "3600", *cmd],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        assert wait_for(cases_begun(out, 2), 120), "2 cases did not get going"
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGALRM)  # timeout's own timer: "the time is up"
+    finally:
+        code, err, left = finish(proc)
+    assert code == (128 + signal.SIGINT if preserve else 124), err
+    assert "interrupted (SIGINT)" in err and "Traceback" not in err, err
+    assert not left, left
+    assert_every_file_valid(out)
+
+
+# -- python -m gsmpc.sweep ----------------------------------------------------------------------
+
+SWEEP = """
+[sweep]
+name = "small"
+scenario = "pulse_xd1"
+case = "A"
+controllers = ["gsmpc", "single"]
+set = { duration = 1.0 }
+
+[[sweep.axis]]
+key = "plant.eta"
+grid = { start = 5.0, stop = 15.0, num = 100 }
+"""
+
+
+def start_sweep(tmp_path, *extra):
+    spec = tmp_path / "s.toml"
+    spec.write_text(SWEEP)
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.Popen([sys.executable, "-m", "gsmpc.sweep", str(spec), "--out", str(tmp_path / "out"),
+                             "--batch", "1", "--flush", "0", "--quiet", *extra], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+def rows(root):
+    import pyarrow.dataset as ds
+
+    assert not list(root.rglob("*.tmp"))
+    return ds.dataset(root, format="parquet", partitioning="hive", exclude_invalid_files=True).count_rows()
+
+
+SWEEPS = [(signal.SIGINT, 2, "group"),
+          pytest.param(signal.SIGTERM, 1, "group", marks=pytest.mark.slow),
+          pytest.param(signal.SIGHUP, 2, "group", marks=pytest.mark.slow),
+          pytest.param(signal.SIGINT, 1, "main", marks=pytest.mark.slow)]
+
+
+@pytest.mark.parametrize("sig, workers, target", SWEEPS)
+def test_a_group_signal_stops_a_sweep_and_keeps_the_rows(tmp_path, sig, workers, target):
+    pytest.importorskip("distributed")
+    root = tmp_path / "out" / "small.parquet"
+    proc = start_sweep(tmp_path, "--workers", str(workers))
+    try:
+        assert wait_for(lambda: list(root.glob("controller=*/part-*.parquet")), 120), "no batch finished"
+        signal_run(proc, sig, target)
+    finally:
+        code, err, left = finish(proc)
+    assert code == 128 + sig, err
+    assert "Traceback" not in err and err.count(f"{sig.name}: stopping") == 1, err
+    assert not left, left
+    assert 0 < rows(root) < 200
+
+
+def test_ctrl_c_while_the_cluster_starts_and_workers_capped(tmp_path):
+    """--workers above the cores is capped (one note), and a Ctrl-C to the group while the
+    LocalCluster starts stops the command at once: 130, nothing left, the dataset untouched."""
+    pytest.importorskip("distributed")
+    root = tmp_path / "out" / "small.parquet"
+    root.mkdir(parents=True)
+    (root / "keep.txt").write_text("an earlier sweep")
+    proc = start_sweep(tmp_path, "--workers", "1000")
+    lines = []
+    try:
+        # the line printed right before the cluster starts
+        for line in proc.stderr:
+            lines.append(line)
+            if "point(s) x" in line:
+                break
+        time.sleep(0.3)
+        os.killpg(proc.pid, signal.SIGINT)
+        t0 = time.monotonic()
+        proc.wait(timeout=30)
+        assert time.monotonic() - t0 < 15
+    finally:
+        code, err, left = finish(proc)
+    err = "".join(lines) + err
+    assert code == 128 + signal.SIGINT, err
+    assert "Traceback" not in err and err.count("note: --workers 1000") == 1, err
+    assert not left, left
+    assert (root / "keep.txt").is_file()
+
+
+class _Http(BaseHTTPRequestHandler):
+    def do_GET(self):
+        self.send_response(200)
+        self.end_headers()
+
+    def log_message(self, *args):
+        pass
+
+
+class _Garbage(socketserver.BaseRequestHandler):
+    def handle(self):
+        try:
+            self.request.sendall(os.urandom(4096))
+            time.sleep(20)
+        except OSError:
+            pass
+
+
+@pytest.mark.parametrize("kind", ["http", "garbage", pytest.param("closed", marks=pytest.mark.slow)])
+def test_a_scheduler_that_is_not_dask_fails_in_bounded_time(tmp_path, kind):
+    pytest.importorskip("distributed")
+    from gsmpc.sweep.engine import SCHEDULER_TIMEOUT
+
+    server = None
+    if kind == "http":
+        server = ThreadingHTTPServer(("127.0.0.1", 0), _Http)
+    elif kind == "garbage":
+        server = socketserver.ThreadingTCPServer(("127.0.0.1", 0), _Garbage)
+        server.daemon_threads = True
+    if server is not None:
+        threading.Thread(target=server.serve_forever, daemon=True).start()
+        port = server.server_address[1]
+    else:
+        with socket.socket() as s:  # a port nothing listens on
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+    root = tmp_path / "out" / "small.parquet"
+    root.mkdir(parents=True)
+    (root / "keep.txt").write_text("an earlier sweep")
+    t0 = time.monotonic()
+    proc = start_sweep(tmp_path, "--scheduler", f"tcp://127.0.0.1:{port}")
+    try:
+        proc.wait(timeout=60)
+        took = time.monotonic() - t0
+        code, err, left = finish(proc)
+    finally:
+        if server is not None:
+            server.shutdown()
+            server.server_close()
+    assert took < 15 and SCHEDULER_TIMEOUT <= 15, took
+    assert code == 1, err
+    errors = [ln for ln in err.splitlines() if "error" in ln]
+    assert len(errors) == 1 and "--scheduler" in errors[0] and "Traceback" not in err, err
+    assert not left, left
+    assert (root / "keep.txt").is_file(), "the dataset was touched before the cluster answered"
