@@ -152,7 +152,8 @@ def rows(root):
     return ds.dataset(root, format="parquet", partitioning="hive", exclude_invalid_files=True).count_rows()
 
 
-SWEEPS = [(signal.SIGINT, 2, "group"),
+# In the slow suite: the fast suite's group signal to a sweep is the one while its cluster starts.
+SWEEPS = [pytest.param(signal.SIGINT, 2, "group", marks=pytest.mark.slow),
           pytest.param(signal.SIGTERM, 1, "group", marks=pytest.mark.slow),
           pytest.param(signal.SIGHUP, 2, "group", marks=pytest.mark.slow),
           pytest.param(signal.SIGINT, 1, "main", marks=pytest.mark.slow)]
@@ -258,3 +259,26 @@ def test_a_scheduler_that_is_not_dask_fails_in_bounded_time(tmp_path, kind):
     assert len(errors) == 1 and "--scheduler" in errors[0] and "Traceback" not in err, err
     assert not left, left
     assert (root / "keep.txt").is_file(), "the dataset was touched before the cluster answered"
+
+
+@pytest.mark.slow  # ORPHAN_GRACE of waiting
+def test_a_helper_ignores_stop_signals_but_not_its_parents_terminate():
+    """The background process (as every helper): SIGINT, SIGTERM and SIGHUP from elsewhere (here
+    a `kill` process, as a group signal from a terminal) leave it running; a SIGTERM from the
+    run's main process itself (``Process.terminate``) ends it within ORPHAN_GRACE."""
+    from gsmpc.study.pool import ORPHAN_GRACE, background_worker
+
+    ex = background_worker()
+    try:
+        assert ex.submit(os.getpid).result(timeout=60) != os.getpid()
+        (proc,) = ex._processes.values()
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            subprocess.run(["kill", f"-{sig.name[3:]}", str(proc.pid)], check=True)
+        time.sleep(0.5)
+        assert proc.is_alive() and ex.submit(int, "7").result(timeout=10) == 7
+        t0 = time.monotonic()
+        proc.terminate()
+        proc.join(ORPHAN_GRACE + 5)
+        assert not proc.is_alive() and time.monotonic() - t0 < ORPHAN_GRACE + 2
+    finally:
+        ex.shutdown(wait=False, cancel_futures=True)
