@@ -13,13 +13,15 @@ from pathlib import Path
 from typing import Sequence
 from urllib.parse import urlsplit
 
-from .control.base import CONTROLLERS, ControllerConfig
+from .control.base import CONTROLLERS
 from .control.estimator import ESTIMATORS
 from .control.governor import GOVERNOR_LEAD
+from .control.qp import QP_SOLVERS
 from .logs.files import WriteError
 from .logs.sinks import SINKS
 from .model.linearize import ModelKind
 from .plant import PLANTS
+from .settings import SettingsError, parse_value
 from .study.loop import CaseResult, StopToken
 from .study.scenarios import (CASES, MAX_DURATION, MIN_DURATION, SCENARIOS, Scenario, ScenarioFileError, UnknownScenario,
                               all_shipped, get_scenario, load_scenarios)
@@ -148,19 +150,25 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--case", choices=list(CASES), help="run one case (default: the scenario's, A-D)")
     ap.add_argument("--out", type=Path, default=Path("runs"), help="output directory (default: runs/)")
     ap.add_argument("--plant", choices=list(PLANTS), default="mujoco", help="simulated plant (default: mujoco)")
-    ap.add_argument("--controller", choices=list(CONTROLLERS), default="gsmpc",
-                    help="; ".join(f"{k}: {h}" for k, (_, h) in CONTROLLERS.items()))
-    ap.add_argument("--model", choices=[k.value for k in ModelKind], default=ModelKind.AFFINE.value,
+    ap.add_argument("--controller", choices=list(CONTROLLERS), default=None,
+                    help="; ".join(f"{k}: {h}" for k, (_, h) in CONTROLLERS.items())
+                    + " (default: the scenario's [scenario.controller] kind, else gsmpc)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a setting over every scenario's, e.g. controller.horizon=40, controller.plan.force_reserve=5, "
+                         "estimator.q_velocity=2e-3 (repeatable; the keys: docs/scenarios.md)")
+    ap.add_argument("--model", choices=[k.value for k in ModelKind], default=None,
                     help="linear models: affine (drift f(X_o) kept, default), paper (A_i X + B_i U, eqs. 27/30) "
-                         "or delta (A_i (X - X_o) + B_i U)")
-    ap.add_argument("--governor", default=str(GOVERNOR_LEAD),
-                    help=f"reference-governor lead in m, or 'none' for the plain step (default: {GOVERNOR_LEAD})")
+                         "or delta (A_i (X - X_o) + B_i U); = --set controller.model=...")
+    ap.add_argument("--governor", default=None,
+                    help=f"reference-governor lead in m, or 'none' for the plain step (default: {GOVERNOR_LEAD}); "
+                         "= --set controller.governor=...")
     ap.add_argument("--estimator", choices=list(ESTIMATORS), default=None,
                     help="; ".join(f"{k}: {h}" for k, (_, h) in ESTIMATORS.items())
                     + " (default: the scenario's [scenario.estimator]; without one, none for the exact sensor, "
                       "as the paper ran it, else the controller's own filter)")
-    ap.add_argument("--qp-solver", choices=["osqp", "daqp"], default="osqp",
-                    help="QP backend of every MPC (default: osqp; daqp needs pip install 'gsmpc[daqp]')")
+    ap.add_argument("--qp-solver", choices=list(QP_SOLVERS), default=None,
+                    help="QP backend of every MPC (default: osqp; daqp needs pip install 'gsmpc[daqp]'); "
+                         "= --set controller.solver=...")
     ap.add_argument("--seed", type=int, help="noise seed (default: the scenario's, 0)")
     ap.add_argument("--duration", type=float,
                     help=f"simulated seconds per case (default: the scenario's, 30; at most {MAX_DURATION:g})")
@@ -224,8 +232,7 @@ def _check_url(url: str) -> str:
 
 def parse_options(argv: Sequence[str] | None = None):
     """(scenarios, RunOptions, list_only, check, quiet, notes). Exits 2 on bad input."""
-    from .control.mpc import MPCSettings
-    from .study.runner import RunOptions
+    from .study.runner import RunOptions, controller_config, estimator_settings
 
     ap = build_parser()
     a = ap.parse_args(argv)
@@ -263,23 +270,42 @@ def parse_options(argv: Sequence[str] | None = None):
             if jobs > cpus:
                 notes.append(f"--jobs {jobs} is more than the {cpus} CPUs here: using {cpus}")
                 jobs = cpus
-        if a.governor.lower() == "none":
-            governor = None
-        else:
+        settings: list[tuple[str, object]] = []
+        for name, key in (("controller", "kind"), ("model", "model"), ("qp_solver", "solver")):
+            if getattr(a, name) is not None:
+                settings.append((f"controller.{key}", getattr(a, name)))
+        if a.governor is not None:
+            if a.governor.lower() == "none":
+                governor = None
+            else:
+                try:
+                    governor = float(a.governor)
+                except ValueError:
+                    governor = math.nan
+                if not (math.isfinite(governor) and governor > 0):
+                    raise BadInput(f"--governor must be a lead in metres (> 0) or 'none', got {a.governor!r}")
+            settings.append(("controller.governor", governor))
+        for item in a.set:
+            key, eq, text = item.partition("=")
+            if not eq or not key.strip():
+                raise BadInput(f"--set {item!r}: give KEY=VALUE, e.g. controller.horizon=40")
             try:
-                governor = float(a.governor)
-            except ValueError:
-                governor = math.nan
-            if not (math.isfinite(governor) and governor > 0):
-                raise BadInput(f"--governor must be a lead in metres (> 0) or 'none', got {a.governor!r}")
-        if a.qp_solver == "daqp":
+                settings.append((key.strip(), parse_value(text)))
+            except SettingsError as e:
+                raise BadInput(f"--set {item!r}: {e}") from None
+        try:
+            base = RunOptions(set=tuple(settings))
+            configs = {sc.name: controller_config(sc, base) for sc in scenarios}
+            for sc in scenarios:
+                estimator_settings(sc, base)
+        except SettingsError as e:
+            raise BadInput(str(e)) from None
+        if any(c.mpc.solver == "daqp" for c in configs.values()):
             try:
                 import daqp  # noqa: F401
             except ImportError:
                 raise BadInput("--qp-solver daqp needs the daqp package: pip install 'gsmpc[daqp]'") from None
-        config = ControllerConfig(kind=a.controller, model=a.model, governor=governor,
-                                  mpc=MPCSettings(solver=a.qp_solver))
-        Ts = config.mpc.Ts
+        Ts = max(c.mpc.Ts for c in configs.values())  # the longest period of the run
         if a.duration is not None:
             d = a.duration
             shortest = max(MIN_DURATION, 2 * Ts)
@@ -296,7 +322,7 @@ def parse_options(argv: Sequence[str] | None = None):
             if a.case and a.case not in sc.cases:
                 raise BadInput(f"--case {a.case}: scenario {sc.name!r} has cases {', '.join(sc.cases)}")
             try:
-                sc.sensor.delay_steps(Ts)
+                sc.sensor.delay_steps(configs[sc.name].mpc.Ts)
             except ValueError as e:
                 raise BadInput(f"scenario {sc.name!r}: {e}") from None
             if a.estimator == "none" and not sc.sensor.full:
@@ -316,9 +342,9 @@ def parse_options(argv: Sequence[str] | None = None):
             check_video()
         except VideoError as e:
             ap.error(f"--video: {e}")
-    opts = RunOptions(out=a.out, plant=a.plant, config=config, seed=a.seed, duration=a.duration,
+    opts = RunOptions(out=a.out, plant=a.plant, seed=a.seed, duration=a.duration,
                       cases=(a.case,) if a.case else None, sinks=sinks, rerun_connect=url, jobs=jobs,
-                      timings=a.timings, estimator=a.estimator)
+                      timings=a.timings, estimator=a.estimator, set=tuple(settings))
     return scenarios, opts, False, a.check, a.quiet, notes
 
 
@@ -374,7 +400,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for n in notes:
         err.print(f"note: {n}", markup=False)
     from .study.pool import end_helpers
-    from .study.runner import run_study
+    from .study.runner import controller_config, run_study
 
     n_units = sum(len(opts.cases or sc.cases) for sc in scenarios)
     stop = StopToken()
@@ -394,7 +420,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         rows = [r for r in study.results if r.scenario == sc.name]
         if rows:
             out.print()
-            out.print(summary_table(rows, f"{sc.name}: {sc.description}  [{opts.config.kind}, {opts.plant}]"))
+            kind = controller_config(sc, opts).kind
+            out.print(summary_table(rows, f"{sc.name}: {sc.description}  [{kind}, {opts.plant}]"))
             out.print(f"-> {Path(opts.out) / sc.name}/", markup=False, highlight=False)
     n_pass = sum(r.passed for r in study.results)
     wall = time.perf_counter() - t0

@@ -45,6 +45,8 @@ key = "initial.theta"
 grid = { start = -0.3, stop = 0.3, num = 3 }
 """
 SMALL_ROWS = 2 * 2 * 3
+#: The dataset's wall-clock columns: they differ between two runs of the same case.
+WALL_CLOCK = ("wall_time", "step_time_median")
 
 
 def write(tmp_path, text, name="s.toml"):
@@ -105,7 +107,7 @@ def test_rows_equal_run_case_for_the_same_settings(local_run):
             want = row_of(res, spec.keys, p, "none")  # the exact sensor: no estimator, as in the CLI
             got = rows[dataset.row_key(ctrl, p)]
             for k in dataset.METRICS:
-                if k != "wall_time":
+                if k not in WALL_CLOCK:
                     assert same(got[k], want[k]), (ctrl, p, k, got[k], want[k])
             assert got["wall_time"] > 0
 
@@ -183,7 +185,7 @@ def test_a_dask_scheduler_and_two_dask_workers_give_the_same_rows(local_run, tmp
         assert set(got) == set(want)
         for k, r in got.items():
             for m in dataset.METRICS:
-                if m != "wall_time":
+                if m not in WALL_CLOCK:
                     assert same(r[m], want[k][m]), (k, m)
     finally:
         for p in reversed(procs):
@@ -346,12 +348,13 @@ def test_a_batch_builds_each_plant_and_controller_once(tmp_path):
 def test_shipped_sweeps_parse():
     for name in shipped_sweeps():
         spec = load_sweep(name)
-        assert spec.runs > 0 and {"gsmpc", "single"} <= set(spec.controllers)
+        assert spec.runs > 0 and "gsmpc" in spec.controllers
+        assert name == "horizon" or "single" in spec.controllers  # the maps compare the paper's baseline
 
 
 def test_plot_draws_every_kind_and_refuses_a_bad_axis(local_run, tmp_path, capsys):
     _, root, _ = local_run
-    for kind in ("heatmap", "roa", "cdf"):
+    for kind in ("heatmap", "roa", "cdf", "line"):
         assert main(["plot", str(root), "--kind", kind, "--x", "plant.eta", "--y", "initial.theta",
                      "--out", str(tmp_path)]) == 0
         png = tmp_path / f"small-{kind}.png"

@@ -396,7 +396,8 @@ def test_settings_take_the_controllers_sample_time_and_info(plans):
     s = TrackingSettings(plan=PlanSettings(Ts=0.01, force_reserve=12.0), q=(10.0, 2.0, 30.0, 4.0), r=0.01,
                          max_x_error=0.5, max_theta_error=0.7, rest_speed=0.1, rest_theta=0.02)
     ctrl = Tracking(cfg, settings=s, cache=plans)
-    assert ctrl.Ts == 0.04 and ctrl.u_max == 80.0 and ctrl.cache is plans and ctrl.config is cfg
+    assert ctrl.Ts == 0.04 and ctrl.u_max == 80.0 and ctrl.cache is plans
+    assert ctrl.config.mpc is cfg.mpc and ctrl.config.settings == ctrl.settings  # what runs is what is recorded
     assert ctrl.settings.plan == PlanSettings(Ts=0.04, force_reserve=12.0)
     assert ctrl.settings == TrackingSettings(**{**s.__dict__, "plan": PlanSettings(Ts=0.04, force_reserve=12.0)})
     same = TrackingSettings(plan=PlanSettings(Ts=0.04))

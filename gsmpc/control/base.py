@@ -12,19 +12,21 @@ from __future__ import annotations
 import functools
 import importlib
 import math
-from dataclasses import asdict, dataclass, field
-from typing import Any, ClassVar, NamedTuple
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any, ClassVar, Mapping, NamedTuple
 
 import numpy as np
 
 from ..logs.records import CONTROLLER_FIELD, Field
 from ..model.linearize import ModelKind
 from ..model.params import PARAMS, Params
+from ..settings import SettingsError, apply, flat, keys
 from .estimator import DEFAULT_ESTIMATOR
 from .governor import GOVERNOR_LEAD
 from .mpc import MPCSettings
 
-__all__ = ["CONTROLLERS", "Controller", "ControllerConfig", "Decision", "controller_class", "check_step_inputs"]
+__all__ = ["CONTROLLERS", "CONFIG_KEYS", "Controller", "ControllerConfig", "Decision", "controller_class",
+           "check_step_inputs"]
 
 #: name -> ("module:class", one line of help). Imported on first use.
 CONTROLLERS: dict[str, tuple[str, str]] = {
@@ -36,17 +38,29 @@ CONTROLLERS: dict[str, tuple[str, str]] = {
 }
 
 
+#: The keys of ``ControllerConfig`` itself (its ``mpc`` group and the kind's own ``settings`` aside).
+CONFIG_KEYS = ("kind", "model", "governor", "hysteresis")
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
     """Everything that defines a controller of the study (all named, documented settings).
 
-    kind         a name in CONTROLLERS: "gsmpc" (the paper: seven MPCs at SPEC's angles,
-                 nearest-angle switching), "single" (one MPC at theta = 0, the paper's ref. [45])
+    kind         a name in CONTROLLERS ("gsmpc": the paper's seven MPCs and nearest-angle
+                 switching; "single": one MPC at theta = 0, the paper's ref. [45]; "lqr", "nmpc",
+                 "tracking": the baselines)
     model        ModelKind: "affine" (drift f(X_o) kept, our default), "paper" (A_i X + B_i U, the
                  paper's eqs. 27/30) or "delta" (A_i (X - X_o) + B_i U, drift dropped)
-    mpc          MPCSettings of every MPC in the bank
+    mpc          MPCSettings of every linear MPC in the bank; its Ts and u_max are every linear
+                 controller's period and force bound
     governor     reference-governor lead [m] (None: the controller sees the plain step)
     hysteresis   switching hysteresis [rad]; 0 is the paper's rule
+    settings     the kind's own settings, an instance of its class's ``SETTINGS`` (LQRSettings,
+                 NMPCSettings, TrackingSettings); None for a kind whose settings are ``mpc`` alone
+                 (gsmpc, single). Left None, it is the class's defaults.
+
+    As data (a scenario's ``[scenario.controller]`` table, ``--set controller.KEY=VALUE``, a sweep
+    axis ``controller.KEY``): ``with_settings`` takes dotted keys, ``settings_keys`` lists them.
     """
 
     kind: str = "gsmpc"
@@ -54,6 +68,7 @@ class ControllerConfig:
     mpc: MPCSettings = field(default_factory=MPCSettings)
     governor: float | None = GOVERNOR_LEAD
     hysteresis: float = 0.0
+    settings: Any = None
 
     def __post_init__(self):
         if self.kind not in CONTROLLERS:
@@ -68,11 +83,72 @@ class ControllerConfig:
         h = self.hysteresis
         if isinstance(h, bool) or not isinstance(h, (int, float)) or not (math.isfinite(h) and h >= 0):
             raise ValueError(f"hysteresis must be a finite number >= 0 [rad], got {h!r}")
+        own = controller_class(self.kind).SETTINGS
+        if own is None:
+            if self.settings is not None:
+                raise ValueError(f"the {self.kind} controller has no settings beyond mpc; got {self.settings!r}")
+        elif self.settings is None:
+            object.__setattr__(self, "settings", own())
+        elif not isinstance(self.settings, own):
+            raise ValueError(f"the {self.kind} controller's settings must be a {own.__name__}, "
+                             f"got {type(self.settings).__name__}")
+
+    def settings_keys(self) -> list[str]:
+        """The dotted keys this kind reads (what ``with_settings`` takes): the kind's own settings
+        by their names, the config's keys, and the MPC settings it uses by their names where no
+        own setting has the name, and as ``mpc.KEY``."""
+        cls = controller_class(self.kind)
+        own = keys(cls.SETTINGS) if cls.SETTINGS is not None else []
+        used = [k for k in (cls.CONFIG_KEYS if cls.CONFIG_KEYS is not None else
+                            (*CONFIG_KEYS[1:], *(f"mpc.{k}" for k in keys(MPCSettings))))]
+        short = [k[4:] for k in used if k.startswith("mpc.") and k[4:] not in own]
+        return ["kind", *own, *[k for k in used if not k.startswith("mpc.")], *short,
+                *[k for k in used if k.startswith("mpc.")]]
+
+    def with_settings(self, overrides: Mapping[str, Any], prefix: str = "controller.") -> "ControllerConfig":
+        """This config with ``overrides`` (dotted key -> plain value) set; ``kind`` first (a new
+        kind starts from that kind's own default settings). A key the kind does not read, or a
+        bad value, raises SettingsError naming it (``prefix`` + key) and the valid keys."""
+        overrides = dict(overrides)
+        cfg = self
+        if "kind" in overrides:
+            kind = overrides.pop("kind")
+            if kind not in CONTROLLERS:
+                raise SettingsError(f"{prefix}kind must be one of {', '.join(CONTROLLERS)}, got {kind!r}")
+            if kind != self.kind:
+                cfg = replace(self, kind=kind, settings=None)
+        if not overrides:
+            return cfg
+        valid = cfg.settings_keys()
+        own_keys = set(keys(type(cfg.settings))) if cfg.settings is not None else set()
+        groups: dict[str, dict[str, Any]] = {"own": {}, "config": {}, "mpc": {}, "mpc.": {}}
+        for key, value in overrides.items():
+            if key not in valid:
+                shown = [k for k in valid if not k.startswith("mpc.") or k[4:] in own_keys]
+                raise SettingsError(f"{prefix}{key} is not a setting of the {cfg.kind} controller; valid keys: "
+                                    f"{', '.join(shown)}" + (" (an MPC key also as mpc.KEY)" if len(shown) < len(valid) else ""))
+            if key in own_keys:
+                groups["own"][key] = value
+            elif key in CONFIG_KEYS:
+                groups["config"][key] = value
+            elif key.startswith("mpc."):
+                groups["mpc."][key[4:]] = value
+            else:
+                groups["mpc"][key] = value  # the short name of an MPC setting
+        mpc = apply(apply(cfg.mpc, groups["mpc"], prefix), groups["mpc."], f"{prefix}mpc.")
+        cfg = replace(cfg, mpc=mpc) if mpc is not cfg.mpc else cfg
+        if groups["own"]:
+            cfg = replace(cfg, settings=apply(cfg.settings, groups["own"], prefix))
+        return apply(cfg, groups["config"], prefix)
 
     def as_dict(self) -> dict:
         d = asdict(self)
         d["model"] = self.model.value
         d["mpc"]["terminal"] = self.mpc.terminal.value
+        if self.settings is None:
+            del d["settings"]  # the paper's controllers: the same record as before their settings
+        else:
+            d["settings"] = flat(self.settings)
         return d
 
 
@@ -162,6 +238,11 @@ class Controller:
     #: ``gsmpc.control.estimator.ESTIMATORS``): the one shown to work best with it
     #: (docs/estimation.md).
     ESTIMATOR: ClassVar[str] = DEFAULT_ESTIMATOR
+    #: The class of the kind's own settings (``ControllerConfig.settings``); None: the kind's
+    #: settings are ``ControllerConfig.mpc`` alone.
+    SETTINGS: ClassVar[type | None] = None
+    #: The keys of the config this kind reads (of CONFIG_KEYS and ``mpc.KEY``); None: all of them.
+    CONFIG_KEYS: ClassVar[tuple[str, ...] | None] = None
     Ts: float
     config: ControllerConfig
 

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -13,7 +15,7 @@ from .base import Controller, ControllerConfig, Decision
 from .governor import governed_target
 from .mpc import dlqr
 
-__all__ = ["LQR", "LQR_R", "LQR_FIELDS"]
+__all__ = ["LQR", "LQR_R", "LQRSettings", "LQR_FIELDS"]
 
 #: LQR input weight R [1/N^2] (state weights: the MPC's w_x on x and w_theta on theta, none on the
 #: rates). A decade sweep on the governed 20 m step (ODE plant, Ts = 0.02 s): R = 1e-2 crawls
@@ -21,6 +23,21 @@ __all__ = ["LQR", "LQR_R", "LQR_FIELDS"]
 #: pole (its gain saturates u through the swing-back). 1e-3 is the most aggressive decade that
 #: keeps the pole: a competent, not a straw-man, baseline.
 LQR_R = 1e-3  # [1/N^2]
+
+
+@dataclass(frozen=True)
+class LQRSettings:
+    """The LQR's own setting (its state weights are the MPC's w_x and w_theta, its period and
+    force bound the MPC's Ts and u_max).
+
+    r   input weight R [1/N^2] (LQR_R: the reason for its value)
+    """
+
+    r: float = LQR_R  # [1/N^2]
+
+    def __post_init__(self) -> None:
+        if isinstance(self.r, bool) or not isinstance(self.r, (int, float)) or not (math.isfinite(self.r) and self.r > 0):
+            raise ValueError(f"LQRSettings.r must be a finite number > 0 [1/N^2], got {self.r!r}")
 
 LQR_FIELDS: tuple[Field, ...] = (
     CONTROLLER_FIELD,
@@ -35,15 +52,18 @@ class LQR(Controller):
     MPCs' Ts), x_t the governed target. One law: ``controller`` is always 0."""
 
     FIELDS = LQR_FIELDS
+    SETTINGS = LQRSettings
+    CONFIG_KEYS = ("model", "governor", "mpc.Ts", "mpc.u_max", "mpc.w_x", "mpc.w_theta")
 
     def __init__(self, config: ControllerConfig | None = None, p: Params = PARAMS):
         super().__init__(config, p)
         s = self.config.mpc
+        self.r = self.config.settings.r
         self.Ts = s.Ts
         self.u_max = s.u_max
         model = linearize(0.0, s.Ts, self.config.model, p)
         Q = np.diag([s.w_x, 0.0, s.w_theta, 0.0])
-        K, _ = dlqr(model.Ad, model.Bu, Q, LQR_R)
+        K, _ = dlqr(model.Ad, model.Bu, Q, self.r)
         self.K = K[0]
         self._k = self.K.tolist()
 
@@ -60,4 +80,4 @@ class LQR(Controller):
                             "solve_time": time.perf_counter() - t0})
 
     def info(self) -> dict:
-        return {"K": self.K.tolist(), "R": LQR_R}
+        return {"K": self.K.tolist(), "R": self.r}

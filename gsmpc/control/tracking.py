@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -115,17 +115,23 @@ class Tracking(Controller):
     # badly: with encoders the scheduled Kalman filter lost every 20 m and 40 m move (the pole
     # fell), the EKF on eq. 14 kept them all (docs/estimation.md).
     ESTIMATOR = "ekf"
+    SETTINGS = TrackingSettings
 
     def __new__(cls, config: ControllerConfig | None = None, p: Params = PARAMS, **settings):
         return super().__new__(cls, config, p)  # the settings keywords are __init__'s
 
     def __init__(self, config: ControllerConfig | None = None, p: Params = PARAMS,
-                 settings: TrackingSettings = TrackingSettings(), cache: PlanCache | None = None):
+                 settings: TrackingSettings | None = None, cache: PlanCache | None = None):
         super().__init__(config, p)
+        if settings is not None:  # given apart: it becomes the config's, as the logs record it
+            self.config = replace(self.config, settings=settings)
+        settings = self.config.settings
         self.Ts = self.config.mpc.Ts
         plan = settings.plan if settings.plan.Ts == self.Ts else \
             PlanSettings(**{**settings.plan.__dict__, "Ts": self.Ts})
         self.settings = TrackingSettings(**{**settings.__dict__, "plan": plan})
+        if self.settings != self.config.settings:  # the logs record the plan's Ts as it runs: the controller's
+            self.config = replace(self.config, settings=self.settings)
         self.cache = cache if cache is not None else PlanCache()
         self.gsmpc = GSMPC(self.config, p)
         self.u_max = self.config.mpc.u_max

@@ -20,16 +20,18 @@ from pathlib import Path
 from typing import Any, Protocol, Sequence
 
 from ..control.base import Controller, ControllerConfig, controller_class
-from ..control.estimator import Estimator
+from ..control.estimator import Estimator, EstimatorSettings
 from ..logs.files import WriteError, flatten, remove_stage, stage_dir, swap_in
 from ..logs.records import CaseInfo
 from ..logs.sinks import CASE, SCENARIO, SINKS, SinkContext, make_sink
+from ..settings import SettingsError, apply
 from .loop import CaseResult, StopToken, control_steps, loop_fields, run_case
 from .pool import background_worker, run_pool, worker_stop
 from .scenarios import Scenario
 from .workshop import WORKSHOP, Workshop
 
 __all__ = ["RunOptions", "ScenarioRun", "StudyResult", "Reporter", "run_study", "run_unit", "case_info", "estimator_name",
+           "controller_config", "estimator_settings", "SET_PREFIXES",
            "package_versions", "auto_jobs", "work_estimate", "AUTO_JOBS_SECONDS", "default_sinks", "BACKGROUND_SINKS"]
 
 #: --jobs auto: the estimated compute [CPU s] of a run below which it runs in this process. A pool
@@ -82,6 +84,41 @@ class RunOptions:
     jobs: int | None = None
     timings: bool = False
     estimator: str | None = None
+    set: tuple[tuple[str, Any], ...] = ()
+
+    def __post_init__(self) -> None:
+        bad = [k for k, _ in self.set if not k.startswith(SET_PREFIXES)]
+        if bad:
+            raise SettingsError(f"--set {bad[0]}: a setting is controller.KEY or estimator.KEY")
+
+
+#: The groups of settings a run may set over every scenario's (``RunOptions.set``, ``--set``).
+SET_PREFIXES = ("controller.", "estimator.")
+
+
+def _set(opts: RunOptions, group: str) -> dict[str, Any]:
+    n = len(group) + 1
+    return {k[n:]: v for k, v in opts.set if k.startswith(group + ".")}
+
+
+def controller_config(scenario: Scenario, opts: RunOptions) -> ControllerConfig:
+    """The controller a case of ``scenario`` runs: ``opts.config`` with the scenario's
+    ``[scenario.controller]`` settings, then the run's own (``opts.set``'s ``controller.*``: the
+    CLI's --controller, --set and the options that name a setting). The kind is decided first
+    (the run's, else the scenario's, else ``opts.config``'s); every setting then applies to it.
+    Raises SettingsError naming a key the kind does not read."""
+    ours, run = dict(scenario.controller), _set(opts, "controller")
+    kind = run.pop("kind", None) or ours.pop("kind", None) or opts.config.kind
+    ours.pop("kind", None)
+    cfg = opts.config.with_settings({"kind": kind})
+    cfg = cfg.with_settings(ours, prefix=f"scenario {scenario.name!r}: controller.")
+    return cfg.with_settings(run, prefix="--set controller.")
+
+
+def estimator_settings(scenario: Scenario, opts: RunOptions) -> EstimatorSettings:
+    """The filter's settings for ``scenario``: the defaults, the scenario's, then the run's."""
+    s = apply(EstimatorSettings(), dict(scenario.estimator_settings), f"scenario {scenario.name!r}: estimator.")
+    return apply(s, _set(opts, "estimator"), "--set estimator.")
 
 
 def estimator_name(scenario: Scenario, opts: RunOptions) -> str:
@@ -90,7 +127,7 @@ def estimator_name(scenario: Scenario, opts: RunOptions) -> str:
     the paper ran it, else the controller's own filter)."""
     if opts.estimator is not None:
         return opts.estimator
-    return scenario.estimator_for(controller_class(opts.config.kind).ESTIMATOR)
+    return scenario.estimator_for(controller_class(controller_config(scenario, opts).kind).ESTIMATOR)
 
 
 @dataclass
@@ -151,10 +188,10 @@ def package_versions() -> dict[str, str]:
 def case_info(scenario: Scenario, case: str, opts: RunOptions, controller: Controller, duration: float,
               start_time_ns: int = 0, estimator: Estimator | None = None) -> CaseInfo:
     """The identity of one case for the logs' metadata."""
-    settings = flatten(opts.config.as_dict())
+    settings = flatten(controller.config.as_dict())
     if estimator is not None and estimator.fields:  # only when the run has a sensor or estimator
         settings.update(flatten({"estimator": estimator_name(scenario, opts), **estimator.info()}))
-    return CaseInfo(scenario.name, case, opts.plant, opts.config.kind,
+    return CaseInfo(scenario.name, case, opts.plant, controller.config.kind,
                     scenario.seed if opts.seed is None else opts.seed, scenario.x_d, duration, controller.Ts,
                     scenario.plant_params.l, loop_fields(controller, estimator), controller.info(),
                     settings, package_versions(), opts.timings, start_time_ns)
@@ -179,11 +216,13 @@ def run_unit(scenario: Scenario, case: str, opts: RunOptions, stage: Path | None
     if stop is not None and stop.is_set():
         return None
     plant = workshop.plant(opts.plant, scenario.plant_params)
-    controller = workshop.controller(opts.config)
+    config = controller_config(scenario, opts)
+    controller = workshop.controller(config)
     if stop is not None and stop.is_set():  # stopped while building: the case never started
         return None
     duration = scenario_duration(scenario, opts, controller.Ts)
-    estimator = workshop.estimator(estimator_name(scenario, opts), scenario.sensor, opts.config)
+    estimator = workshop.estimator(estimator_name(scenario, opts), scenario.sensor, config,
+                                   estimator_settings(scenario, opts))
     sinks: tuple = ()
     info = None
     if stage is not None:
@@ -324,7 +363,8 @@ def _write_scenario(sc: Scenario, results: list[CaseResult], opts: RunOptions, s
     meta["estimator"] = estimator_name(sc, opts)
     if not sc.sensor.exact:
         meta["sensor"] = sc.sensor.as_dict()
-    run = ScenarioRun(sc, results, opts.plant, opts.config.as_dict(), opts.config.kind,
+    config = controller_config(sc, opts)
+    run = ScenarioRun(sc, results, opts.plant, config.as_dict(), config.kind,
                       sc.seed if opts.seed is None else opts.seed, duration,
                       any(r.interrupted for r in results), meta)
     ctx = SinkContext(stage, sc.name, recording_id, opts.rerun_connect)

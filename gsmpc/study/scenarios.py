@@ -18,8 +18,10 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-from ..control.estimator import ESTIMATORS
+from ..control.base import CONTROLLERS, ControllerConfig
+from ..control.estimator import ESTIMATORS, EstimatorSettings
 from ..control.mpc import MPCSettings
+from ..settings import SettingsError, apply, keys
 from ..model.params import PARAMS, Params
 from ..plant.sensors import ENCODERS, FULL_STATE, MAX_DELAY, SensorSettings
 from .disturbances import DEFAULT_SEED, DISTURBANCES, MIN_HOLD, Disturbance, DisturbanceSpec
@@ -95,7 +97,10 @@ class Scenario:
     and how late (``gsmpc.plant.sensors``; default the exact full state); estimator: what turns
     the reading into the state the controller sees, a name in ``ESTIMATOR_KINDS`` (None, the
     default: none for the exact sensor, as the paper ran it, else the controller's own filter;
-    ``estimator_for``).
+    ``estimator_for``); estimator_settings: the filter's settings that differ from
+    ``EstimatorSettings``' defaults; controller: the controller's kind and settings
+    (``ControllerConfig.with_settings`` keys) that the scenario asks for, over the run's (the
+    command line's ``--controller`` and ``--set`` override them in turn).
     """
 
     name: str
@@ -110,6 +115,8 @@ class Scenario:
     settle_by: float | None = None  # [s]
     sensor: SensorSettings = SensorSettings()  # what the controller side reads (default: exact state)
     estimator: str | None = None  # a name in ESTIMATOR_KINDS; None: estimator_for's default
+    estimator_settings: tuple[tuple[str, Any], ...] = ()  # (dotted key of EstimatorSettings, value)
+    controller: tuple[tuple[str, Any], ...] = ()  # ("kind" or a dotted key of ControllerConfig, value)
     figure: str = ""
     text: str = ""  # the file's description, if it gives one
     source: str = field(default="", compare=False)  # the file it came from
@@ -165,6 +172,10 @@ class Scenario:
             extra.append(_sensor_text(self.sensor))
         if self.estimator is not None:
             extra.append(f"estimator {self.estimator}")
+        if self.estimator_settings:
+            extra.append("estimator " + ", ".join(f"{k} = {v}" for k, v in self.estimator_settings))
+        if self.controller:
+            extra.append("controller " + ", ".join(f"{k} = {v}" for k, v in self.controller))
         cases = "".join(self.cases)
         cases = "A-D" if cases == "ABCD" else ", ".join(self.cases)
         fig = f" ({self.figure})" if self.figure else ""
@@ -407,12 +418,69 @@ def validate(sc: "Scenario") -> None:
             spec.build(key, 0, 0, 1.0)
         except (ValueError, TypeError, KeyError) as e:
             raise ValueError(f"{key}: {e}") from None
+    for key in ("controller", "estimator_settings"):
+        pairs = getattr(sc, key)
+        if not isinstance(pairs, tuple) or not all(isinstance(kv, tuple) and len(kv) == 2 for kv in pairs):
+            raise ValueError(f"{key} must be (key, value) pairs, got {pairs!r}")
+        object.__setattr__(sc, key, tuple((k, _frozen(v)) for k, v in pairs))
+    check_controller(dict(sc.controller))
+    apply(EstimatorSettings(), dict(sc.estimator_settings), "estimator.")
     if not isinstance(sc.sensor, SensorSettings):
         raise ValueError(f"sensor must be a SensorSettings, got {sc.sensor!r}")
     try:
         sc.sensor.delay_steps(DEFAULT_TS)
     except ValueError as e:
         raise ValueError(f"sensor.delay: {e}") from None
+
+
+def _frozen(v):
+    """A setting's value as a Scenario holds it (hashable: lists become tuples)."""
+    return tuple(_frozen(x) for x in v) if isinstance(v, (list, tuple)) else v
+
+
+def _dotted(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A TOML table with sub-tables as dotted keys: {"plan": {"force_reserve": 5}} -> {"plan.force_reserve": 5}."""
+    out: dict[str, Any] = {}
+    for k, v in table.items():
+        if isinstance(v, dict):
+            out.update(_dotted(v, f"{prefix}{k}."))
+        else:
+            out[prefix + k] = v
+    return out
+
+
+def check_controller(settings: dict[str, Any]) -> None:
+    """A scenario's controller settings: with a ``kind``, settings that kind reads; without one
+    (the run's controller decides, e.g. a sweep's controllers), settings that some controller
+    reads (``gsmpc.study.runner.controller_config`` checks them against the run's kind)."""
+    settings = dict(settings)
+    if "kind" in settings:
+        kind = settings.pop("kind")
+        if kind not in CONTROLLERS:
+            raise SettingsError(f"controller.kind must be one of {', '.join(map(repr, CONTROLLERS))}, got {kind!r}")
+        ControllerConfig(kind=kind).with_settings(settings)
+        return
+    errors = []
+    for kind in CONTROLLERS:
+        try:
+            ControllerConfig(kind=kind).with_settings(settings)
+            return
+        except SettingsError as e:
+            errors.append(e)
+    if any("is not a setting of" not in str(e) for e in errors):  # a bad value: the first kind's words
+        raise next(e for e in errors if "is not a setting of" not in str(e))
+    raise SettingsError(f"controller: {', '.join(settings)} is not a setting of any controller "
+                        f"({', '.join(CONTROLLERS)}); e.g. {errors[0]}")
+
+
+def _controller(v, err):
+    """[scenario.controller]: kind and that kind's settings, by name (``ControllerConfig.settings_keys``)."""
+    values = _dotted(_table(v, "controller", err))
+    try:
+        check_controller(values)
+    except SettingsError as e:
+        raise err(*str(e).split(" ", 1)) from None
+    return {"controller": tuple((k, _frozen(x)) for k, x in values.items())}
 
 
 def _estimator_kind(v):
@@ -422,10 +490,19 @@ def _estimator_kind(v):
 
 
 def _estimator(v, err):
-    values = _keys(_table(v, "estimator", err), {"kind": _estimator_kind}, "estimator", err)
-    if "kind" not in values:
-        raise err("estimator.kind", f"is required (one of {', '.join(map(repr, ESTIMATOR_KINDS))})")
-    return {"estimator": values["kind"]}
+    """[scenario.estimator]: kind, and the filter's settings by name (``EstimatorSettings``)."""
+    table = _dotted(_table(v, "estimator", err))
+    if "kind" in table:  # else the default rule (``Scenario.estimator_for``), with these settings
+        msg = _estimator_kind(table["kind"])
+        if msg:
+            raise err("estimator.kind", msg)
+    rest = {k: x for k, x in table.items() if k != "kind"}
+    try:
+        apply(EstimatorSettings(), rest, "estimator.")
+    except SettingsError as e:
+        text = str(e).replace("valid keys: ", "valid keys: kind, ", 1)
+        raise err(*text.split(" ", 1)) from None
+    return {"estimator": table.get("kind"), "estimator_settings": tuple((k, _frozen(x)) for k, x in rest.items())}
 
 
 def _plant(v, err):
@@ -439,7 +516,7 @@ def _initial(v, err):
 
 
 SUBTABLES.update({"f_m": partial(_disturbance, "f_m"), "f_M": partial(_disturbance, "f_M"), "plant": _plant,
-                  "initial": _initial, "sensor": _sensor, "estimator": _estimator})
+                  "initial": _initial, "sensor": _sensor, "estimator": _estimator, "controller": _controller})
 
 
 def parse_scenarios(doc: Mapping[str, Any], source: str) -> dict[str, Scenario]:

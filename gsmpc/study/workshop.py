@@ -12,7 +12,7 @@ from collections import OrderedDict
 from typing import Any
 
 from ..control.base import Controller, ControllerConfig
-from ..control.estimator import Estimator, make_estimator
+from ..control.estimator import Estimator, EstimatorSettings, make_estimator
 from ..model.params import Params
 from ..plant import make_plant
 from ..plant.sensors import SensorSettings
@@ -53,12 +53,13 @@ class Workshop:
             self.builds += 1
         return self.controllers[config]
 
-    def estimator(self, name: str, sensor: SensorSettings, config: ControllerConfig) -> Estimator:
+    def estimator(self, name: str, sensor: SensorSettings, config: ControllerConfig,
+                  settings: EstimatorSettings = EstimatorSettings()) -> Estimator:
         """The estimator ``name`` for a sensor and the controller of ``config`` (its Ts, model)."""
-        key = (name, sensor, config)
+        key = (name, sensor, config, settings)
         if key not in self.estimators:
             c = self.controller(config)
-            self.estimators[key] = make_estimator(name, sensor, c.Ts, c.params, config.model)
+            self.estimators[key] = make_estimator(name, sensor, c.Ts, c.params, config.model, settings)
             self.builds += 1
         return self.estimators[key]
 

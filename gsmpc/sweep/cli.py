@@ -60,8 +60,9 @@ def build_plot_parser() -> argparse.ArgumentParser:
     p.add_argument("results", type=Path, metavar="RESULTS", help="a sweep's dataset, OUT/NAME.parquet")
     p.add_argument("--x", metavar="KEY", help="axis on x (default: the first axis)")
     p.add_argument("--y", metavar="KEY", help="axis on y (default: the second axis)")
-    p.add_argument("--kind", choices=("auto", "heatmap", "roa", "cdf"), default="auto",
-                   help="auto: roa for initial.theta x initial.theta_dot, heatmap for two axes, cdf otherwise")
+    p.add_argument("--kind", choices=("auto", "heatmap", "roa", "cdf", "line"), default="auto",
+                   help="auto: roa for initial.theta x initial.theta_dot, heatmap for two axes, cdf for a seed axis, "
+                        "line (metrics against the axis) for another single axis")
     p.add_argument("--out", type=Path, metavar="DIR", help="folder of the PNGs (default: beside RESULTS)")
     return p
 

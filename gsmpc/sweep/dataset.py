@@ -44,6 +44,8 @@ METRICS: dict[str, tuple[str, str, str]] = {
     "sim_time": ("float64", "s", "simulated time actually run (shorter when the run stopped at a fall)"),
     "diverged": ("float64", "s", "when the simulated state left physics (not finite, or beyond 1e10: the plant is too "
                  "stiff for the 1 ms step); NaN: it never did. A diverged run never passes"),
+    "step_time_median": ("float64", "s", "the controller step's wall time, median over the run (a wall-clock figure: "
+                         "it depends on the machine and its load)"),
     "estimator": ("string", "", "the estimator between the sensor and the controller, as the CLI picks it "
                   "(none for the exact sensor unless the scenario names one; gsmpc.study.runner.estimator_name)"),
 }

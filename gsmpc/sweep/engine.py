@@ -20,7 +20,6 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
-from ..control.base import ControllerConfig
 from ..study.loop import CaseResult
 from ..study.runner import RunOptions, estimator_name, run_unit
 from ..study.scenarios import Scenario
@@ -86,7 +85,7 @@ class Batch:
 def options(controller: str, batch: Batch) -> RunOptions:
     """The run options of one sweep run: the CLI's defaults for this controller and plant, no
     outputs (a sweep's output is its row)."""
-    return RunOptions(plant=batch.plant, config=ControllerConfig(kind=controller), sinks=())
+    return RunOptions(plant=batch.plant, sinks=(), set=(("controller.kind", controller),))
 
 
 def row_of(result: CaseResult, keys: Sequence[str], values: Sequence[Any], estimator: str) -> dict[str, Any]:
@@ -109,6 +108,7 @@ def row_of(result: CaseResult, keys: Sequence[str], values: Sequence[Any], estim
         "passed": result.passed,
         "sim_time": num("duration"),
         "diverged": num("diverged"),
+        "step_time_median": num("step_time_median"),
         "estimator": estimator,
     })
     return row

@@ -12,7 +12,8 @@ import numpy as np
 from ..logs.files import commit, temp_path
 from . import dataset
 
-__all__ = ["PlotError", "plot_results", "heatmap", "region_of_attraction", "cdf", "load", "Results",
+__all__ = ["PlotError", "plot_results", "heatmap", "region_of_attraction", "cdf", "line", "load", "Results",
+           "LINE_METRICS",
            "CDF_METRICS", "ROA_KEYS", "OUTCOME_COLOURS"]
 
 #: The metrics a CDF figure shows, with their axis labels.
@@ -244,20 +245,59 @@ def cdf(res: Results, out: Path | None = None, metrics: Sequence[str] = tuple(CD
     return _save(fig, (out or res.root.parent) / f"{res.name}-cdf.png")
 
 
+#: The metrics a line figure shows against one axis, with their axis labels.
+LINE_METRICS: dict[str, str] = {
+    "settle_time": "settle time [s]",
+    "peak_theta": "peak |theta| [deg]",
+    "step_time_median": "controller step, median [us]",
+}
+
+
+def line(res: Results, x: str | None = None, out: Path | None = None,
+         metrics: Sequence[str] = tuple(LINE_METRICS)) -> Path:
+    """Metrics against one axis (a tuning question: what a setting buys and costs), one line per
+    controller; a point whose run fell is marked with a cross at the bottom of the panel."""
+    plt = _pyplot()
+    key = x or res.axes[0]
+    if key not in res.cols:
+        raise PlotError(f"{key!r} is not an axis of {res.name}; axes: {', '.join(res.axes)}")
+    fig, axs = plt.subplots(1, len(metrics), figsize=(4.4 * len(metrics), 3.4), squeeze=False,
+                            constrained_layout=True)
+    for ax, m in zip(axs[0], metrics):
+        for c in res.controllers:
+            r = res.rows(c)
+            order = np.argsort(r[key].astype(float))
+            xs = _scale(key, r[key].astype(float)[order])
+            v = _scale(m, r[m].astype(float)[order]) * (1e6 if m == "step_time_median" else 1.0)
+            up = ~r["fell"].astype(bool)[order]
+            (ln,) = ax.plot(xs[up], v[up], "o-", label=c)
+            if np.any(~up):
+                ax.plot(xs[~up], np.zeros(int(np.sum(~up))), "x", color=ln.get_color(), label=f"{c}: fell")
+        ax.set_xlabel(key)
+        ax.set_ylabel(LINE_METRICS.get(m, m))
+        ax.grid(alpha=0.3)
+    axs[0][0].legend(fontsize=8)
+    fig.suptitle(res.description or res.name)
+    return _save(fig, (out or res.root.parent) / f"{res.name}-line.png")
+
+
 def plot_results(root: Path, kind: str = "auto", x: str | None = None, y: str | None = None,
                  out: Path | None = None) -> list[Path]:
     """The figures of a sweep; ``auto``: a region of attraction for (initial.theta,
-    initial.theta_dot), a heatmap for two or more axes, a CDF for one axis."""
+    initial.theta_dot), a heatmap for two or more axes, a CDF for a seed axis, lines for one
+    other axis."""
     res = load(root)
     if kind == "auto":
         if set(ROA_KEYS) <= set(res.axes) and x is None and y is None:
             kind = "roa"
         else:
-            kind = "heatmap" if len(res.axes) >= 2 else "cdf"
+            kind = "heatmap" if len(res.axes) >= 2 else ("cdf" if res.axes[0] == "seed" else "line")
     if kind == "roa":
         return [region_of_attraction(res, x, y, out)]
     if kind == "heatmap":
         return [heatmap(res, x, y, out)]
     if kind == "cdf":
         return [cdf(res, out)]
-    raise PlotError(f"unknown kind {kind!r}; valid: auto, heatmap, roa, cdf")
+    if kind == "line":
+        return [line(res, x, out)]
+    raise PlotError(f"unknown kind {kind!r}; valid: auto, heatmap, roa, cdf, line")

@@ -419,8 +419,25 @@ def parse_sweep(doc: Mapping[str, Any], source: str, base_dir: Path | None = Non
         except ScenarioFileError as e:
             where = ", ".join(f"{k} = {v!r}" for k, v in zip(keys, p))
             raise _err(source, f"point ({where})", f"gives a bad scenario: {e}") from None
+    _check_controllers(scenarios, controllers, source)
     return SweepSpec(name, scenario, case, controllers, axes, points, tuple(scenarios), plant, stop_on_fall,
                      combine, settings, description, source, dict(doc))
+
+
+def _check_controllers(scenarios, controllers, source: str) -> None:
+    """Every controller of the sweep reads every controller setting its points set (each distinct
+    set of settings checked once per controller)."""
+    from ..study.runner import RunOptions, controller_config
+
+    seen = {}
+    for sc in scenarios:
+        seen.setdefault(sc.controller, sc)
+    for sc in seen.values():
+        for c in controllers:
+            try:
+                controller_config(sc, RunOptions(set=(("controller.kind", c),)))
+            except ValueError as e:
+                raise _err(source, "sweep.controllers", f"{c!r} cannot run these points: {e}") from None
 
 
 def load_sweep(path) -> SweepSpec:
