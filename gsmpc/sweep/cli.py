@@ -3,11 +3,14 @@
     python -m gsmpc.sweep SPEC.toml [--out runs/sweeps] [--scheduler tcp://HOST:8786] [--resume] [--workers N]
     python -m gsmpc.sweep plot RESULTS [--x KEY --y KEY] [--kind auto|heatmap|roa|cdf] [--out DIR]
 
-Exit status: 0 done, 2 bad input (the message names the key), 1 a failure while running or
-writing (also a ``--scheduler`` that is not a Dask scheduler or does not answer within
-``engine.SCHEDULER_TIMEOUT``: the address is well formed, the peer is at fault), 128 + N when
-stopped by signal N, at any moment, the LocalCluster's start included (the finished rows are
-kept; ``--resume`` goes on). ``--workers`` above the number of cores is capped, and said.
+Exit status: 0 done, 2 bad input (the message names the key; also ``--resume`` into a dataset
+of another sweep, naming what differs), 1 a failure while running or writing (also a
+``--scheduler`` that is not a Dask scheduler or does not answer within
+``engine.SCHEDULER_TIMEOUT``: the address is well formed, the peer is at fault; and a dataset
+that another sweep is writing: one sweep at a time per dataset, the input is fine and the same
+command works once the other ends), 128 + N when stopped by signal N, at any moment, the
+LocalCluster's start included (the finished rows are kept; ``--resume`` goes on). ``--workers``
+above the number of cores is capped, and said.
 """
 
 from __future__ import annotations
@@ -188,6 +191,7 @@ def _run(args, stop: StopToken, caught: list[int]) -> int:
     except ImportError as e:
         return _fail(f"{e.name} is missing: install the sweep extra, pip install \".[sweep]\"")
     from ..logs.files import WriteError
+    from .dataset import DatasetBusy, DatasetMismatch
     from .engine import FLUSH_SECONDS, SchedulerError, run_sweep
 
     progress = _Progress(args.quiet)
@@ -198,8 +202,10 @@ def _run(args, stop: StopToken, caught: list[int]) -> int:
                         progress.update, args.batch, FLUSH_SECONDS if args.flush is None else args.flush)
     except SchedulerError as e:
         return _fail(f"--scheduler: {e}", EXIT_FAILED)
-    except ValueError as e:  # a dataset of another sweep under --resume
+    except DatasetMismatch as e:  # --resume into a dataset of another sweep (or one it cannot check)
         return _fail(str(e))
+    except DatasetBusy as e:  # another sweep holds the dataset's lock: the input is fine, try later
+        return _fail(str(e), EXIT_FAILED)
     except (WriteError, OSError) as e:
         return _fail(str(e), EXIT_FAILED)
     finally:

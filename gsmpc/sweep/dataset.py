@@ -10,10 +10,18 @@ DuckDB read as one table::
 Each batch is written under a hidden temporary name (``.part-<id>.parquet.tmp``, which readers
 skip), read back, and renamed: a part file under its final name is always complete, and a run that
 is stopped keeps every batch it finished.
+
+One writer at a time: a sweep holds ``OUT/.NAME.parquet.lock`` (``writer_lock``, an exclusive
+``flock`` that the kernel releases when the process ends, however it ends) for its whole run, and
+a second sweep into the same dataset is refused at once (``DatasetBusy``, naming the pid). A run
+without ``--resume`` writes into a hidden staging folder beside the dataset
+(``OUT/.NAME.parquet.<pid>-<token>.tmp``) that replaces the dataset as a whole when it commits
+(``gsmpc.logs.files.stage_dir``/``swap_in``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import secrets
 import shutil
@@ -23,7 +31,8 @@ from typing import Any, Iterable, Mapping, Sequence
 from ..logs.files import WriteError, commit, discard, write_json
 
 __all__ = ["METRICS", "PARTITION", "META_FILE", "dataset_path", "schema", "write_part", "read_table",
-           "done_keys", "write_meta", "read_meta", "clear", "row_key"]
+           "done_keys", "write_meta", "read_meta", "clear", "row_key", "lock_path", "writer_lock", "DatasetBusy",
+           "DatasetMismatch", "count_rows"]
 
 #: Metric columns -> (Arrow type, unit, meaning). ``fell`` .. ``wall_time`` are issue 13's contract.
 METRICS: dict[str, tuple[str, str, str]] = {
@@ -127,6 +136,15 @@ def done_keys(root: Path, keys: Sequence[str]) -> set[tuple]:
     return {row_key(r[0], r[1:]) for r in zip(*cols)}
 
 
+def count_rows(root: Path) -> int:
+    """The number of rows in the dataset at ``root`` (0 when there is none)."""
+    if not Path(root).is_dir() or not any(Path(root).glob(f"{PARTITION}=*/part-*.parquet")):
+        return 0
+    import pyarrow.dataset as ds
+
+    return ds.dataset(str(root), format="parquet", partitioning="hive").count_rows()
+
+
 def write_meta(root: Path, doc: Mapping[str, Any]) -> Path:
     Path(root).mkdir(parents=True, exist_ok=True)
     return write_json(Path(root) / META_FILE, doc)
@@ -145,3 +163,51 @@ def clear(root: Path) -> None:
     """Remove a previous dataset (a new run without --resume starts afresh)."""
     if Path(root).is_dir():
         shutil.rmtree(root)
+
+
+# -- one writer at a time ----------------------------------------------------------------------------
+
+class DatasetBusy(RuntimeError):
+    """Another sweep is writing this dataset (it holds its lock)."""
+
+
+class DatasetMismatch(ValueError):
+    """``--resume`` into a dataset of another sweep, or one that cannot be checked; the message
+    names what differs."""
+
+
+def lock_path(root: Path) -> Path:
+    """The lock file of the dataset at ``root``: hidden, beside it (``OUT/.NAME.parquet.lock``), so
+    that it outlives the swap of the dataset folder. It is never removed (removing a lock file
+    while another process waits on it would let two writers in); it holds the last writer's pid."""
+    root = Path(root)
+    return root.parent / f".{root.name}.lock"
+
+
+@contextlib.contextmanager
+def writer_lock(root: Path):
+    """Hold the dataset's lock for the block, or raise DatasetBusy at once when another process
+    holds it. An ``flock`` on the lock file: released by the kernel when the process ends, also by
+    SIGKILL, so a dead run never blocks the next. The file gets this process's pid, for the
+    message of the run that is refused."""
+    import fcntl
+
+    path = lock_path(root)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            try:
+                holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+            except OSError:
+                holder = ""
+            who = f"pid {holder}" if holder.isdigit() else "another process"
+            raise DatasetBusy(f"{root} is being written by another sweep ({who}); one sweep at a time per "
+                              "dataset: wait for it to end, or give another --out") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        yield path
+    finally:
+        os.close(fd)  # releases the lock

@@ -6,7 +6,9 @@ importable). Each task is a batch of runs: a worker builds a plant per plant-par
 controller per kind once (``WorkerCache``) and reuses them for every run of every batch, and the
 batches are sized so that a task's overhead is a small share of its compute (``batch_size``). The
 client writes each finished batch as a part of the Parquet dataset (``dataset.write_part``), so a
-stop keeps every finished row, and ``resume`` skips the rows already written.
+stop keeps every finished row, and ``resume`` skips the rows already written. One sweep at a time
+writes a dataset (its lock), a fresh run replaces the previous dataset only when it commits (a
+staging folder), and ``resume`` goes on only in the same sweep (``_sweep.json``'s fingerprint).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import time
 import uuid
 from collections import defaultdict
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from ..control.base import ControllerConfig
@@ -30,7 +33,7 @@ from .spec import SweepSpec
 
 __all__ = ["WORKER_CACHE", "Run", "Batch", "run_batch", "run_one", "row_of", "options", "plan", "batch_size",
            "SweepResult", "run_sweep", "TASK_SECONDS", "SECONDS_PER_SIMULATED_SECOND", "BATCHES_PER_WORKER",
-           "STOP_GRACE", "FLUSH_SECONDS", "FLUSH_ROWS", "SCHEDULER_TIMEOUT", "SchedulerError"]
+           "STOP_GRACE", "FLUSH_SECONDS", "FLUSH_ROWS", "SCHEDULER_TIMEOUT", "SchedulerError", "FINGERPRINT_VERSION"]
 
 #: Target compute per task [s]. A Dask task costs of the order of 1-10 ms (scheduling, pickling a
 #: batch of scenarios and its rows); 4 s of runs puts that well under the 5 % goal, and is short
@@ -189,6 +192,7 @@ class SweepResult:
     batches: int = 0
     dashboard: str | None = None
     parts: list = field(default_factory=list)
+    complete: bool = False  # every row of the sweep is in the dataset (its _sweep.json says so too)
 
 
 def _dashboard_available() -> bool:
@@ -342,28 +346,121 @@ def _leave_terminal_group() -> int:
     return os.getpid()
 
 
-def _meta(spec: SweepSpec, scheduler: str | None, workers: int) -> dict:
+#: The version of ``_sweep.json``'s ``fingerprint``: what ``--resume`` compares.
+FINGERPRINT_VERSION = 1
+
+
+def _digest(doc: Any) -> str:
+    import hashlib
+    import json
+
+    from ..logs.files import jsonable
+
+    text = json.dumps(jsonable(doc), sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def _scenario_doc(sc: Scenario) -> dict:
+    """A scenario's contents as a canonical dict: every field that changes a run (not where it
+    was read from, nor its description)."""
+    import dataclasses
+
+    d = dataclasses.asdict(sc)
+    for k in ("source", "text", "figure"):
+        d.pop(k, None)
+    return d
+
+
+def _fingerprint(spec: SweepSpec) -> dict:
+    """What makes two sweeps the same one, for ``--resume``: the points (a hash of the set of
+    points with the axis keys), the controllers (as a set: their order changes no row), a hash of
+    the settings (``sweep.set``), a hash of the resolved scenario of every point (the base
+    scenario's contents: an edited ``scenario_file`` changes it), the case, the plant and
+    ``stop_on_fall``."""
+    import json
+
+    from ..logs.files import jsonable
+
+    point_docs = [json.dumps(jsonable(p), separators=(",", ":")) for p in spec.points]
+    return {
+        "version": FINGERPRINT_VERSION,
+        "points": _digest({"keys": list(spec.keys), "points": sorted(point_docs)}),
+        "n_points": len(spec.points),
+        "controllers": sorted(spec.controllers),
+        "set": _digest(dict(spec.settings)),
+        "scenarios": _digest(sorted([d, _scenario_doc(sc)] for d, sc in zip(point_docs, spec.scenarios))),
+        "case": spec.case,
+        "plant": spec.plant,
+        "stop_on_fall": spec.stop_on_fall,
+    }
+
+
+def _meta(spec: SweepSpec, scheduler: str | None, workers: int, complete: bool = False) -> dict:
+    """``_sweep.json``: the sweep file, its fingerprint (``--resume`` compares it), whether every
+    row of the sweep is in the dataset (``complete``; false after a stop), the versions."""
     from ..study.runner import package_versions
 
     return {"name": spec.name, "scenario": spec.scenario, "case": spec.case, "controllers": list(spec.controllers),
             "axes": {a.key: dataset.axis_type(a.values) for a in spec.axes}, "points": len(spec.points),
+            "rows": spec.runs, "complete": complete, "fingerprint": _fingerprint(spec),
             "plant": spec.plant, "stop_on_fall": spec.stop_on_fall, "set": dict(spec.settings),
             "source": spec.source, "sweep_file": spec.document, "scheduler": scheduler or "local",
             "workers": workers, "versions": package_versions(), "metrics": dataset.METRICS}
 
 
-def _check_resumable(root, spec: SweepSpec) -> None:
-    meta = dataset.read_meta(root)
+def _check_resumable(root, spec: SweepSpec) -> bool:
+    """Whether ``--resume`` can go on in the dataset at ``root``: False when there is none (the run
+    is a fresh one); True when it holds this very sweep. Raises DatasetMismatch naming what
+    differs otherwise, also for a dataset without a fingerprint (an older version's) or with a
+    row twice."""
+    root = Path(root)
+    if not root.exists():
+        return False
+    again = "--resume needs the same sweep, or run without --resume to replace it"
+    try:
+        meta = dataset.read_meta(root)
+    except (OSError, ValueError) as e:
+        raise dataset.DatasetMismatch(f"{root}: its {dataset.META_FILE} cannot be read ({e}); {again}") from None
     if not meta:
-        return
-    want = {"axes": {a.key: dataset.axis_type(a.values) for a in spec.axes}, "scenario": spec.scenario,
-            "case": spec.case, "set": dict(spec.settings), "plant": spec.plant, "stop_on_fall": spec.stop_on_fall}
-    differ = [f"{k} {meta.get(k)!r} there, {v!r} here" for k, v in want.items() if meta.get(k) != v]
+        raise dataset.DatasetMismatch(f"{root} has no {dataset.META_FILE}: it is not a sweep's dataset that "
+                                      f"--resume can check; {again}")
+    have = meta.get("fingerprint")
+    if not isinstance(have, dict) or have.get("version") != FINGERPRINT_VERSION:
+        raise dataset.DatasetMismatch(
+            f"{root} was written by an older gsmpc, without the sweep's fingerprint in {dataset.META_FILE}: "
+            f"--resume cannot check that it is the same sweep; run without --resume to replace it")
+    want = _fingerprint(spec)
+    differ = []
+    if have.get("points") != want["points"]:
+        n = have.get("n_points")
+        differ.append(f"the points ({n} there, {want['n_points']} here)" if n != want["n_points"]
+                      else f"the points ({n} each, but not the same values)")
+    if have.get("controllers") != want["controllers"]:
+        differ.append(f"the controllers ({', '.join(have.get('controllers') or [])} there, "
+                      f"{', '.join(want['controllers'])} here)")
+    if have.get("set") != want["set"]:
+        differ.append(f"the settings sweep.set ({meta.get('set')!r} there, {dict(spec.settings)!r} here)")
+    for k in ("case", "plant", "stop_on_fall"):
+        if have.get(k) != want[k]:
+            differ.append(f"{k} ({have.get(k)!r} there, {want[k]!r} here)")
+    if meta.get("scenario") != spec.scenario:
+        differ.append(f"the base scenario ({meta.get('scenario')!r} there, {spec.scenario!r} here)")
+    if have.get("scenarios") != want["scenarios"] and not differ:
+        differ.append(f"the contents of the base scenario {spec.scenario!r} (its scenario file was edited, or "
+                      "a shipped scenario changed)")
+    axes = {a.key: dataset.axis_type(a.values) for a in spec.axes}
+    if meta.get("axes") != axes and not differ:
+        differ.append(f"the axes' types ({meta.get('axes')!r} there, {axes!r} here)")
     if list(meta.get("metrics", {})) != list(dataset.METRICS):  # written by another version's columns
-        differ.append(f"columns {list(meta.get('metrics', {}))} there, {list(dataset.METRICS)} here")
+        differ.append(f"the columns ({', '.join(meta.get('metrics', {}))} there, {', '.join(dataset.METRICS)} here)")
     if differ:
-        raise ValueError(f"{root} holds a different sweep ({'; '.join(differ)}); --resume needs the same sweep, "
-                         "or run without --resume to replace it")
+        raise dataset.DatasetMismatch(f"{root} holds a different sweep: {'; '.join(differ)} differ; {again}")
+    rows = dataset.count_rows(root)
+    keys = dataset.done_keys(root, spec.keys)
+    if rows != len(keys):
+        raise dataset.DatasetMismatch(f"{root} holds {rows - len(keys)} row(s) twice (written by an older gsmpc "
+                                      "without the writer's lock); run without --resume to replace it")
+    return True
 
 
 def run_sweep(spec: SweepSpec, out, scheduler: str | None = None, workers: int | None = None, resume: bool = False,
@@ -374,17 +471,35 @@ def run_sweep(spec: SweepSpec, out, scheduler: str | None = None, workers: int |
     running batches finish their current run, and every finished row is written. ``on_start``
     gets {dashboard, workers, todo, skipped, batches}; ``on_batch(done_rows, todo_rows)`` follows
     progress. ``batch`` fixes the runs per task (default ``batch_size``); the finished rows are
-    written every ``flush_seconds`` (0: after every batch)."""
-    from distributed import Client, Event, wait
+    written every ``flush_seconds`` (0: after every batch).
 
+    The dataset is never lost, mixed or duplicated: the run holds the dataset's lock throughout
+    (``dataset.writer_lock``; another run raises ``dataset.DatasetBusy`` at once). Without
+    ``resume`` the rows go to a hidden staging folder that replaces the dataset as a whole at the
+    end, and also at a stop when it holds rows (then marked ``"complete": false`` in
+    ``_sweep.json``, for ``resume`` to finish); a run that fails (an exception) removes its staging
+    folder and leaves the previous dataset as it was. With ``resume`` the dataset must hold the
+    same sweep (``_check_resumable``; else ``dataset.DatasetMismatch``) and only its missing rows
+    are run and added."""
     root = dataset.dataset_path(out, spec.name)
-    if resume:
-        _check_resumable(root, spec)
     res = SweepResult(root, total=spec.runs)
-    t0 = time.perf_counter()
     if _stopped(stop):  # stopped before it began
         res.stopped, res.stop_reason = True, getattr(stop, "reason", None)
         return res
+    with dataset.writer_lock(root):
+        return _run_locked(spec, root, res, scheduler, workers, resume, stop, on_start, on_batch, batch,
+                           flush_seconds)
+
+
+def _run_locked(spec: SweepSpec, root: Path, res: SweepResult, scheduler, workers, resume, stop, on_start,
+                on_batch, batch, flush_seconds) -> SweepResult:
+    """``run_sweep`` once the dataset's lock is held."""
+    from distributed import Client, Event, wait
+
+    from ..logs.files import remove_stage, stage_dir, swap_in
+
+    in_place = resume and _check_resumable(root, spec)  # else a fresh run, staged
+    t0 = time.perf_counter()
     # The cluster first: nothing in the dataset is touched when it cannot be contacted (or the
     # sweep is stopped meanwhile).
     cluster = None
@@ -405,14 +520,25 @@ def run_sweep(spec: SweepSpec, out, scheduler: str | None = None, workers: int |
             return res
         client = Client(scheduler, timeout="10s")
     flush = None
+    target = root if in_place else stage_dir(root)  # where the parts go
+
+    def commit(complete: bool) -> None:
+        """The dataset's ``_sweep.json`` and, for a fresh run, the swap of the staging folder."""
+        nonlocal target
+        dataset.write_meta(target, _meta(spec, scheduler, workers or 0, complete))
+        if target != root:
+            swap_in(target, root)
+            res.parts = [root / Path(p).relative_to(target) for p in res.parts]
+            target = root
+        res.complete = complete
+
     try:
-        if resume:
+        if in_place:
             skip = dataset.done_keys(root, spec.keys)
+            dataset.write_meta(root, _meta(spec, scheduler, workers or 0, complete=False))  # until it ends
         else:
-            dataset.clear(root)
             skip = set()
         res.skipped = sum(1 for p in spec.points for c in spec.controllers if dataset.row_key(c, p) in skip)
-        dataset.write_meta(root, _meta(spec, scheduler, workers or 0))
         axes = {a.key: dataset.axis_type(a.values) for a in spec.axes}
         if scheduler is not None and workers:
             client.wait_for_workers(workers, timeout=60)
@@ -439,7 +565,7 @@ def run_sweep(spec: SweepSpec, out, scheduler: str | None = None, workers: int |
             for ctrl in list(buffer):
                 rows = buffer.pop(ctrl)  # popped first: a failed write is never written twice
                 if rows:
-                    res.parts.append(dataset.write_part(root, ctrl, rows, axes))
+                    res.parts.append(dataset.write_part(target, ctrl, rows, axes))
                     res.written += len(rows)
             last_flush[0] = time.perf_counter()
 
@@ -478,15 +604,32 @@ def run_sweep(spec: SweepSpec, out, scheduler: str | None = None, workers: int |
         if stop is not None and stop.is_set():
             res.stopped = True
             res.stop_reason = getattr(stop, "reason", None)
-    except BaseException:
+        complete = res.written + res.skipped == res.total
+        if in_place or res.written or complete:
+            commit(complete)  # a stopped fresh run without a finished row keeps the previous dataset
+        else:
+            remove_stage(target)
+    except Exception:
+        if in_place:
+            if flush is not None:
+                flush()  # the rows finished are this sweep's: kept, also when a task failed
+        else:
+            remove_stage(target)  # a failed fresh run: the previous dataset stays as it was
+        raise
+    except BaseException:  # a second stop signal while it waits (KeyboardInterrupt): a stop
         if flush is not None:
-            flush()  # what was finished is kept, also when a task failed
+            flush()
+        if in_place or res.written:
+            commit(False)
+        else:
+            remove_stage(target)
         raise
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
             _kill_children(spare)  # any worker process the close left: none outlives the sweep
+        if target != root:
+            remove_stage(target)
     res.wall = time.perf_counter() - t0
     return res
-
