@@ -165,7 +165,9 @@ def test_a_group_signal_stops_a_sweep_and_keeps_the_rows(tmp_path, sig, workers,
     root = tmp_path / "out" / "small.parquet"
     proc = start_sweep(tmp_path, "--workers", str(workers))
     try:
-        assert wait_for(lambda: list(root.glob("controller=*/part-*.parquet")), 120), "no batch finished"
+        # a fresh run writes into its staging folder beside the dataset until it commits
+        assert wait_for(lambda: list(root.parent.glob(".small.parquet.*.tmp/controller=*/part-*.parquet")), 120), \
+            "no batch finished"
         signal_run(proc, sig, target)
     finally:
         code, err, left = finish(proc)

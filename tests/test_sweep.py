@@ -251,7 +251,8 @@ def test_sigterm_exits_128_plus_15_and_keeps_the_rows(tmp_path):
     root = dataset.dataset_path(out, "small")
     try:
         t0 = time.monotonic()
-        while not list(root.glob("controller=*/part-*.parquet")) and time.monotonic() - t0 < 120:
+        # a fresh run writes into its staging folder beside the dataset until it commits
+        while not list(out.glob(".small.parquet.*.tmp/controller=*/part-*.parquet")) and time.monotonic() - t0 < 120:
             time.sleep(0.05)
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=120)
