@@ -162,7 +162,7 @@ def test_two_concurrent_sweeps_into_one_out_never_duplicate_a_row(tmp_path):
                                 stderr=subprocess.PIPE, text=True, start_new_session=True)
 
     lock = dataset.lock_path(dataset.dataset_path(out, "ds"))
-    first = start()
+    first, others = start(), []
     try:
         t0 = time.monotonic()
         while not (lock.is_file() and lock.read_text().strip() == str(first.pid)):
@@ -173,7 +173,7 @@ def test_two_concurrent_sweeps_into_one_out_never_duplicate_a_row(tmp_path):
         still_running = first.poll() is None
         _, err1 = first.communicate(timeout=120)
     finally:
-        for p in [first, *locals().get("others", [])]:
+        for p in [first, *others]:
             if p.poll() is None:
                 p.kill()
     assert still_running, "the first sweep ended before the others were refused: make it longer"

@@ -120,7 +120,9 @@ def _summary(res) -> str:
 
     lines = [f"gsmpc.sweep: {res.written} row(s) written"
              + (f", {res.skipped} kept from before" if res.skipped else "")
-             + f" in {res.wall:.1f} s -> {res.path}"]
+             + f" in {res.wall:.1f} s -> {res.path}"
+             + (" (the dataset is as it was)" if res.stopped and not res.written
+                else " (incomplete: --resume runs the rest)" if res.stopped else "")]
     try:
         t = dataset.read_table(res.path, [dataset.PARTITION, "fell", "passed"]).to_pylist()
     except Exception:  # nothing written yet
