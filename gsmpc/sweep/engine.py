@@ -520,23 +520,31 @@ def _run_locked(spec: SweepSpec, root: Path, res: SweepResult, scheduler, worker
             return res
         client = Client(scheduler, timeout="10s")
     flush = None
-    target = root if in_place else stage_dir(root)  # where the parts go
+    target = root  # where the parts go: the dataset itself under resume, else the staging folder
+    staged: Path | None = None  # a fresh run's staging folder until it is swapped in
 
     def commit(complete: bool) -> None:
         """The dataset's ``_sweep.json`` and, for a fresh run, the swap of the staging folder."""
-        nonlocal target
+        nonlocal target, staged
         dataset.write_meta(target, _meta(spec, scheduler, workers or 0, complete))
-        if target != root:
-            swap_in(target, root)
-            res.parts = [root / Path(p).relative_to(target) for p in res.parts]
-            target = root
+        if staged is not None:
+            swap_in(staged, root)
+            res.parts = [root / Path(p).relative_to(staged) for p in res.parts]
+            target, staged = root, None
         res.complete = complete
+
+    def discard() -> None:
+        nonlocal staged
+        if staged is not None:
+            remove_stage(staged)
+            staged = None
 
     try:
         if in_place:
             skip = dataset.done_keys(root, spec.keys)
             dataset.write_meta(root, _meta(spec, scheduler, workers or 0, complete=False))  # until it ends
         else:
+            staged = target = stage_dir(root)
             skip = set()
         res.skipped = sum(1 for p in spec.points for c in spec.controllers if dataset.row_key(c, p) in skip)
         axes = {a.key: dataset.axis_type(a.values) for a in spec.axes}
@@ -608,13 +616,13 @@ def _run_locked(spec: SweepSpec, root: Path, res: SweepResult, scheduler, worker
         if in_place or res.written or complete:
             commit(complete)  # a stopped fresh run without a finished row keeps the previous dataset
         else:
-            remove_stage(target)
+            discard()
     except Exception:
         if in_place:
             if flush is not None:
                 flush()  # the rows finished are this sweep's: kept, also when a task failed
         else:
-            remove_stage(target)  # a failed fresh run: the previous dataset stays as it was
+            discard()  # a failed fresh run: the previous dataset stays as it was
         raise
     except BaseException:  # a second stop signal while it waits (KeyboardInterrupt): a stop
         if flush is not None:
@@ -622,14 +630,13 @@ def _run_locked(spec: SweepSpec, root: Path, res: SweepResult, scheduler, worker
         if in_place or res.written:
             commit(False)
         else:
-            remove_stage(target)
+            discard()
         raise
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
             _kill_children(spare)  # any worker process the close left: none outlives the sweep
-        if target != root:
-            remove_stage(target)
+        discard()
     res.wall = time.perf_counter() - t0
     return res
