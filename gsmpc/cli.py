@@ -150,6 +150,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--plant", choices=list(PLANTS), default="mujoco", help="simulated plant (default: mujoco)")
     ap.add_argument("--controller", choices=list(CONTROLLERS), default="gsmpc",
                     help="; ".join(f"{k}: {h}" for k, (_, h) in CONTROLLERS.items()))
+    ap.add_argument("--policy", metavar="MODULE:CALLABLE",
+                    help="with --controller policy: the callable u = f(X, x_d), X = [x, x_dot, theta, theta_dot] "
+                         "(e.g. gsmpc.control.policy:lqr_policy)")
     ap.add_argument("--model", choices=[k.value for k in ModelKind], default=ModelKind.AFFINE.value,
                     help="linear models: affine (drift f(X_o) kept, default), paper (A_i X + B_i U, eqs. 27/30) "
                          "or delta (A_i (X - X_o) + B_i U)")
@@ -277,8 +280,15 @@ def parse_options(argv: Sequence[str] | None = None):
                 import daqp  # noqa: F401
             except ImportError:
                 raise BadInput("--qp-solver daqp needs the daqp package: pip install 'gsmpc[daqp]'") from None
+        if (a.controller == "policy") != (a.policy is not None):
+            raise BadInput("--controller policy needs --policy MODULE:CALLABLE" if a.policy is None
+                           else "--policy is for --controller policy")
+        if a.policy is not None:
+            from .control.policy import check_policy
+
+            check_policy(a.policy)  # importable, callable, a finite force on the upright state
         config = ControllerConfig(kind=a.controller, model=a.model, governor=governor,
-                                  mpc=MPCSettings(solver=a.qp_solver))
+                                  mpc=MPCSettings(solver=a.qp_solver), policy=a.policy)
         Ts = config.mpc.Ts
         if a.duration is not None:
             d = a.duration

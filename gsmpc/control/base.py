@@ -33,7 +33,12 @@ CONTROLLERS: dict[str, tuple[str, str]] = {
     "lqr": ("gsmpc.control.lqr:LQR", "a saturated LQR at theta = 0 behind the same governor"),
     "tracking": ("gsmpc.control.tracking:Tracking", "a near-time-optimal plan tracked by a TV-LQR, then GSMPC"),
     "nmpc": ("gsmpc.control.nmpc:NMPC", "a nonlinear MPC on eq. 14 (CasADi + IPOPT)"),
+    "policy": ("gsmpc.control.policy:Policy", "any callable u = f(X, x_d), named by --policy module:callable"),
 }
+
+
+#: The policy controller's callable unless one is named (gsmpc.control.policy).
+DEFAULT_POLICY = "gsmpc.control.policy:lqr_policy"
 
 
 @dataclass(frozen=True)
@@ -47,6 +52,9 @@ class ControllerConfig:
     mpc          MPCSettings of every MPC in the bank
     governor     reference-governor lead [m] (None: the controller sees the plain step)
     hysteresis   switching hysteresis [rad]; 0 is the paper's rule
+    policy       kind "policy" only: the callable "module:callable" that maps (X, x_d) to u
+                 (gsmpc.control.policy; default there its example, DEFAULT_POLICY, the LQR as a
+                 function); None for every other kind (and left out of ``as_dict``)
     """
 
     kind: str = "gsmpc"
@@ -54,6 +62,7 @@ class ControllerConfig:
     mpc: MPCSettings = field(default_factory=MPCSettings)
     governor: float | None = GOVERNOR_LEAD
     hysteresis: float = 0.0
+    policy: str | None = None
 
     def __post_init__(self):
         if self.kind not in CONTROLLERS:
@@ -68,11 +77,19 @@ class ControllerConfig:
         h = self.hysteresis
         if isinstance(h, bool) or not isinstance(h, (int, float)) or not (math.isfinite(h) and h >= 0):
             raise ValueError(f"hysteresis must be a finite number >= 0 [rad], got {h!r}")
+        if self.kind == "policy" and self.policy is None:
+            object.__setattr__(self, "policy", DEFAULT_POLICY)
+        if self.kind != "policy" and self.policy is not None:
+            raise ValueError(f"policy= is for kind 'policy', not {self.kind!r}")
+        if self.policy is not None and (not isinstance(self.policy, str) or self.policy.count(":") != 1):
+            raise ValueError(f"policy must be 'module:callable', got {self.policy!r}")
 
     def as_dict(self) -> dict:
         d = asdict(self)
         d["model"] = self.model.value
         d["mpc"]["terminal"] = self.mpc.terminal.value
+        if self.policy is None:  # only the policy controller has one
+            del d["policy"]
         return d
 
 
