@@ -288,6 +288,10 @@ def run_study(scenarios: Sequence[Scenario], opts: RunOptions, stop: StopToken |
             ex.shutdown(wait=False, cancel_futures=True)
         for st in stages.values():
             remove_stage(st)
+    if folders:  # the report page of the whole output folder (gsmpc.report)
+        from ..report import write_report
+
+        write_report(Path(opts.out))
     results = [done[(sc.name, c)] for sc, c in units if (sc.name, c) in done]
     interrupted = stop.is_set() or any(r.interrupted for r in results)
     return StudyResult(results, interrupted, stop.reason, folders, jobs)
