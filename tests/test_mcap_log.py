@@ -16,7 +16,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from gsmpc.logs.mcap_sink import SCENE_RATE, McapRecorder, scene_period_ns, state_json_schema
+from gsmpc.logs.mcap_sink import SCENE_RATE, TOPIC_VIDEO, McapRecorder, scene_period_ns, state_json_schema
 from gsmpc.logs.scene import FORCE_SCALE
 from fakes import EVENTS, FIELDS, TS, fake_info, fake_rows, feed
 
@@ -419,7 +419,22 @@ def test_foxglove_layout_matches_the_channels():
             assert {k.removeprefix("frame:") for k in cfg["transforms"]} == {"world", "cart", "pole_pivot", "pole"}
         elif kind == "RosOut":  # Foxglove's Log panel
             assert cfg["topicToRender"] == "/log"
+        elif kind == "Image":  # the rendered plant of --video
+            assert cfg["imageMode"]["imageTopic"] == TOPIC_VIDEO
         else:
             pytest.fail(f"unexpected panel {pid}")
     assert {"x", "theta", "u", "controller"} <= plotted
-    assert {pid.split("!")[0] for pid in panels} == {"3D", "Plot", "RosOut"}
+    assert {pid.split("!")[0] for pid in panels} == {"3D", "Plot", "RosOut", "Image"}
+
+
+def test_foxglove_layout_titles_legends_and_frames():
+    """Titles for Foxglove and Lichtblick alike; legends above the plots in a narrow sidebar; the
+    3D panel preloads /tf, so the followed frame `cart` exists from the first frame on."""
+    layout = json.loads((Path(__file__).resolve().parents[1] / "docs" / "foxglove-layout.json").read_text())
+    for pid, cfg in layout["configById"].items():
+        assert cfg["foxglovePanelTitle"] and cfg["lichtblickPanelTitle"] == cfg["foxglovePanelTitle"], pid
+        if pid.startswith("Plot!"):
+            assert cfg["legendDisplay"] == "top" and cfg["sidebarDimension"] <= 120, pid
+    three = layout["configById"]["3D!gsmpc"]
+    assert three["followTf"] == "cart" and three["followMode"] == "follow-position"
+    assert three["scene"]["transforms"]["enablePreloading"] is True
