@@ -156,6 +156,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a setting over every scenario's, e.g. controller.horizon=40, controller.plan.force_reserve=5, "
                          "estimator.q_velocity=2e-3 (repeatable; the keys: docs/scenarios.md)")
+    ap.add_argument("--policy", metavar="MODULE:CALLABLE",
+                    help="with --controller policy: the callable u = f(X, x_d), X = [x, x_dot, theta, theta_dot] "
+                         "(default gsmpc.control.policy:lqr_policy); = --set controller.policy=...")
     ap.add_argument("--model", choices=[k.value for k in ModelKind], default=None,
                     help="linear models: affine (drift f(X_o) kept, default), paper (A_i X + B_i U, eqs. 27/30) "
                          "or delta (A_i (X - X_o) + B_i U); = --set controller.model=...")
@@ -271,7 +274,7 @@ def parse_options(argv: Sequence[str] | None = None):
                 notes.append(f"--jobs {jobs} is more than the {cpus} CPUs here: using {cpus}")
                 jobs = cpus
         settings: list[tuple[str, object]] = []
-        for name, key in (("controller", "kind"), ("model", "model"), ("qp_solver", "solver")):
+        for name, key in (("controller", "kind"), ("policy", "policy"), ("model", "model"), ("qp_solver", "solver")):
             if getattr(a, name) is not None:
                 settings.append((f"controller.{key}", getattr(a, name)))
         if a.governor is not None:
@@ -300,6 +303,11 @@ def parse_options(argv: Sequence[str] | None = None):
                 estimator_settings(sc, base)
         except SettingsError as e:
             raise BadInput(str(e)) from None
+        for c in configs.values():
+            if c.kind == "policy":
+                from .control.policy import check_policy
+
+                check_policy(c.settings.policy)  # importable, callable, a finite force on the upright state
         if any(c.mpc.solver == "daqp" for c in configs.values()):
             try:
                 import daqp  # noqa: F401

@@ -35,6 +35,7 @@ CONTROLLERS: dict[str, tuple[str, str]] = {
     "lqr": ("gsmpc.control.lqr:LQR", "a saturated LQR at theta = 0 behind the same governor"),
     "tracking": ("gsmpc.control.tracking:Tracking", "a near-time-optimal plan tracked by a TV-LQR, then GSMPC"),
     "nmpc": ("gsmpc.control.nmpc:NMPC", "a nonlinear MPC on eq. 14 (CasADi + IPOPT)"),
+    "policy": ("gsmpc.control.policy:Policy", "any callable u = f(X, x_d), named by --policy module:callable"),
 }
 
 

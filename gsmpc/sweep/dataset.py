@@ -75,7 +75,10 @@ def _pa():
 
 
 def axis_type(values: Sequence[Any]) -> str:
-    """int64 for an all-integer axis (seeds), else float64."""
+    """int64 for an all-integer axis (seeds), string for an all-text one (a policy's path, a model
+    kind), else float64."""
+    if all(isinstance(v, str) for v in values):
+        return "string"
     return "int64" if all(isinstance(v, int) and not isinstance(v, bool) for v in values) else "float64"
 
 
