@@ -137,3 +137,22 @@ def test_a_sweep_refuses_list_valued_axes_and_bad_points(tmp_path):
         with pytest.raises(SweepFileError) as e:
             load_sweep(path)
         assert needle in str(e.value), str(e.value)
+
+
+def test_a_large_grid_says_that_it_is_being_built(tmp_path, monkeypatch):
+    pytest.importorskip("pyarrow")
+    from gsmpc.sweep import spec as spec_module
+    from gsmpc.sweep.spec import load_sweep
+
+    monkeypatch.setattr(spec_module, "PROGRESS_POINTS", 100)  # the real one is 20 000 points: seconds
+    PROGRESS_POINTS = 100
+    n = 12
+    path = tmp_path / "big.toml"
+    path.write_text('[sweep]\nname = "big"\nscenario = "pulse_xd1"\ncase = "A"\ncontrollers = ["gsmpc"]\n'
+                    f'[[sweep.axis]]\nkey = "plant.eta"\ngrid = {{ start = 5.0, stop = 20.0, num = {n} }}\n'
+                    f'[[sweep.axis]]\nkey = "initial.theta"\ngrid = {{ start = -0.3, stop = 0.3, num = {n} }}\n')
+    calls = []
+    spec = load_sweep(path, lambda done, total: calls.append((done, total)))
+    assert len(spec.points) == n * n >= PROGRESS_POINTS
+    assert 10 <= len(calls) <= 11 and calls[0] == (0, n * n) and all(t == n * n for _, t in calls)
+    assert [d for d, _ in calls] == sorted(d for d, _ in calls)

@@ -93,6 +93,7 @@ def test_pole_push_rests_leaning_at_the_only_equilibrium():
     assert tr["theta"][-1] == pytest.approx(-math.atan2(1.0, PARAMS.m * PARAMS.g), abs=math.radians(0.1))
 
 
+@pytest.mark.slow  # long: in the slow suite, which CI runs too
 @pytest.mark.study_run
 def test_a_push_scenario_is_passed_offset_free_and_failed_without_the_estimator():
     """push_xd1 judged end to end on the ODE plant (30 s): the Kalman filter's run passes the

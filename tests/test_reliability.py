@@ -44,7 +44,7 @@ def _limit_file_size(nbytes):
     return apply
 
 
-@pytest.mark.parametrize("limit", [40_000, 200_000])
+@pytest.mark.parametrize("limit", [40_000, pytest.param(200_000, marks=pytest.mark.slow)])
 def test_a_write_failure_is_one_clear_line_and_the_old_run_stays(tmp_path, limit):
     out = tmp_path / "runs"
     args = ["--scenario", "pulse_xd1", "--case", "A", "--duration", "10", "--jobs", "1"]

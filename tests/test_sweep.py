@@ -162,6 +162,7 @@ def free_port():
         return s.getsockname()[1]
 
 
+@pytest.mark.slow  # long: in the slow suite, which CI runs too
 def test_a_dask_scheduler_and_two_dask_workers_give_the_same_rows(local_run, tmp_path):
     _, local_root, _ = local_run
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))

@@ -147,6 +147,7 @@ def test_the_lock_dies_with_its_process(tmp_path):
 CONCURRENT = SPEC.replace("grid = { start = 0, stop = 5, num = 6 }", "grid = { start = 0, stop = 39, num = 40 }")
 
 
+@pytest.mark.slow  # long: in the slow suite, which CI runs too
 def test_two_concurrent_sweeps_into_one_out_never_duplicate_a_row(tmp_path):
     """The red team's case: the same spec started twice at once into one --out (real
     LocalClusters, through the command line). The second (and a third with --resume) is refused

@@ -79,6 +79,7 @@ def test_the_check_catches_a_wrong_model(plans):
     assert np.abs(X - plan.X).max() > 10 * STATE_TOL
 
 
+@pytest.mark.slow  # long: in the slow suite, which CI runs too
 def test_theta_limit_is_met_and_costs_time(plans):
     loose = plans[1.0]  # 55 deg: not reached on a 1 m move
     tight = tj.plan_move(1.0, PARAMS, tj.PlanSettings(theta_limit=math.radians(20.0)))

@@ -76,7 +76,7 @@ COPY = ("gsmpc", "models", "tests", "pyproject.toml")
 #: Extra pytest arguments of every run: quiet, no cache files, stop at the first failure, and
 #: without the full 30 s study runs of the fast suite (seconds per mutant; the module's synthetic
 #: tests are the ones meant to catch its mutants). As [tool.mutmut]'s pytest_add_cli_args.
-PYTEST_ARGS = ["-q", "-x", "-p", "no:cacheprovider", "-m", "not slow and not viewer and not study_run"]
+PYTEST_ARGS = ["-q", "-x", "-p", "no:cacheprovider", "-n", "0", "-m", "not slow and not viewer and not study_run"]
 
 
 @dataclass

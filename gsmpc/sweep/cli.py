@@ -139,6 +139,14 @@ def _summary(res) -> str:
     return "\n".join(lines)
 
 
+_T_START = time.perf_counter()
+
+
+def _building_points(done: int, total: int) -> None:
+    print(f"gsmpc.sweep: building the points: {done}/{total} ({time.perf_counter() - _T_START:.0f} s)",
+          file=sys.stderr, flush=True)
+
+
 def run_main(argv: Sequence[str]) -> int:
     args = build_parser().parse_args(argv)
     stop = StopToken()
@@ -180,7 +188,7 @@ def _run(args, stop: StopToken, caught: list[int]) -> int:
     if args.scheduler is not None and "://" not in args.scheduler:
         return _fail(f"--scheduler must be an address such as tcp://HOST:8786, got {args.scheduler!r}")
     try:
-        spec = load_sweep(args.spec)
+        spec = load_sweep(args.spec, _building_points)
     except SweepFileError as e:
         return _fail(str(e))
     cpus = os.cpu_count() or 1

@@ -28,7 +28,7 @@ import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -43,6 +43,9 @@ __all__ = ["SweepFileError", "Axis", "SweepSpec", "load_sweep", "parse_sweep", "
 #: Most points (runs per controller) one sweep may ask for. A million runs is some 100 core-hours
 #: (docs/robustness.md); beyond it an extra zero is more likely a typo than a plan.
 MAX_POINTS = 1_000_000
+#: From this many points on, building them (each one a scenario checked like a file's: some 0.3 ms)
+#: takes seconds to minutes, and ``load_sweep``'s ``progress(done, total)`` is called every 10 %.
+PROGRESS_POINTS = 20_000
 
 #: Random-axis distributions -> their parameters (all required besides n and seed).
 DISTRIBUTIONS: dict[str, tuple[str, ...]] = {
@@ -315,7 +318,8 @@ def _string_list(v: Any, key: str, source: str) -> tuple[str, ...]:
     return tuple(v)
 
 
-def parse_sweep(doc: Mapping[str, Any], source: str, base_dir: Path | None = None) -> SweepSpec:
+def parse_sweep(doc: Mapping[str, Any], source: str, base_dir: Path | None = None,
+                progress: Callable[[int, int], None] | None = None) -> SweepSpec:
     """A sweep from a parsed TOML document; ``source`` names the file in messages and ``base_dir``
     is where a relative ``scenario_file`` is looked for."""
     if set(doc) != {"sweep"}:
@@ -413,7 +417,10 @@ def parse_sweep(doc: Mapping[str, Any], source: str, base_dir: Path | None = Non
         raise _err(source, "sweep.axis", "give the same point twice (a random axis drew a value twice?); "
                    "each point is one row, keyed by its values")
     scenarios = []
-    for p in points:
+    every = max(1, len(points) // 10) if progress is not None and len(points) >= PROGRESS_POINTS else 0
+    for i, p in enumerate(points):
+        if every and i % every == 0:
+            progress(i, len(points))
         try:
             scenarios.append(_scenario(table, dict(zip(keys, p)), origin))
         except ScenarioFileError as e:
@@ -440,12 +447,12 @@ def _check_controllers(scenarios, controllers, source: str) -> None:
                 raise _err(source, "sweep.controllers", f"{c!r} cannot run these points: {e}") from None
 
 
-def load_sweep(path) -> SweepSpec:
+def load_sweep(path, progress: Callable[[int, int], None] | None = None) -> SweepSpec:
     """The sweep of a TOML file, or a shipped sweep by name (``shipped_sweeps``)."""
     p = Path(path)
     if not p.exists() and str(path) in shipped_sweeps():
         res = resources.files(__package__).joinpath(shipped_sweeps()[str(path)])
-        return parse_sweep(tomllib.loads(res.read_text(encoding="utf-8")), f"{path} (shipped)")
+        return parse_sweep(tomllib.loads(res.read_text(encoding="utf-8")), f"{path} (shipped)", None, progress)
     try:
         doc = read_toml(p)
     except OSError as e:
@@ -453,7 +460,7 @@ def load_sweep(path) -> SweepSpec:
                              f"{', '.join(shipped_sweeps())}") from None
     except ValueError as e:
         raise SweepFileError(f"{p}: {e}") from None
-    return parse_sweep(doc, str(p), p.parent)
+    return parse_sweep(doc, str(p), p.parent, progress)
 
 
 def shipped_sweeps() -> dict[str, str]:
