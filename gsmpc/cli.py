@@ -135,9 +135,9 @@ class Terminal:
 
 # -- options ------------------------------------------------------------------------------------
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(prog: str = "python -m gsmpc.sim") -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
-        prog="python -m gsmpc.sim",
+        prog=prog,
         description="Run the paper's scenarios (or your own): gain-scheduled MPC of a cart-inverted pendulum "
                     "on MuJoCo.",
     )
@@ -233,11 +233,12 @@ def _check_url(url: str) -> str:
     return u
 
 
-def parse_options(argv: Sequence[str] | None = None):
-    """(scenarios, RunOptions, list_only, check, quiet, notes). Exits 2 on bad input."""
+def parse_options(argv: Sequence[str] | None = None, prog: str = "python -m gsmpc.sim"):
+    """(scenarios, RunOptions, list_only, check, quiet, notes). Exits 2 on bad input, the message
+    under ``prog``'s name (another command that validates its options here: gsmpc.play)."""
     from .study.runner import RunOptions, controller_config, estimator_settings
 
-    ap = build_parser()
+    ap = build_parser(prog)
     a = ap.parse_args(argv)
     notes: list[str] = []
     try:
