@@ -428,7 +428,7 @@ def _target_marker(viewer, x_d: float) -> None:
 def _overlay(viewer, p: _Play, t: float, fu_pole: float, fu_cart: float) -> None:
     state = "PAUSED" if p.paused else p.controller.config.kind
     viewer.set_texts((None, None, "t\nx_d\ncontroller\npull pole\npull cart",
-                      f"{t:.2f} s\n{p.x_d:g} m\n{state}\n{fu_pole:+.1f} N\n{fu_cart:+.1f} N"))
+                      f"{t:.2f} s\n{p.x_d:g} m\n{state}\n{fu_pole + 0.0:+.1f} N\n{fu_cart + 0.0:+.1f} N"))
 
 
 # -- the command ------------------------------------------------------------------------------------
