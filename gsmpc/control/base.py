@@ -17,7 +17,7 @@ from typing import Any, ClassVar, Mapping, NamedTuple
 
 import numpy as np
 
-from ..logs.records import CONTROLLER_FIELD, Field
+from ..model.fields import CONTROLLER_FIELD, Field
 from ..model.linearize import ModelKind
 from ..model.params import PARAMS, Params
 from ..settings import SettingsError, apply, flat, keys

@@ -30,7 +30,7 @@ from typing import ClassVar, NamedTuple
 import numpy as np
 import scipy.linalg as sla
 
-from ..logs.records import Field
+from ..model.fields import Field
 from ..model.dynamics import f, jacobians
 from ..model.linearize import OPERATING_ANGLES, ModelKind, model_bank, zoh_series
 from ..model.params import PARAMS, Params

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 
-from ..logs.records import CONTROLLER_FIELD, Field
+from ..model.fields import CONTROLLER_FIELD, Field
 from ..model.linearize import OPERATING_ANGLES
 from ..model.params import PARAMS, Params
 from .base import Controller, ControllerConfig, Decision

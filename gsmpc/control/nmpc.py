@@ -7,7 +7,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..logs.records import CONTROLLER_FIELD, Field
+from ..model.fields import CONTROLLER_FIELD, Field
 from ..model.linearize import linearize
 from ..model.params import PARAMS, Params
 from .base import Controller, ControllerConfig, Decision

@@ -25,7 +25,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..logs.records import CONTROLLER_FIELD, Field
+from ..model.fields import CONTROLLER_FIELD, Field
 from ..model.params import PARAMS, Params
 from .base import Controller, ControllerConfig, Decision
 from .governor import GOVERNOR_LEAD, governed_target

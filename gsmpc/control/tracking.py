@@ -9,7 +9,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..logs.records import CONTROLLER_FIELD, Field
+from ..model.fields import CONTROLLER_FIELD, Field
 from ..model.dynamics import jacobians
 from ..model.linearize import zoh_series
 from ..model.params import PARAMS, Params

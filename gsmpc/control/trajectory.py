@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..logs.files import atomic_write
+from ..files import atomic_write
 from ..model.params import PARAMS, Params
 
 __all__ = ["FORCE_RESERVE", "THETA_LIMIT", "PlanSettings", "Plan", "PlanError", "plan_move", "get_plan",

@@ -1,64 +1,16 @@
-"""What a run records: the field table shared by the CSV, MCAP and Rerun logs, the identity of a
-case, and the sink protocol that every log writer implements."""
+"""What a run records: the identity of a case, the CSV's column choice, and the sink protocol that
+every log writer implements. The field table itself (Field, STATE_FIELDS, CONTROLLER_FIELD,
+record_fields) is gsmpc.model.fields, re-exported here."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+from ..model.fields import CONTRACT_COLUMNS, CONTROLLER_FIELD, STATE_FIELDS, Field, record_fields  # noqa: F401
+
 __all__ = ["Field", "STATE_FIELDS", "CONTROLLER_FIELD", "CaseInfo", "CaseSink", "ScenarioSink",
            "record_fields", "csv_columns", "CONTRACT_COLUMNS", "RecorderSink"]
-
-
-@dataclass(frozen=True)
-class Field:
-    """One column of a run's records.
-
-    kind is a JSON Schema type ("number", "integer", "string" or "boolean"). ``wall_clock``
-    marks a value measured in real time (a solve time): such columns differ between two runs of
-    the same command, so the CSV and the MCAP /state leave them out unless asked for (--timings).
-    """
-
-    name: str
-    unit: str
-    kind: str
-    description: str
-    wall_clock: bool = False
-
-
-#: The plant's side of every row: time, state, input, disturbances, target (the CSV contract's
-#: first nine columns, in this order).
-STATE_FIELDS: tuple[Field, ...] = (
-    Field("t", "s", "number", "simulation time at the start of the control step"),
-    Field("x", "m", "number", "cart position"),
-    Field("x_dot", "m/s", "number", "cart velocity"),
-    Field("theta", "rad", "number", "pole angle, 0 upright, > 0 leans toward -x"),
-    Field("theta_dot", "rad/s", "number", "pole angular velocity"),
-    Field("u", "N", "number", "driving force on the cart, held over the control step"),
-    Field("f_m", "N", "number", "disturbance on the pole's centre of mass (along -x when > 0), at t"),
-    Field("f_M", "N", "number", "disturbance on the cart (along -x when > 0), at t"),
-    Field("x_ref", "m", "number", "the scenario's desired cart position x_d"),
-)
-
-#: The tenth contract column; every controller reports it first among its diagnostics.
-CONTROLLER_FIELD = Field("controller", "", "integer",
-                         "index of the active control law in the controller's bank (0 for a single law)")
-
-#: The CSV contract: these columns come first, in this order, in every CSV.
-CONTRACT_COLUMNS: tuple[str, ...] = tuple(f.name for f in STATE_FIELDS) + (CONTROLLER_FIELD.name,)
-
-
-def record_fields(diagnostics: tuple[Field, ...], extra: tuple[Field, ...] = ()) -> tuple[Field, ...]:
-    """The row of a run: STATE_FIELDS, then the controller's diagnostics (CONTROLLER_FIELD first),
-    then ``extra`` (the sensor's reading and the estimate, when there are any)."""
-    if not diagnostics or diagnostics[0] != CONTROLLER_FIELD:
-        raise ValueError("a controller's diagnostics must start with CONTROLLER_FIELD (the contract's "
-                         "'controller' column)")
-    names = [f.name for f in STATE_FIELDS + tuple(diagnostics) + tuple(extra)]
-    dup = sorted({n for n in names if names.count(n) > 1})
-    if dup:
-        raise ValueError(f"diagnostic field names clash with the row's: {dup}")
-    return STATE_FIELDS + tuple(diagnostics) + tuple(extra)
 
 
 def csv_columns(fields: tuple[Field, ...], timings: bool = False) -> tuple[str, ...]:

@@ -1,0 +1,56 @@
+"""The import direction between gsmpc's parts, read from the source (nothing is imported): the
+controllers, the model and the plant stand below the log writers, and the safe-writing module
+(gsmpc/files.py) below everything."""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PKG = Path(__file__).resolve().parents[1] / "gsmpc"
+
+
+def imported(path: Path) -> set[str]:
+    """The gsmpc modules ``path`` imports, as dotted names (relative imports resolved)."""
+    mod = ".".join(path.relative_to(PKG.parent).with_suffix("").parts)
+    pkg = mod.rsplit(".", 1)[0]  # the package a relative import starts from (also for __init__)
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                parts = pkg.split(".")
+                base = parts[: len(parts) - node.level + 1]
+                name = ".".join(base + ([node.module] if node.module else []))
+            else:
+                name = node.module or ""
+            if node.module:
+                out.add(name)
+            else:
+                out.update(f"{name}.{a.name}" for a in node.names)
+        elif isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+    return {m for m in out if m == "gsmpc" or m.startswith("gsmpc.")}
+
+
+def test_imported_resolves_relative_imports():
+    got = imported(PKG / "control" / "lqr.py")
+    assert "gsmpc.model.fields" in got
+
+
+#: part -> the parts it must not import
+FORBIDDEN = {
+    "control": ("gsmpc.logs", "gsmpc.study", "gsmpc.sweep", "gsmpc.cli"),
+    "model": ("gsmpc.logs", "gsmpc.control", "gsmpc.plant", "gsmpc.study", "gsmpc.sweep", "gsmpc.cli"),
+    "plant": ("gsmpc.logs", "gsmpc.control", "gsmpc.study", "gsmpc.sweep", "gsmpc.cli"),
+}
+
+
+@pytest.mark.parametrize("part", sorted(FORBIDDEN))
+def test_part_stays_below(part):
+    bad = [(str(f.relative_to(PKG.parent)), m) for f in sorted((PKG / part).rglob("*.py"))
+           for m in sorted(imported(f)) if m.startswith(FORBIDDEN[part])]
+    assert bad == []
+
+
+def test_files_module_imports_nothing_of_gsmpc():
+    assert imported(PKG / "files.py") == set()
