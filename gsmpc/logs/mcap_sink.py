@@ -36,18 +36,19 @@ All values are strings, as MCAP requires.
 A case is written to ``<case>.mcap.part`` and renamed to ``<case>.mcap`` only after the summary
 and index are written (end_case, or close() for a case still open). A process killed hard leaves
 only the ``.part`` file.
+
+The file format is gsmpc.logs.mcap_file and the Foxglove encoding gsmpc.logs.foxglove; this
+module writes a case with them and re-exports the names it always had (state_json_schema,
+verify_mcap, the FRAME_* names).
 """
 
 from __future__ import annotations
 
-import functools
 import json
 import math
 import operator
 import os
-import struct
 import sys
-import zlib
 from pathlib import Path
 from typing import IO, Any
 
@@ -55,17 +56,14 @@ from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 import numpy as np
-import zstandard
-from mcap.data_stream import RecordBuilder
-from mcap.opcode import Opcode
-from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Metadata, MetadataIndex,
-                          Schema, Statistics, SummaryOffset)
 from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import MCAP0_MAGIC, CompressionType
-from mcap_protobuf.schema import build_file_descriptor_set
+from mcap.writer import CompressionType
 
 from .. import __version__ as gsmpc_version
-from .files import WriteError, commit, discard, temp_path
+from ..files import WriteError, commit, discard, temp_path
+from .foxglove import (FRAME_CART, FRAME_PIVOT, FRAME_POLE, FRAME_WORLD, _LEVELS, _TF_LAYOUT,  # noqa: F401
+                       _json_texts, _set_stamp, _stringify, _to_ns, register_schema, state_json_schema)
+from .mcap_file import McapFileWriter, verify_mcap  # noqa: F401
 from .records import CaseInfo, RecorderSink
 from .scene import ARROW_OFFSET, COLORS, FORCE_SCALE, GEOMETRY
 
@@ -81,8 +79,6 @@ TOPIC_VIDEO = "/video"
 #: frame_id of the /video frames: the MJCF camera they are drawn from.
 FRAME_VIDEO = "camera_track"
 
-FRAME_WORLD, FRAME_CART, FRAME_PIVOT, FRAME_POLE = "world", "cart", "pole_pivot", "pole"
-
 #: Rate of the /scene messages [Hz]. The scene's entities are frame-locked to the frames that
 #: /tf moves at every control step, so the cart and pole move at the control rate whatever this
 #: rate is; only the force arrow's length follows u at this rate. 10 Hz keeps the arrow smooth
@@ -94,355 +90,6 @@ SCENE_RATE = 10.0
 def scene_period_ns(rate: float, Ts: float) -> int:
     """The interval between two /scene messages [ns]: 1/rate, but never below one control step."""
     return max(int(round(1e9 / float(rate))), int(round(float(Ts) * 1e9)))
-
-_LEVELS = {
-    "debug": Log.DEBUG,
-    "info": Log.INFO,
-    "warn": Log.WARNING,
-    "warning": Log.WARNING,
-    "error": Log.ERROR,
-    "fatal": Log.FATAL,
-    "critical": Log.FATAL,
-}
-
-_JSON_TYPES = {"number", "integer", "string", "boolean"}
-
-
-def state_json_schema(fields) -> dict[str, Any]:
-    """JSON Schema of a /state message, built from a run's record ``fields``.
-
-    Each property has a single ``type`` (Foxglove's JSON-Schema reader accepts no type lists), a
-    ``description`` ending in the unit, and the unit again in a ``unit`` keyword ("" when the field
-    has none). NaN and infinities, which JSON cannot represent, are written as ``null``.
-    """
-    properties: dict[str, Any] = {}
-    for f in fields:
-        if f.kind not in _JSON_TYPES:
-            raise ValueError(f"field {f.name!r}: unsupported kind {f.kind!r}")
-        description = f"{f.description} [{f.unit}]" if f.unit else f.description
-        properties[f.name] = {"type": f.kind, "description": description, "unit": f.unit}
-    return {
-        "$schema": "https://json-schema.org/draft/2020-12/schema",
-        "$id": "gsmpc.State",
-        "title": "gsmpc.State",
-        "description": "State, input and controller status of the cart-inverted pendulum at one "
-        "control step (gsmpc.logs.records)",
-        "type": "object",
-        "properties": properties,
-        "required": [f.name for f in fields],
-        "additionalProperties": False,
-    }
-
-
-def _to_ns(t: float) -> int:
-    ns = int(round(float(t) * 1e9))
-    if ns < 0:
-        raise ValueError(f"MCAP times are unsigned: sim time t = {t!r} s < 0")
-    return ns
-
-
-def _set_stamp(stamp: Any, ns: int) -> None:
-    stamp.seconds, stamp.nanos = divmod(ns, 1_000_000_000)
-
-
-def _stringify(value: Any) -> str:
-    if isinstance(value, str):
-        return value
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (list, tuple)):
-        return json.dumps([v if isinstance(v, (int, float, str, bool)) or v is None else str(v)
-                           for v in value])
-    return str(value)
-
-
-class McapFileWriter:
-    """A minimal MCAP writer for files written in one go: schemas, channels and metadata go
-    straight into the data section; messages are added in batches (``add_messages``) and packed
-    into zstd/lz4 chunks with their message indexes; ``finish`` writes the summary (schemas,
-    channels, statistics, chunk and metadata indexes, summary offsets) and the footer.
-
-    The mcap package's Writer builds a record object per message (about 7 us per message here);
-    this one packs a message's record header with one ``struct.pack``. The records follow the
-    MCAP specification, and the mcap package's reader and the official TypeScript reader read
-    the files (tests/test_mcap_log.py, tests/test_viewers.py). ``register_schema`` and
-    ``register_channel`` have the signatures of mcap's Writer, so ``mcap_protobuf``'s
-    ``register_schema(writer, cls)`` works with it.
-    """
-
-    def __init__(self, stream: IO[bytes], *, compression: CompressionType, chunk_size: int,
-                 library: str) -> None:
-        self._stream = stream
-        self._compression = compression
-        self._chunk_size = int(chunk_size)
-        self._schemas: list[Schema] = []
-        self._channels: list[Channel] = []
-        self._chunk_indexes: list[ChunkIndex] = []
-        self._metadata_indexes: list[MetadataIndex] = []
-        self._counts: dict[int, int] = {}
-        self._n = 0
-        self._t_min: int | None = None
-        self._t_max = 0
-        stream.write(MCAP0_MAGIC)
-        self._write_record(Header(profile="", library=library))
-
-    def _write_record(self, record: Any) -> tuple[int, int]:
-        b = RecordBuilder()
-        record.write(b)
-        data = b.end()
-        start = self._stream.tell()
-        self._stream.write(data)
-        return start, len(data)
-
-    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
-        schema = Schema(id=len(self._schemas) + 1, data=data, encoding=encoding, name=name)
-        self._schemas.append(schema)
-        self._write_record(schema)
-        return schema.id
-
-    def register_channel(self, topic: str, message_encoding: str, schema_id: int,
-                         metadata: dict[str, str] | None = None) -> int:
-        channel = Channel(id=len(self._channels) + 1, topic=topic, message_encoding=message_encoding,
-                          metadata=dict(metadata or {}), schema_id=schema_id)
-        self._channels.append(channel)
-        self._counts[channel.id] = 0
-        self._write_record(channel)
-        return channel.id
-
-    def add_metadata(self, name: str, data: dict[str, str]) -> None:
-        offset, length = self._write_record(Metadata(name=name, metadata=data))
-        self._metadata_indexes.append(MetadataIndex(offset=offset, length=length, name=name))
-
-    def add_messages(self, messages) -> None:
-        """Write ``messages``, an iterable of (channel id, log time [ns], data), in that order;
-        publish_time = log_time and the sequence numbers count per channel."""
-        pack = _MESSAGE_HEADER.pack
-        opcode = Opcode.MESSAGE
-        counts = self._counts
-        parts: list[bytes] = []
-        index: dict[int, list[int]] = {}
-        size = 0
-        t_lo, t_hi = None, 0
-        for ch, ns, data in messages:
-            seq = counts[ch]
-            counts[ch] = seq + 1
-            entry = index.get(ch)
-            if entry is None:
-                entry = index[ch] = []
-            entry += (ns, size)
-            head = pack(opcode, 22 + len(data), ch, seq, ns, ns)
-            parts.append(head)
-            parts.append(data)
-            size += 31 + len(data)
-            if t_lo is None or ns < t_lo:
-                t_lo = ns
-            if ns > t_hi:
-                t_hi = ns
-            if size >= self._chunk_size:
-                self._write_chunk(parts, index, size, t_lo, t_hi)
-                parts, index, size, t_lo, t_hi = [], {}, 0, None, 0
-        if parts:
-            self._write_chunk(parts, index, size, t_lo, t_hi)
-
-    def _write_chunk(self, parts: list[bytes], index: dict[int, list[int]], size: int,
-                     t_lo: int, t_hi: int) -> None:
-        raw = b"".join(parts)
-        kind, data = _compress(self._compression, raw)
-        start, length = self._write_record(Chunk(
-            compression=kind, data=data, message_start_time=t_lo, message_end_time=t_hi,
-            uncompressed_crc=zlib.crc32(raw), uncompressed_size=len(raw)))
-        offsets: dict[int, int] = {}
-        index_start = self._stream.tell()
-        for ch in sorted(index):
-            entries = index[ch]
-            offsets[ch] = self._stream.tell()
-            self._stream.write(struct.pack("<BQHI", Opcode.MESSAGE_INDEX, 6 + 8 * len(entries), ch,
-                                           8 * len(entries)))
-            self._stream.write(np.asarray(entries, dtype="<u8").tobytes())
-            n = len(entries) // 2
-            self._n += n
-        self._chunk_indexes.append(ChunkIndex(
-            message_start_time=t_lo, message_end_time=t_hi, chunk_start_offset=start,
-            chunk_length=length, message_index_offsets=offsets,
-            message_index_length=self._stream.tell() - index_start, compression=kind,
-            compressed_size=len(data), uncompressed_size=len(raw)))
-        self._t_min = t_lo if self._t_min is None else min(self._t_min, t_lo)
-        self._t_max = max(self._t_max, t_hi)
-
-    @property
-    def message_count(self) -> int:
-        return self._n
-
-    def finish(self) -> None:
-        self._write_record(DataEnd(data_section_crc=0))
-        summary_start = self._stream.tell()
-        b = RecordBuilder()
-        offsets: list[SummaryOffset] = []
-
-        def group(opcode: int, records) -> None:
-            start = b.count
-            for r in records:
-                r.write(b)
-            if b.count > start:
-                offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + start,
-                                             group_length=b.count - start))
-
-        group(Opcode.SCHEMA, self._schemas)
-        group(Opcode.CHANNEL, self._channels)
-        group(Opcode.STATISTICS, [Statistics(
-            attachment_count=0, channel_count=len(self._channels),
-            channel_message_counts={ch: n for ch, n in self._counts.items() if n},
-            chunk_count=len(self._chunk_indexes), message_count=self._n,
-            message_end_time=self._t_max, message_start_time=self._t_min or 0,
-            metadata_count=len(self._metadata_indexes), schema_count=len(self._schemas))])
-        group(Opcode.CHUNK_INDEX, self._chunk_indexes)
-        group(Opcode.METADATA_INDEX, self._metadata_indexes)
-        summary_offset_start = summary_start + b.count
-        for o in offsets:
-            o.write(b)
-        summary = b.end()
-        crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start),
-                         zlib.crc32(summary))
-        self._stream.write(summary)
-        self._write_record(Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
-                                  summary_crc=crc))
-        self._stream.write(MCAP0_MAGIC)
-
-
-@functools.lru_cache(maxsize=None)
-def _descriptor_set(cls: Any) -> bytes:
-    """The serialized FileDescriptorSet of a protobuf message class (built once per process)."""
-    return build_file_descriptor_set(message_class=cls).SerializeToString()
-
-
-def register_schema(writer: Any, cls: Any) -> int:
-    """Register a protobuf message class's schema with an MCAP writer; returns its id."""
-    return writer.register_schema(name=cls.DESCRIPTOR.full_name, encoding=SchemaEncoding.Protobuf,
-                                  data=_descriptor_set(cls))
-
-
-#: zstd level of the chunks: 1, the fastest; the logs' numbers compress about as well as at the
-#: library's default 3 (the files grow by a few per cent) for half the time.
-ZSTD_LEVEL = 1
-_ZSTD = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
-
-
-def _compress(compression: CompressionType, raw: bytes) -> tuple[str, bytes]:
-    """(the chunk's compression name, the compressed bytes)."""
-    if compression == CompressionType.ZSTD:
-        return "zstd", _ZSTD.compress(raw)
-    if compression == CompressionType.LZ4:
-        import lz4.frame
-
-        return "lz4", lz4.frame.compress(raw)
-    return "", raw
-
-
-def _decompress(kind: str, data: bytes, size: int) -> bytes:
-    if kind == "zstd":
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-    if kind == "lz4":
-        import lz4.frame
-
-        return lz4.frame.decompress(data)
-    return data
-
-
-class FrameTransformsLayout:
-    """A foxglove.FrameTransforms of fixed transforms (parent, child) encoded for many rows at once.
-
-    Every field is written, zeros included, and the Timestamp's seconds and nanos as 5-byte
-    varints (padded with continuation bits, which every protobuf parser reads as the same value),
-    so each message has the same length and the variable bytes the same offsets: the messages of
-    a whole case are a numpy array filled a column at a time. ``encode`` gives what protobuf's
-    own SerializeToString gives after parsing (tests/test_mcap_log.py decodes them with it, and
-    tests/test_viewers.py with protobufjs).
-    """
-
-    def __init__(self, frames: tuple[tuple[str, str], ...]) -> None:
-        self.frames = frames
-        buf = bytearray()
-        self.offsets: list[dict[str, int]] = []
-        for parent, child in frames:
-            body = bytearray()
-            at: dict[str, int] = {}
-            body += b"\x0a\x0c\x08"  # timestamp (12 bytes): seconds
-            at["seconds"] = len(body)
-            body += b"\x80\x80\x80\x80\x00\x10"  # 5-byte varint, then nanos
-            at["nanos"] = len(body)
-            body += b"\x80\x80\x80\x80\x00"
-            for tag, text in ((0x12, parent), (0x1A, child)):
-                raw = text.encode()
-                body += bytes((tag, len(raw))) + raw
-            body += b"\x22\x1b"  # translation: x, y, z doubles
-            for name, tag in (("tx", 0x09), ("ty", 0x11), ("tz", 0x19)):
-                body += bytes((tag,))
-                at[name] = len(body)
-                body += b"\x00" * 8
-            body += b"\x2a\x24"  # rotation: x, y, z, w doubles
-            for name, tag in (("qx", 0x09), ("qy", 0x11), ("qz", 0x19), ("qw", 0x21)):
-                body += bytes((tag,))
-                at[name] = len(body)
-                body += b"\x00" * 8
-            if len(body) > 127:
-                raise ValueError("frame names too long for the fixed layout")
-            buf += bytes((0x0A, len(body)))
-            self.offsets.append({k: v + len(buf) for k, v in at.items()})
-            buf += body
-        self.template = bytes(buf)
-
-    @staticmethod
-    def _varint5(values: np.ndarray) -> np.ndarray:
-        """(n, 5) uint8: each value < 2**35 as a 5-byte varint."""
-        v = values.astype(np.uint64)
-        out = np.empty((v.size, 5), dtype=np.uint8)
-        for k in range(5):
-            out[:, k] = ((v >> np.uint64(7 * k)) & np.uint64(0x7F)).astype(np.uint8)
-        out[:, :4] |= 0x80
-        return out
-
-    def encode(self, stamp_ns: np.ndarray, values: list[dict[str, np.ndarray]]) -> list[bytes]:
-        """One message per row: ``stamp_ns`` [ns since the epoch] for every transform, and per
-        transform the arrays (or scalars) of tx, ty, tz, qx, qy, qz, qw."""
-        n = len(stamp_ns)
-        size = len(self.template)
-        arr = np.tile(np.frombuffer(self.template, dtype=np.uint8), (n, 1))
-        ns = np.asarray(stamp_ns, dtype=np.int64)
-        sec, nanos = self._varint5(ns // 1_000_000_000), self._varint5(ns % 1_000_000_000)
-        if n and int(ns.max()) // 1_000_000_000 >= 2**35:
-            raise ValueError("timestamps beyond the year 3058 do not fit the fixed layout")
-        for at, vals in zip(self.offsets, values):
-            arr[:, at["seconds"]:at["seconds"] + 5] = sec
-            arr[:, at["nanos"]:at["nanos"] + 5] = nanos
-            for name, v in vals.items():
-                col = np.broadcast_to(np.asarray(v, dtype="<f8"), (n,))
-                arr[:, at[name]:at[name] + 8] = np.ascontiguousarray(col).view(np.uint8).reshape(n, 8)
-        blob = arr.tobytes()
-        return [blob[k:k + size] for k in range(0, n * size, size)]
-
-
-_TF_LAYOUT = FrameTransformsLayout(((FRAME_WORLD, FRAME_CART), (FRAME_CART, FRAME_PIVOT),
-                                    (FRAME_PIVOT, FRAME_POLE)))
-
-#: A Message record's header: opcode, record length, channel id, sequence, log_time, publish_time.
-_MESSAGE_HEADER = struct.Struct("<BQHIQQ")
-
-
-def _json_texts(kind: str, values: Any) -> list[str]:
-    """One column of /state rows as JSON texts (NaN and infinities as null)."""
-    if kind == "number":
-        a = np.asarray(values, dtype=np.float64)
-        out = list(map(float.__repr__, a.tolist()))
-        if not np.isfinite(a).all():
-            for k in np.flatnonzero(~np.isfinite(a)).tolist():
-                out[k] = "null"
-        return out
-    if kind == "integer":
-        return list(map(str, np.asarray(values).astype(np.int64).tolist()))
-    if kind == "boolean":
-        return ["true" if v else "false" for v in np.asarray(values).astype(bool).tolist()]
-    cache: dict[Any, str] = {}
-    return [cache[v] if v in cache else cache.setdefault(v, json.dumps(str(v))) for v in values]
 
 
 class _CaseFile:
@@ -741,45 +388,6 @@ class _CaseFile:
         except OSError:
             pass
         discard(self.part_path)
-
-
-def verify_mcap(path: Path) -> None:
-    """Raise unless ``path`` is a complete MCAP file: it ends with its footer and summary, every
-    chunk the summary indexes is where the index says and decompresses to its recorded size and
-    CRC, and the chunks' message indexes count the summary's messages."""
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
-
-    try:
-        with open(path, "rb") as fh:
-            summary = make_reader(fh).get_summary()
-            if summary is None or summary.statistics is None:
-                raise WriteError(f"{path}: no MCAP summary (the file was cut short)")
-            indexed = 0
-            for k, ci in enumerate(summary.chunk_indexes):
-                fh.seek(ci.chunk_start_offset)
-                record = fh.read(ci.chunk_length)
-                opcode, _, _, _, size, crc, name_len = _CHUNK_HEAD.unpack_from(record)
-                name = record[_CHUNK_HEAD.size:_CHUNK_HEAD.size + name_len].decode()
-                (data_len,) = struct.unpack_from("<Q", record, _CHUNK_HEAD.size + name_len)
-                data = record[_CHUNK_HEAD.size + name_len + 8:]
-                if opcode != Opcode.CHUNK or len(data) != data_len or name != ci.compression:
-                    raise WriteError(f"{path}: chunk {k} is not where the summary says")
-                raw = _decompress(name, data, size)
-                if len(raw) != size or zlib.crc32(raw) != crc:
-                    raise WriteError(f"{path}: chunk {k} does not match its CRC")
-                # each channel's index: a 9-byte record header, 6 bytes, 16 bytes per message
-                indexed += (ci.message_index_length - 15 * len(ci.message_index_offsets)) // 16
-    except (McapError, struct.error, ValueError) as exc:
-        raise WriteError(f"{path}: not a complete MCAP file ({exc})") from exc
-    if indexed != summary.statistics.message_count:
-        raise WriteError(f"{path}: the chunks index {indexed} messages, the summary counts "
-                         f"{summary.statistics.message_count}")
-
-
-#: A Chunk record's head: opcode, record length, start and end times, uncompressed size and
-#: CRC, and the length of the compression's name.
-_CHUNK_HEAD = struct.Struct("<BQQQQII")
 
 
 class McapSink(RecorderSink):
