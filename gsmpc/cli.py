@@ -216,21 +216,12 @@ def _check_out(out: Path) -> None:
 
 
 def _check_url(url: str) -> str:
-    u = url.strip()
-    if u.isdigit():
-        if not 0 < int(u) < 65536:
-            raise BadInput(f"--rerun-connect {url!r}: a port must be 1-65535")
-        return f"rerun+http://127.0.0.1:{u}/proxy"
+    from .logs.rerun_url import RerunURLError, parse_rerun_url
+
     try:
-        parts = urlsplit(u)
-        port = parts.port
-    except ValueError as e:
-        raise BadInput(f"--rerun-connect {url!r}: not a URL ({e})") from None
-    if parts.scheme not in ("rerun", "rerun+http", "rerun+https") or not parts.hostname:
-        raise BadInput(f"--rerun-connect {url!r}: expected rerun+http://HOST:PORT/proxy (or rerun://, "
-                       "rerun+https://, or just a port)")
-    _ = port
-    return u
+        return parse_rerun_url(url).url
+    except RerunURLError as e:
+        raise BadInput(f"--rerun-connect {url!r}: {e}") from None
 
 
 def parse_options(argv: Sequence[str] | None = None):

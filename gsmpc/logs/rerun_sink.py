@@ -40,7 +40,6 @@ import threading
 import uuid
 from pathlib import Path
 from typing import Any
-from urllib.parse import urlsplit
 
 import numpy as np
 import rerun as rr
@@ -48,14 +47,13 @@ import rerun.blueprint as rrb
 
 from .files import WriteError, commit, discard, temp_path
 from .records import CaseInfo, RecorderSink
+from .rerun_url import DEFAULT_CONNECT_URL, RerunURLError, parse_rerun_url  # noqa: F401
 from .scene import ARROW_OFFSET, CASE_COLORS, COLORS, FORCE_SCALE, GEOMETRY
 
 __all__ = ["RerunRecorder", "RerunFileSink", "RerunLiveSink", "probe_viewer", "verify_rrd", "replay",
            "DEFAULT_CONNECT_URL", "TIMELINE", "CASE_SPACING", "series_path", "PLOTTED_FIELDS",
            "CAMERA_DISTANCE", "CAMERA_HEIGHT", "CAMERA_TARGET_HEIGHT", "FRAME_HALF_WIDTH", "frame_corners"]
 
-#: The URL a plain ``rerun`` viewer listens at (rerun 0.41).
-DEFAULT_CONNECT_URL = "rerun+http://127.0.0.1:9876/proxy"
 TIMELINE = "sim_time"
 #: Distance between the cases' scenes along y [m].
 CASE_SPACING = 1.0
@@ -120,10 +118,11 @@ def _warn(text: str) -> None:
 
 
 def _normalize_url(url: str) -> str:
-    url = url.strip()
-    if url.isdigit():  # a port, as `rerun --connect <port>` accepts
-        return f"rerun+http://127.0.0.1:{url}/proxy"
-    return url
+    """A bare port as the local viewer's URL (as `rerun --connect <port>` accepts); else as given."""
+    try:
+        return parse_rerun_url(url).url
+    except RerunURLError:
+        return url.strip()  # _probe says why
 
 
 def probe_viewer(url: str, timeout: float = 0.5) -> str | None:
@@ -134,15 +133,9 @@ def probe_viewer(url: str, timeout: float = 0.5) -> str | None:
 def _probe(url: str, timeout: float) -> str | None:
     """None if something accepts TCP connections at the URL's host and port, else the reason."""
     try:
-        parts = urlsplit(url)
-        host = parts.hostname
-        port = parts.port
-    except ValueError as exc:
-        return f"invalid URL ({exc})"
-    if parts.scheme not in ("rerun", "rerun+http", "rerun+https") or not host:
-        return "not a rerun:// / rerun+http:// / rerun+https:// URL"
-    if port is None:
-        port = 80 if parts.scheme == "rerun+http" else 443
+        _, host, port = parse_rerun_url(url)
+    except RerunURLError as exc:
+        return f"invalid URL: {exc}"
     try:
         with socket.create_connection((host, port), timeout=timeout):
             return None

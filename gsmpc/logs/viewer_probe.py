@@ -8,7 +8,8 @@ preface and wait at most ``PROBE_TIMEOUT`` for the server's SETTINGS frame.
 from __future__ import annotations
 
 import socket
-from urllib.parse import urlsplit
+
+from .rerun_url import RerunURLError, parse_rerun_url
 
 __all__ = ["PROBE_TIMEOUT", "viewer_problem"]
 
@@ -21,11 +22,12 @@ _SETTINGS = 0x4
 
 
 def viewer_problem(url: str, timeout: float = PROBE_TIMEOUT) -> str | None:
-    """None if a gRPC (HTTP/2) server answers at the URL's host and port, else why not."""
-    parts = urlsplit(url)
-    host, port = parts.hostname, parts.port
-    if port is None:
-        port = 443 if parts.scheme.endswith("https") else 80
+    """None if a gRPC (HTTP/2) server answers at the URL's host and port (gsmpc.logs.rerun_url: the
+    port rerun-sdk would use when the URL names none), else why not."""
+    try:
+        _, host, port = parse_rerun_url(url)
+    except RerunURLError as exc:
+        return f"invalid URL: {exc}"
     try:
         with socket.create_connection((host, port), timeout=timeout) as s:
             s.settimeout(timeout)
