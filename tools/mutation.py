@@ -64,6 +64,8 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     "mjcf": ("gsmpc/model/mjcf.py", ("tests/test_mjcf.py",)),
     "qp": ("gsmpc/control/qp.py", ("tests/test_qp.py",)),
     "lqr": ("gsmpc/control/lqr.py", ("tests/test_lqr.py",)),
+    "riccati": ("gsmpc/control/riccati.py", ("tests/test_mpc_edges.py", "tests/test_lqr.py")),
+    "fields": ("gsmpc/model/fields.py", ("tests/test_fields.py",)),
     "estimator": ("gsmpc/control/estimator.py", ("tests/test_estimator_units.py", "tests/test_estimator.py")),
     "trajectory": ("gsmpc/control/trajectory.py", ("tests/test_trajectory.py",)),
     "tracking": ("gsmpc/control/tracking.py", ("tests/test_tracking.py",)),

@@ -13,7 +13,7 @@ from ..model.linearize import linearize
 from ..model.params import PARAMS, Params
 from .base import Controller, ControllerConfig, Decision
 from .governor import governed_target
-from .mpc import dlqr
+from .riccati import dlqr
 
 __all__ = ["LQR", "LQR_R", "LQRSettings", "LQR_FIELDS"]
 

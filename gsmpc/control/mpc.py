@@ -39,6 +39,7 @@ import numpy as np
 from ..model.linearize import LinearModel
 from ..model.params import PARAMS
 from .qp import QP_SOLVERS, make_qp_solver
+from .riccati import dlqr
 
 _perf_counter = time.perf_counter
 
@@ -85,7 +86,7 @@ class MPCSettings:
     eps_abs, eps_rel  1e-8        - / -                      OSQP tolerances
     polish            False       - / -                      OSQP's solution polishing
     max_iter          4000        - / -                      QP solver iteration cap
-    solver            "osqp"      - / (MATLAB: KWIK)         QP backend: "osqp" or "daqp" (gsmpc.qp)
+    solver            "osqp"      - / (MATLAB: KWIK)         QP backend: "osqp" or "daqp" (gsmpc.control.qp)
     u_max             100 N       100 N                      hard bound |u| <= u_max [N]
     ================  ==========  =========================  =========================================
 
@@ -190,17 +191,6 @@ class MPCResult:
     def __repr__(self) -> str:
         return (f"MPCResult(u={self.u!r}, status={self.status!r}, solve_time={self.solve_time!r}, "
                 f"iterations={self.iterations!r}, fallback={self.fallback!r})")
-
-
-def dlqr(A, B, Q, R):
-    """Discrete LQR: (K, P) with u = -K x minimising sum x'Qx + u'Ru, P the DARE solution."""
-    import scipy.linalg as sla  # here, not at the top: only a build needs it (import cost)
-
-    B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
-    R = np.atleast_2d(R)
-    P = sla.solve_discrete_are(A, B, Q, R)
-    K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
-    return K, P
 
 
 # Layout of w, the vector every QP datum is affine in.

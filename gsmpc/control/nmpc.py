@@ -11,7 +11,7 @@ from ..model.fields import CONTROLLER_FIELD, Field
 from ..model.linearize import linearize
 from ..model.params import PARAMS, Params
 from .base import Controller, ControllerConfig, Decision
-from .mpc import dlqr
+from .riccati import dlqr
 from .trajectory import casadi_dynamics
 
 __all__ = ["NMPCSettings", "NMPC", "NMPC_FIELDS"]

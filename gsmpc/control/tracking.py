@@ -15,7 +15,7 @@ from ..model.linearize import zoh_series
 from ..model.params import PARAMS, Params
 from .base import Controller, ControllerConfig, Decision
 from .gsmpc import GSMPC
-from .mpc import dlqr
+from .riccati import dlqr
 from .trajectory import Plan, PlanCache, PlanSettings
 
 __all__ = ["TrackingSettings", "Tracking", "TRACKING_FIELDS", "TrackingGains", "tracking_gains", "TRACKER"]
