@@ -1,7 +1,7 @@
 <!--
   Cart-inverted pendulum (CIPS) of He et al., Appl. Sci. 2023, 13, 13080, Table 1.
 
-  Interface contract (gsmpc relies on these names):
+  Interface contract (gsmpc relies on these names; docs/conventions.md §4):
     bodies   cart, pole
     joints   slider (slide along +x, damping = eta), hinge (axis 0 -1 0: theta > 0 leans the pole to -x)
     actuator force (motor on slider, gear 1, ctrlrange -100 100: ctrl is the force u in newtons)
@@ -9,7 +9,7 @@
   Disturbances enter through data.xfrc_applied at the bodies' centres of mass:
     pole: (-f_m, 0, 0, 0, 0, 0)    cart: (-f_M, 0, 0, 0, 0, 0)
 
-  The numbers here must equal gsmpc.params.PARAMS; tests/test_params.py reads the compiled model.
+  The numbers here must equal gsmpc.model.params.PARAMS; tests/test_params.py reads the compiled model.
 -->
 <mujoco model="cips">
   <!-- inertiafromgeom="false": every body states its inertial, so the visual geoms carry no mass. -->
@@ -69,7 +69,7 @@
       <inertial pos="0 0 0" mass="1" diaginertia="0.01 0.01 0.01"/>
       <geom name="cart" class="visual" type="box" size="0.2 0.12 0.06" material="cart"/>
 
-      <!-- The pivot is at the cart's centre (SPEC: cart CoM at (x, 0), pole CoM at (x - l sin, l cos)). -->
+      <!-- The pivot is at the cart's centre (docs/conventions.md §2: cart CoM at (x, 0), pole CoM at (x - l sin, l cos)). -->
       <body name="pole" pos="0 0 0">
         <joint name="hinge" type="hinge" axis="0 -1 0"/>
         <!-- Point mass m = 1 kg at l = 0.5 m. The rotational inertia about its own centre must be

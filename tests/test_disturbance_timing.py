@@ -145,7 +145,7 @@ def test_constants_are_the_papers_and_specs():
     # the paper's pulses, Simulations I: f_m 2 N peaking at 8.5 s, f_M 3 N peaking at 15.5 s
     assert PULSE_F_M == TriangularPulse(8.0, 8.5, 9.0, 2.0, "f_m")
     assert PULSE_F_CART == TriangularPulse(15.0, 15.5, 16.0, 3.0, "f_M")
-    # SPEC section 6's noise
+    # the default noise (docs/conventions.md §5)
     assert (GAUSS_SIGMA_M, GAUSS_SIGMA_CART, GAUSS_HOLD, DEFAULT_SEED) == (0.5, 1.0, 0.01, 0)
     assert HeldGaussian.KEYS["hold"] == ("s", GAUSS_HOLD)
     assert HeldGaussian(1.0).seed == DEFAULT_SEED

@@ -30,7 +30,7 @@ def test_masses_and_centres_of_mass(model):
     np.testing.assert_allclose(model.body("pole").ipos, [0, 0, PARAMS.l], atol=1e-12)
     # point mass: the inertia about its own centre is negligible against m l^2
     assert model.body("pole").inertia.max() < 1e-8 * PARAMS.m * PARAMS.l**2
-    # the pivot sits at the cart's centre (SPEC section 2)
+    # the pivot sits at the cart's centre (docs/conventions.md §2)
     np.testing.assert_allclose(model.body("pole").pos, [0, 0, 0], atol=1e-12)
 
 

@@ -1,4 +1,4 @@
-"""A sweep's dataset is never lost, mixed or duplicated (issue 24, items 2 and 4).
+"""A sweep's dataset is never lost, mixed or duplicated.
 
 - One writer at a time: a second sweep into the same dataset is refused at once (exit 1, the pid
   named), also two real `python -m gsmpc.sweep` at once; each row key is then there exactly once.

@@ -1,6 +1,6 @@
 """Benchmark of the log writers: MCAP and Rerun cost per row, amortised, and the video's cost per
 frame. A benchmark, not a timed unit test: it prints the figures and the machine, and the goals
-(issue 14: MCAP <= 8 us per row, Rerun <= 3 us per row) as PASS/MISS; it never fails.
+(MCAP <= 8 us per row, Rerun <= 3 us per row, amortised) as PASS/MISS; it never fails.
 
 Usage (from the repository root)::
 
@@ -29,8 +29,8 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-MCAP_GOAL_US = 8.0  # issue 14, goal 2 [us per row]
-RERUN_GOAL_US = 3.0  # issue 14, goal 2 [us per row]
+MCAP_GOAL_US = 8.0  # the MCAP writer's goal [us per row]
+RERUN_GOAL_US = 3.0  # the Rerun writer's goal [us per row]
 
 
 def machine() -> str:

@@ -26,7 +26,7 @@ import numpy as np
 import gsmpc
 from gsmpc.control.trajectory import PlanCache
 
-#: The study's goal for the controller step (issue 9) [s].
+#: The study's goal for the tracking controller's step: at most 50 us median with DAQP, planning excluded [s].
 STEP_GOAL = 50e-6
 
 

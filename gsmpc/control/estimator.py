@@ -78,7 +78,7 @@ class EstimatorSettings:
     q_velocity        1e-3      [m/s, rad/s] per period: what eq. 14 misses of MuJoCo's plant
                                 and a scheduled linear model between its points
     w_cart            0.3       [N] white force on the cart, one sample per period, beside the
-                                constant d_cart (the paper's cart noise has sigma 1 N, SPEC 6)
+                                constant d_cart (the default cart noise has sigma 1 N, docs/conventions.md §5)
     q_d_cart          0.1       [N] per period, a random walk of d_cart: 5 N/s RMS, a push is
                                 taken up within about 0.3 s
     w_pole            2.0       [N] white force on the pole: large, so that the pole's

@@ -101,7 +101,7 @@ class GainSchedule:
 
 def build_gsmpc(settings: MPCSettings = MPCSettings(), kind: ModelKind | str = ModelKind.AFFINE,
                 angles=OPERATING_ANGLES, p: Params = PARAMS, hysteresis: float = 0.0) -> GainSchedule:
-    """The paper's GSMPC: one MPC per operating angle (default: SPEC's seven)."""
+    """The paper's GSMPC: one MPC per operating angle (default: the seven of gsmpc.model.linearize.OPERATING_ANGLES)."""
     bank = [LinearMPC(m, settings) for m in model_bank(settings.Ts, kind, angles, p)]
     return GainSchedule(np.asarray(angles, dtype=float), bank, hysteresis)
 

@@ -1,6 +1,6 @@
 """The paper's analytic model of the CIPS (eq. 14) and its analytic Jacobians (eqs. 22-25).
 
-Conventions (SPEC section 2), used everywhere in gsmpc:
+Conventions (docs/conventions.md §2), used everywhere in gsmpc:
 
 - state  X = [x, x_dot, theta, theta_dot]     [m, m/s, rad, rad/s]
 - inputs U = [u, f_m, f_M]                    [N, N, N]

@@ -60,7 +60,7 @@ class MujocoPlant:
         self.data.qvel[self._vx], self.data.qvel[self._vth] = xd, thd
 
     def apply(self, u: float, f_m: float, f_M: float) -> None:
-        """Write the control and the disturbances into MjData (SPEC section 7)."""
+        """Write the control and the disturbances into MjData (docs/conventions.md §4)."""
         self.data.ctrl[self._act] = u
         self.data.xfrc_applied[self._pole, 0] = -f_m
         self.data.xfrc_applied[self._cart, 0] = -f_M

@@ -1,7 +1,7 @@
 """The disturbances f_m (on the pole) and f_M (on the cart): the kinds a scenario may use, by name.
 
 Kinds (``DISTURBANCES``): ``none``; ``pulse``, the paper's triangular pulse; ``gauss``, seeded,
-held Gaussian white noise (SPEC section 6); ``step``, a constant push from t_start on. Each kind is
+held Gaussian white noise (docs/conventions.md §5); ``step``, a constant push from t_start on. Each kind is
 a class with its keys and their units in ``KEYS``; ``DisturbanceSpec`` is the data a scenario file
 gives, and builds the disturbance of one case.
 """
@@ -30,7 +30,7 @@ __all__ = [
     "DEFAULT_SEED",
 ]
 
-#: Gaussian defaults. The paper gives no magnitude; these are SPEC's: with them a good regulator
+#: Gaussian defaults. The paper gives no magnitude; these are gsmpc's (docs/conventions.md §5): with them a good regulator
 #: at a 10 ms sample time holds RMS theta near 0.45 deg, a "slight oscillation" as the paper says.
 GAUSS_SIGMA_M = 0.5  # [N] standard deviation of f_m
 GAUSS_SIGMA_CART = 1.0  # [N] standard deviation of f_M

@@ -34,7 +34,7 @@ __all__ = ["METRICS", "PARTITION", "META_FILE", "dataset_path", "schema", "write
            "done_keys", "write_meta", "read_meta", "clear", "row_key", "lock_path", "writer_lock", "DatasetBusy",
            "DatasetMismatch", "count_rows"]
 
-#: Metric columns -> (Arrow type, unit, meaning). ``fell`` .. ``wall_time`` are issue 13's contract.
+#: Metric columns -> (Arrow type, unit, meaning). ``fell`` .. ``wall_time`` are a contract: readers of a dataset rely on these names.
 METRICS: dict[str, tuple[str, str, str]] = {
     "fell": ("bool", "", "|theta| reached the fall angle (90 deg) during the run"),
     "settle_time": ("float64", "s", "first time from which the state stays in the band until the next pulse "

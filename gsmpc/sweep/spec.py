@@ -52,7 +52,7 @@ DISTRIBUTIONS: dict[str, tuple[str, ...]] = {
     "integers": ("low", "high"),  # low .. high inclusive
 }
 
-#: [sweep] keys -> meaning (the first five are the contract of issue 13).
+#: [sweep] keys -> meaning (the first five are a contract: users' sweep files rely on them).
 SWEEP_KEYS: dict[str, str] = {
     "name": "required; names the output OUT/NAME.parquet (letters, digits, '_', '-')",
     "scenario": "required; a shipped scenario, or one defined in scenario_file",

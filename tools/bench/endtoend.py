@@ -134,7 +134,8 @@ def bare_osqp_s(cases, settings: MPCSettings) -> float:
 
 
 def main_command(solver: str, repeats: int) -> dict:
-    """Issue 14 goal 1: ``python -m gsmpc.sim --scenario pulse_xd20`` with every output on, and
+    """The main command's goal (at most 1.5x its physics alone with every output on, 1.2x with
+    them off): ``python -m gsmpc.sim --scenario pulse_xd20`` with every output on, and
     with --no-mcap --no-rerun --no-figure, against its physics alone in one process (+ the bare
     OSQP solves with OSQP). Runs are interleaved; the ratio uses the minimum of each."""
     Ts = MPCSettings().Ts
@@ -168,7 +169,7 @@ def main_command(solver: str, repeats: int) -> dict:
 
 
 def paper(solver: str, repeats: int, duration: float | None = None) -> dict:
-    """Issue 14 goal 4: ``--scenario all`` with logs off (jobs automatic) against the physics of
+    """The whole paper's goal (at most 1.3x pure physics): ``--scenario all`` with logs off (jobs automatic) against the physics of
     its 24 cases in two processes (+ half the bare OSQP solves with OSQP)."""
     from gsmpc import SCENARIOS
 
