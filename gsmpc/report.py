@@ -8,7 +8,7 @@ and MP4 files, and the video inline when there is one. For each sweep dataset
 ``DIR/sweeps/NAME.parquet``: its PNGs from ``python -m gsmpc.sweep plot`` (``NAME-heatmap.png``,
 ``NAME-roa.png``, ``NAME-cdf.png``) and its spec (``_sweep.json``). Static HTML, no script,
 relative links only: it opens from disk, and the folder can be moved or archived whole. Written
-atomically (``gsmpc.logs.files.atomic_write``), as every other output.
+atomically (``gsmpc.files.atomic_write``), as every other output.
 """
 
 from __future__ import annotations
