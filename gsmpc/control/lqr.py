@@ -8,12 +8,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..logs.records import CONTROLLER_FIELD, Field
+from ..model.fields import CONTROLLER_FIELD, Field
 from ..model.linearize import linearize
 from ..model.params import PARAMS, Params
 from .base import Controller, ControllerConfig, Decision
 from .governor import governed_target
-from .mpc import dlqr
+from .riccati import dlqr
 
 __all__ = ["LQR", "LQR_R", "LQRSettings", "LQR_FIELDS"]
 

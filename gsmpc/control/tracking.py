@@ -9,13 +9,13 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..logs.records import CONTROLLER_FIELD, Field
+from ..model.fields import CONTROLLER_FIELD, Field
 from ..model.dynamics import jacobians
 from ..model.linearize import zoh_series
 from ..model.params import PARAMS, Params
 from .base import Controller, ControllerConfig, Decision
 from .gsmpc import GSMPC
-from .mpc import dlqr
+from .riccati import dlqr
 from .trajectory import Plan, PlanCache, PlanSettings
 
 __all__ = ["TrackingSettings", "Tracking", "TRACKING_FIELDS", "TrackingGains", "tracking_gains", "TRACKER"]
