@@ -11,7 +11,6 @@ import sys
 import time
 from pathlib import Path
 from typing import Sequence
-from urllib.parse import urlsplit
 
 from .control.base import CONTROLLERS
 from .control.estimator import ESTIMATORS
