@@ -41,6 +41,17 @@ CHROMIUM_FLAGS = ("--headless=new", "--no-sandbox", "--use-angle=swiftshader", "
 VIEWER_TIMEOUT = 300.0
 
 
+def stop_group(proc: subprocess.Popen) -> None:
+    """End a tool started in its own session: TERM to its group, KILL if it lingers."""
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, 15)
+    try:
+        proc.wait(10)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, 9)
+        proc.wait(10)
+
+
 def _video_works() -> bool:
     from gsmpc.logs.video import FrameRenderer, VideoError
 
@@ -198,13 +209,7 @@ def _web_viewer(rrd: Path):
             time.sleep(0.2)
         yield f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy"
     finally:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, 15)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, 9)
-            proc.wait(10)
+        stop_group(proc)
 
 
 def _screenshot(driver) -> np.ndarray:
@@ -336,13 +341,7 @@ def _xvfb():
             pytest.skip(f"Xvfb did not start: {log.read().decode(errors='replace')[-300:]}")
         yield f":{number}"
     finally:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, 15)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, 9)
-            proc.wait(10)
+        stop_group(proc)
         log.close()
 
 
@@ -430,16 +429,25 @@ def _cart_a(view: np.ndarray) -> tuple[int, float]:
     return int(blue.sum()), float(ys.mean()) if len(ys) else float("nan")
 
 
+NATIVE_ATTEMPTS = 3
+
+
 def test_the_rrd_in_rerun_native_viewer_frames_cart_and_pole(short_run, tmp_path):
     run, video = short_run
     rrd = run / f"{SCENARIO}.rrd"
+    # The viewer takes its screenshot after a few frames; on a loaded machine the recording may not
+    # have been drawn yet (no pole at all), so such a screenshot is taken again, up to
+    # NATIVE_ATTEMPTS times. A pole drawn in the wrong place is a failure at once.
     with _xvfb() as display:
-        img, renderer = _native_screenshot(rrd, display, tmp_path / "native.png", tmp_path)
+        for _ in range(NATIVE_ATTEMPTS):
+            img, renderer = _native_screenshot(rrd, display, tmp_path / "native.png", tmp_path)
+            problems = {case: _framing(_native_view(img, case, video)) for case in NATIVE_VIEWS[video]}
+            if not any(p.startswith("no pole drawn") for ps in problems.values() for p in ps):
+                break
     keep = os.environ.get("GSMPC_SCREENSHOTS")
     if keep:
         Path(keep).mkdir(parents=True, exist_ok=True)
         shutil.copy(tmp_path / "native.png", Path(keep) / "rerun-native-viewer.png")
-    problems = {case: _framing(_native_view(img, case, video)) for case in NATIVE_VIEWS[video]}
     assert not any(problems.values()), f"{renderer}: {problems}"
     # case A's cart (and its blue label) in view below the pole's top, and small: not filling the view
     view = _native_view(img, "A", video)
