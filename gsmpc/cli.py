@@ -148,9 +148,11 @@ def build_parser(prog: str = "python -m gsmpc.sim") -> argparse.ArgumentParser:
     ap.add_argument("--list", action="store_true", help="list the scenarios and exit")
     ap.add_argument("--case", choices=list(CASES), help="run one case (default: the scenario's, A-D)")
     ap.add_argument("--out", type=Path, default=Path("runs"), help="output directory (default: runs/)")
-    ap.add_argument("--plant", choices=list(PLANTS), default="mujoco", help="simulated plant (default: mujoco)")
+    ap.add_argument("--plant", choices=list(PLANTS), default="mujoco",
+                    help="simulated plant: " + "; ".join(f"{k}: {e.help}" for k, e in PLANTS.items())
+                    + " (default: mujoco)")
     ap.add_argument("--controller", choices=list(CONTROLLERS), default=None,
-                    help="; ".join(f"{k}: {h}" for k, (_, h) in CONTROLLERS.items())
+                    help="; ".join(f"{k}: {e.help}" for k, e in CONTROLLERS.items())
                     + " (default: the scenario's [scenario.controller] kind, else gsmpc)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a setting over every scenario's, e.g. controller.horizon=40, controller.plan.force_reserve=5, "
@@ -165,12 +167,12 @@ def build_parser(prog: str = "python -m gsmpc.sim") -> argparse.ArgumentParser:
                     help=f"reference-governor lead in m, or 'none' for the plain step (default: {GOVERNOR_LEAD}); "
                          "= --set controller.governor=...")
     ap.add_argument("--estimator", choices=list(ESTIMATORS), default=None,
-                    help="; ".join(f"{k}: {h}" for k, (_, h) in ESTIMATORS.items())
+                    help="; ".join(f"{k}: {e.help}" for k, e in ESTIMATORS.items())
                     + " (default: the scenario's [scenario.estimator]; without one, none for the exact sensor, "
                       "as the paper ran it, else the controller's own filter)")
     ap.add_argument("--qp-solver", choices=list(QP_SOLVERS), default=None,
-                    help="QP backend of every MPC (default: osqp; daqp needs pip install 'gsmpc[daqp]'); "
-                         "= --set controller.solver=...")
+                    help="QP backend of every MPC: " + "; ".join(f"{k}: {e.help}" for k, e in QP_SOLVERS.items())
+                    + " (default: osqp); = --set controller.solver=...")
     ap.add_argument("--seed", type=int, help="noise seed (default: the scenario's, 0)")
     ap.add_argument("--duration", type=float,
                     help=f"simulated seconds per case (default: the scenario's, 30; at most {MAX_DURATION:g})")

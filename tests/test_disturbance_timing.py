@@ -136,7 +136,7 @@ def test_spec_build_fills_defaults_and_uses_its_stream():
 
 
 def test_the_registry_names_the_kinds():
-    assert DISTURBANCES == {"none": Zero, "pulse": TriangularPulse, "gauss": HeldGaussian, "step": Step}
+    assert {k: DISTURBANCES.load(k) for k in DISTURBANCES} == {"none": Zero, "pulse": TriangularPulse, "gauss": HeldGaussian, "step": Step}
 
 
 # -- the named constants against their documented sources ------------------------------------------

@@ -356,7 +356,7 @@ def test_make_estimator_passes_everything_on():
 
 
 def test_registry_names_and_default():
-    assert {k: v[0] for k, v in ESTIMATORS.items()} == {"none": ExactState, "kalman": ScheduledKalman,
+    assert {k: ESTIMATORS.load(k) for k in ESTIMATORS} == {"none": ExactState, "kalman": ScheduledKalman,
                                                           "ekf": ExtendedKalman}
     assert DEFAULT_ESTIMATOR == "kalman"
     with pytest.raises(ValueError) as err:

@@ -228,7 +228,7 @@ def test_daqp_setup_failure_is_an_error():
 
 
 def test_registry_and_unknown_name():
-    assert QP_SOLVERS == {"osqp": OsqpQP, "daqp": DaqpQP}
+    assert {k: QP_SOLVERS.load(k) for k in QP_SOLVERS} == {"osqp": OsqpQP, "daqp": DaqpQP}
     assert isinstance(make("osqp"), OsqpQP) and isinstance(make("daqp"), DaqpQP)
-    with pytest.raises(ValueError, match=r"^unknown QP solver 'gurobi'; valid solvers: osqp, daqp$"):
+    with pytest.raises(ValueError, match=r"^unknown QP solver 'gurobi'; valid QP solvers: osqp, daqp$"):
         make("gurobi")

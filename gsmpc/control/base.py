@@ -10,7 +10,6 @@ CLI's ``--controller`` choices, the logs and the metadata follow from these.
 from __future__ import annotations
 
 import functools
-import importlib
 import math
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any, ClassVar, Mapping, NamedTuple
@@ -20,6 +19,7 @@ import numpy as np
 from ..model.fields import CONTROLLER_FIELD, Field
 from ..model.linearize import ModelKind
 from ..model.params import PARAMS, Params
+from ..registry import Entry, Registry
 from ..settings import SettingsError, apply, flat, keys
 from .estimator import DEFAULT_ESTIMATOR
 from .governor import GOVERNOR_LEAD
@@ -28,15 +28,15 @@ from .mpc import MPCSettings
 __all__ = ["CONTROLLERS", "CONFIG_KEYS", "Controller", "ControllerConfig", "Decision", "controller_class",
            "check_step_inputs"]
 
-#: name -> ("module:class", one line of help). Imported on first use.
-CONTROLLERS: dict[str, tuple[str, str]] = {
-    "gsmpc": ("gsmpc.control.gsmpc:GSMPC", "the paper's seven scheduled MPCs (eq. 26)"),
-    "single": ("gsmpc.control.gsmpc:SingleMPC", "one MPC at theta = 0, the same tuning"),
-    "lqr": ("gsmpc.control.lqr:LQR", "a saturated LQR at theta = 0 behind the same governor"),
-    "tracking": ("gsmpc.control.tracking:Tracking", "a near-time-optimal plan tracked by a TV-LQR, then GSMPC"),
-    "nmpc": ("gsmpc.control.nmpc:NMPC", "a nonlinear MPC on eq. 14 (CasADi + IPOPT)"),
-    "policy": ("gsmpc.control.policy:Policy", "any callable u = f(X, x_d), named by --policy module:callable"),
-}
+#: name -> Entry("module:class", one line of help). Imported on first use.
+CONTROLLERS: Registry[Entry] = Registry("controller", {
+    "gsmpc": Entry("gsmpc.control.gsmpc:GSMPC", "the paper's seven scheduled MPCs (eq. 26)"),
+    "single": Entry("gsmpc.control.gsmpc:SingleMPC", "one MPC at theta = 0, the same tuning"),
+    "lqr": Entry("gsmpc.control.lqr:LQR", "a saturated LQR at theta = 0 behind the same governor"),
+    "tracking": Entry("gsmpc.control.tracking:Tracking", "a near-time-optimal plan tracked by a TV-LQR, then GSMPC"),
+    "nmpc": Entry("gsmpc.control.nmpc:NMPC", "a nonlinear MPC on eq. 14 (CasADi + IPOPT)"),
+    "policy": Entry("gsmpc.control.policy:Policy", "any callable u = f(X, x_d), named by --policy module:callable"),
+})
 
 
 #: The keys of ``ControllerConfig`` itself (its ``mpc`` group and the kind's own ``settings`` aside).
@@ -72,8 +72,7 @@ class ControllerConfig:
     settings: Any = None
 
     def __post_init__(self):
-        if self.kind not in CONTROLLERS:
-            raise ValueError(f"unknown controller {self.kind!r}; valid controllers: {', '.join(CONTROLLERS)}")
+        CONTROLLERS.check(self.kind)
         try:
             object.__setattr__(self, "model", ModelKind(self.model))
         except ValueError:
@@ -212,12 +211,7 @@ def _checked(step):
 
 def controller_class(kind: str) -> type["Controller"]:
     """The class registered as ``kind``."""
-    try:
-        target, _ = CONTROLLERS[kind]
-    except KeyError:
-        raise ValueError(f"unknown controller {kind!r}; valid controllers: {', '.join(CONTROLLERS)}") from None
-    module, name = target.split(":")
-    return getattr(importlib.import_module(module), name)
+    return CONTROLLERS.load(kind)
 
 
 class Controller:
@@ -263,9 +257,9 @@ class Controller:
 
     @classmethod
     def kind_name(cls) -> str:
-        for kind, (target, _) in CONTROLLERS.items():
-            if target.split(":")[1] == cls.__name__:
-                return kind
+        kind = CONTROLLERS.name_of(cls.__name__)
+        if kind is not None:
+            return kind
         raise LookupError(f"{cls.__name__} is not in CONTROLLERS")
 
     def reset(self) -> None:

@@ -35,6 +35,7 @@ from ..model.dynamics import f, jacobians
 from ..model.linearize import OPERATING_ANGLES, ModelKind, model_bank, zoh_series
 from ..model.params import PARAMS, Params
 from ..plant.sensors import SensorSettings
+from ..registry import Entry, Registry
 from .mpc import DISTURBANCE_COLUMNS
 from .schedule import nearest_index
 
@@ -325,12 +326,14 @@ class ExtendedKalman(Estimator):
         return z + K @ (y - z[self.idx])
 
 
-#: name -> (class, one line of help): the CLI's --estimator choices.
-ESTIMATORS: dict[str, tuple[type[Estimator], str]] = {
-    "none": (ExactState, "the controller sees the sensor's reading (today's exact state)"),
-    "kalman": (ScheduledKalman, "Kalman filter on the scheduled models + input disturbances (gsmpc's default)"),
-    "ekf": (ExtendedKalman, "extended Kalman filter on eq. 14 + input disturbances (tracking's default)"),
-}
+#: name -> Entry("module:class", one line of help): the CLI's --estimator choices.
+ESTIMATORS: Registry[Entry] = Registry("estimator", {
+    "none": Entry(f"{__name__}:ExactState", "the controller sees the sensor's reading (today's exact state)"),
+    "kalman": Entry(f"{__name__}:ScheduledKalman",
+                    "Kalman filter on the scheduled models + input disturbances (gsmpc's default)"),
+    "ekf": Entry(f"{__name__}:ExtendedKalman",
+                 "extended Kalman filter on eq. 14 + input disturbances (tracking's default)"),
+})
 
 #: The shipped default (docs/estimation.md: the comparison behind it).
 DEFAULT_ESTIMATOR = "kalman"
@@ -340,8 +343,5 @@ def make_estimator(name: str, sensor: SensorSettings = SensorSettings(), Ts: flo
                    params: Params = PARAMS, model: ModelKind | str = ModelKind.AFFINE,
                    settings: EstimatorSettings = EstimatorSettings()) -> Estimator:
     """The estimator registered as ``name`` for a sensor, the controller's Ts [s] and model."""
-    try:
-        cls, _ = ESTIMATORS[name]
-    except KeyError:
-        raise ValueError(f"unknown estimator {name!r}; valid estimators: {', '.join(ESTIMATORS)}") from None
+    cls = ESTIMATORS.load(name)
     return cls(sensor, Ts, settings, params=params, model=model)

@@ -12,6 +12,8 @@ import signal
 
 import numpy as np
 
+from ..registry import Entry, Registry
+
 __all__ = ["QP_SOLVERS", "make_qp_solver", "OsqpQP", "DaqpQP"]
 
 # solve(q, l, u) returns a plain tuple (x, y, ok, status, iterations): primal, dual (constraint
@@ -116,12 +118,13 @@ class DaqpQP:
         self.model.settings = {"iter_limit": int(n)}
 
 
-QP_SOLVERS = {"osqp": OsqpQP, "daqp": DaqpQP}
+#: name -> Entry("module:class", one line of help): MPCSettings.solver and the CLI's --qp-solver.
+QP_SOLVERS: Registry[Entry] = Registry("QP solver", {
+    "osqp": Entry(f"{__name__}:OsqpQP", "OSQP, an ADMM solver (the default)"),
+    "daqp": Entry(f"{__name__}:DaqpQP", "DAQP, a dual active-set solver (pip install 'gsmpc[daqp]')"),
+})
 
 
 def make_qp_solver(name: str, H, q, A, l, u, **settings):
-    try:
-        cls = QP_SOLVERS[name]
-    except KeyError:
-        raise ValueError(f"unknown QP solver {name!r}; valid solvers: {', '.join(QP_SOLVERS)}") from None
+    cls = QP_SOLVERS.load(name)
     return cls(H, q, A, l, u, **settings)

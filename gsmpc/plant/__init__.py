@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import importlib
 from typing import Protocol
 
 import numpy as np
 
 from ..model.params import PARAMS, Params
+from ..registry import Entry, Registry
 
 __all__ = ["Plant", "PLANTS", "make_plant", "constant_runs", "MujocoPlant", "OdePlant"]
 
@@ -37,20 +37,16 @@ class Plant(Protocol):
     def state(self) -> np.ndarray: ...
 
 
-#: name -> "module:class", imported on first use (one line per plant).
-PLANTS: dict[str, str] = {
-    "mujoco": "gsmpc.plant.mujoco:MujocoPlant",
-    "ode": "gsmpc.plant.ode:OdePlant",
-}
+#: name -> Entry("module:class", help), imported on first use (one line per plant).
+PLANTS: Registry[Entry] = Registry("plant", {
+    "mujoco": Entry("gsmpc.plant.mujoco:MujocoPlant", "MuJoCo on the MJCF model"),
+    "ode": Entry("gsmpc.plant.ode:OdePlant", "the paper's eq. 14 integrated by RK4"),
+})
 
 
 def plant_class(name: str) -> type:
-    try:
-        target = PLANTS[name]
-    except KeyError:
-        raise ValueError(f"unknown plant {name!r}; valid plants: {', '.join(PLANTS)}") from None
-    module, cls = target.split(":")
-    return getattr(importlib.import_module(module), cls)
+    """The class registered as ``name``."""
+    return PLANTS.load(name)
 
 
 def make_plant(name: str, params: Params = PARAMS) -> Plant:

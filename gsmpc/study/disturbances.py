@@ -14,6 +14,8 @@ from typing import ClassVar
 
 import numpy as np
 
+from ..registry import Entry, Registry
+
 __all__ = [
     "Disturbance",
     "Zero",
@@ -198,13 +200,13 @@ class Step(Disturbance):
         return f"{self.name} constant push {self.value:g} N from {self.t_start:g} s"
 
 
-#: kind name -> class (one line per kind; the scenario files' ``kind`` values).
-DISTURBANCES: dict[str, type[Disturbance]] = {
-    "none": Zero,
-    "pulse": TriangularPulse,
-    "gauss": HeldGaussian,
-    "step": Step,
-}
+#: kind name -> Entry("module:class", help) (one line per kind; the scenario files' ``kind`` values).
+DISTURBANCES: Registry[Entry] = Registry("disturbance", {
+    "none": Entry(f"{__name__}:Zero", "no disturbance"),
+    "pulse": Entry(f"{__name__}:TriangularPulse", "the paper's triangular pulse"),
+    "gauss": Entry(f"{__name__}:HeldGaussian", "seeded Gaussian noise, each draw held"),
+    "step": Entry(f"{__name__}:Step", "a constant push from t_start"),
+})
 
 
 @dataclass(frozen=True)
@@ -216,7 +218,7 @@ class DisturbanceSpec:
 
     @property
     def cls(self) -> type[Disturbance]:
-        return DISTURBANCES[self.kind]
+        return DISTURBANCES.load(self.kind)
 
     @property
     def noise(self) -> bool:

@@ -46,16 +46,12 @@ AUTO_JOBS_SECONDS = 2.0  # [CPU s]
 #: (p / 50) ** exponent (the bench's scaling fit); each per-case sink per control step at Ts = 0.02 s.
 PHYSICS_COST = 0.010  # [CPU s / simulated s]
 STEP_COST = {"osqp": (120e-6, 1.8), "daqp": (12e-6, 0.45)}  # [CPU s per step at p = 50], exponent in p
-SINK_ROW_COST = {"csv": 60e-6, "mcap": 240e-6}  # [CPU s per row]
+SINK_ROW_COST = {n: s.row_cost for n, s in SINKS.items() if s.row_cost}  # [CPU s per row]; SinkSpec.row_cost
 
 
 #: Per-scenario sinks written each in its own process beside the run, started with it so that
-#: their imports overlap the cases, and writing while the other per-scenario sinks write: the
-#: figure (matplotlib costs ~0.3 s to import and ~0.6 s to draw a scenario, as long as a short
-#: run's whole simulation). The Rerun recording stays in this process: for its ~0.2 s another
-#: process was no measurable gain on two loaded cores, and one more start beside two workers.
-#: name -> modules that process imports at its start.
-BACKGROUND_SINKS: dict[str, tuple[str, ...]] = {"figure": ("gsmpc.logs.figure", "matplotlib.pyplot")}
+#: their imports overlap the cases (SinkSpec.background): name -> modules that process imports at its start.
+BACKGROUND_SINKS: dict[str, tuple[str, ...]] = {n: s.background for n, s in SINKS.items() if s.background}
 
 
 def default_sinks() -> tuple[str, ...]:

@@ -333,7 +333,7 @@ def _disturbance(key: str, v, err) -> dict[str, Any]:
     kind = table.pop("kind", None)
     if kind not in DISTURBANCES:
         raise err(f"{key}.kind", f"must be one of {', '.join(repr(k) for k in DISTURBANCES)}, got {kind!r}")
-    cls = DISTURBANCES[kind]
+    cls = DISTURBANCES.load(kind)
     rules = {k: _time_or_force(unit) for k, (unit, _) in cls.KEYS.items()}
     if kind == "gauss":
         rules["sigma"] = _Number(lambda x: x >= 0, ">= 0")
