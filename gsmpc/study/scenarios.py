@@ -2,62 +2,34 @@
 
 The paper's six ship in ``paper.toml`` beside this module; a user's own file is read the same way
 (``load_scenarios(path)``, ``python -m gsmpc.sim --scenario-file my.toml``). The keys, their units
-and their ranges are the table ``SCENARIO_KEYS`` below and docs/scenarios.md. A bad file raises
-``ScenarioFileError`` naming the file, the scenario, the key and what is allowed.
+and their ranges are the table ``SCENARIO_KEYS`` (``gsmpc.study.scenario_rules``, with the other
+rules) and docs/scenarios.md; the TOML reader and parser are ``gsmpc.study.scenario_file``. A bad
+file raises ``ScenarioFileError`` naming the file, the scenario, the key and what is allowed.
 """
 
 from __future__ import annotations
 
 import math
-import re
-import stat
 import tomllib
 from dataclasses import dataclass, field
-from functools import partial
 from importlib import resources
-from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Mapping
 
-from ..control.base import CONTROLLERS, ControllerConfig
-from ..control.estimator import ESTIMATORS, EstimatorSettings
+from ..control.estimator import EstimatorSettings
 from ..control.mpc import MPCSettings
-from ..settings import SettingsError, apply, keys
+from ..settings import apply
 from ..model.params import PARAMS, Params
-from ..plant.sensors import ENCODERS, FULL_STATE, MAX_DELAY, SensorSettings
-from .disturbances import DEFAULT_SEED, DISTURBANCES, MIN_HOLD, Disturbance, DisturbanceSpec
+from ..plant.sensors import ENCODERS, SensorSettings
+from .disturbances import DEFAULT_SEED, DISTURBANCES, Disturbance, DisturbanceSpec
+from .scenario_file import MAX_FILE_BYTES, ScenarioFileError, load_scenarios, parse_scenarios, read_toml  # noqa: F401
+from .scenario_rules import (_INITIAL_RULES, _PLANT_RULES, CASES, DEFAULT_DURATION, ESTIMATOR_KINDS,  # noqa: F401
+                             INITIAL_KEYS, MAX_DURATION, MAX_NAME, MIN_DURATION, OWN_ESTIMATOR, PLANT_KEYS,
+                             SCENARIO_KEYS, _cases, _frozen, _string, check_controller)
 
 __all__ = ["CASES", "Scenario", "SCENARIOS", "SHIPPED_FILES", "get_scenario", "load_scenarios",
            "parse_scenarios", "shipped_scenarios", "all_shipped", "DEFAULT_DURATION", "MAX_DURATION", "UnknownScenario",
            "ScenarioFileError", "SCENARIO_KEYS", "PLANT_KEYS", "INITIAL_KEYS", "ESTIMATOR_KINDS", "OWN_ESTIMATOR",
            "MAX_PLANT_RATE", "MIN_DURATION", "MAX_NAME", "read_toml", "MAX_FILE_BYTES", "validate"]
-
-#: Simulated time per case [s]. The paper's figures are not labelled with a length; 30 s covers
-#: both pulses (8-9 s, 15-16 s), 5 s of recovery after each and the settling of x_d = 40 by 15 s,
-#: and meets the study's >= 30 s criterion.
-DEFAULT_DURATION = 30.0  # [s]
-
-#: Shortest simulated case [s]: five control periods at the default Ts = 0.02 s. A case must
-#: record at least two control steps to have figures to judge (settling, the final state); and a
-#: controller with a longer period is held to two of its own periods at run time.
-MIN_DURATION = 0.1  # [s]
-
-#: Longest scenario name [characters]: it names a folder (most file systems take 255 bytes), and
-#: the staging folder adds a prefix and a suffix.
-MAX_NAME = 100
-
-#: Longest simulated case [s]. One hour is 180 000 control steps at Ts = 0.02 s (a trace of about
-#: 25 MB); beyond it a typo (an extra zero or two) would silently ask for gigabytes.
-MAX_DURATION = 3600.0  # [s]
-
-#: Case letter -> (f_m on, f_M on), paper section 4: A nominal, B f_m, C f_M, D both.
-CASES: dict[str, tuple[bool, bool]] = {"A": (False, False), "B": (True, False), "C": (False, True), "D": (True, True)}
-
-#: The plant parameters a scenario may change (applied to the simulated plant only).
-PLANT_KEYS = ("M", "m", "l", "eta")
-#: The initial state's keys [m, m/s, rad, rad/s].
-INITIAL_KEYS = ("x", "x_dot", "theta", "theta_dot")
-
-NAME_RE = re.compile(r"^[a-z0-9_-]+$")
 
 #: The default controller's period [s], against which a scenario's sensor delay must be whole
 #: periods when it is read (a controller with another period is checked again at run time).
@@ -71,20 +43,10 @@ DEFAULT_TS = MPCSettings().Ts
 #: margin of 1.4; beyond it a run would diverge, which the loop reports (``DIVERGED_STATE``).
 MAX_PLANT_RATE = 2000.0  # [1/s]
 
-#: ``[scenario.estimator] kind = "own"``: the controller's own filter (``Controller.ESTIMATOR``:
-#: kalman for the GSMPC, ekf for tracking), whichever controller runs the scenario.
-OWN_ESTIMATOR = "own"
-#: The estimator kinds a scenario may name: a registered estimator, or the controller's own.
-ESTIMATOR_KINDS = (*ESTIMATORS, OWN_ESTIMATOR)
-
 
 class UnknownScenario(KeyError):
     def __str__(self) -> str:
         return self.args[0]
-
-
-class ScenarioFileError(ValueError):
-    """A scenario file that cannot be used; the message names file, scenario, key and the rule."""
 
 
 @dataclass(frozen=True)
@@ -219,158 +181,6 @@ def _sensor_text(s: SensorSettings) -> str:
     return "sensor " + ", ".join(parts)
 
 
-# -- parsing --------------------------------------------------------------------------------------
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
-class _Number:
-    """A check of one numeric key: a finite number for which ``rule`` holds, ``text`` saying the
-    rule in messages. (A class, not a closure: the check runs at call time, where mutation
-    testing can switch its variants on.)"""
-
-    def __init__(self, rule: Callable[[float], bool], text: str):
-        self.rule, self.text = rule, text
-
-    def __call__(self, v) -> str | None:
-        if not _is_number(v):
-            return f"must be a number ({self.text}), got {v!r}"
-        if not math.isfinite(v) or not self.rule(v):
-            return f"must be {self.text}, got {v!r}"
-        return None
-
-
-def _string(v):
-    return None if isinstance(v, str) else f"must be a string, got {v!r}"
-
-
-def _name(v):
-    if not isinstance(v, str) or not NAME_RE.match(v):
-        return f"must be lowercase letters, digits, '_' and '-', got {v!r}"
-    if len(v) > MAX_NAME:
-        return f"must be at most {MAX_NAME} characters (it names a folder), got {len(v)}"
-    if v == "all":
-        return "must not be 'all' (it means every scenario on the command line)"
-    return None
-
-
-def _seed(v):
-    if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < 2**63:
-        return f"must be an integer in 0 .. 2**63-1, got {v!r}"
-    return None
-
-
-def _cases(v):
-    if not isinstance(v, list) or not v or not all(isinstance(c, str) for c in v):
-        return f"must be a non-empty list of case letters from {list(CASES)}, got {v!r}"
-    bad = [c for c in v if c not in CASES]
-    if bad:
-        return f"has unknown case(s) {bad}; valid cases: {list(CASES)}"
-    if len(set(v)) != len(v):
-        return f"lists a case twice: {v!r}"
-    return None
-
-
-#: Top-level keys of a [[scenario]] table -> (check, unit, meaning). Sub-tables are below.
-SCENARIO_KEYS: dict[str, tuple[Callable[[Any], str | None], str, str]] = {
-    "name": (_name, "", "required; lowercase letters, digits, '_' and '-'"),
-    "x_d": (_Number(lambda v: abs(v) <= 1e4, "finite, |x_d| <= 1e4"), "m", "required; the target cart position"),
-    "duration": (_Number(lambda v: MIN_DURATION <= v <= MAX_DURATION, f">= {MIN_DURATION:g} and <= {MAX_DURATION:g}"), "s",
-                 f"simulated time per case (default {DEFAULT_DURATION:g})"),
-    "cases": (_cases, "", "cases to run (default [\"A\",\"B\",\"C\",\"D\"])"),
-    "seed": (_seed, "", f"noise seed (default {DEFAULT_SEED})"),
-    "settle_by": (_Number(lambda v: v > 0, "> 0"), "s", "case A's settle deadline (default: derived)"),
-    "figure": (_string, "", "the figure this scenario reproduces (for the description)"),
-    "description": (_string, "", "one line of text (default: generated from the keys)"),
-}
-
-_PLANT_RULES = {
-    "M": _Number(lambda v: v > 0, "> 0"),
-    "m": _Number(lambda v: v > 0, "> 0"),
-    "l": _Number(lambda v: v > 0, "> 0"),
-    "eta": _Number(lambda v: v >= 0, ">= 0"),
-}
-_INITIAL_RULES = {
-    "x": _Number(lambda v: abs(v) <= 1e4, "finite, |x| <= 1e4"),
-    "x_dot": _Number(lambda v: True, "finite"),
-    "theta": _Number(lambda v: abs(v) < math.pi / 2, "in (-pi/2, pi/2): the pole above the cart"),
-    "theta_dot": _Number(lambda v: True, "finite"),
-}
-
-#: Sub-tables of a scenario -> parser(table, where) returning the Scenario field(s) they set.
-#: (One line per sub-table; sensors and others join here.)
-SUBTABLES: dict[str, Callable[[Any, Callable[[str, str], ScenarioFileError]], dict[str, Any]]] = {}
-
-
-def _table(v, key, err):
-    if not isinstance(v, dict):
-        raise err(key, f"must be a table, got {v!r}")
-    return v
-
-
-def _keys(table: Mapping, rules: Mapping, key: str, err) -> dict[str, Any]:
-    unknown = sorted(set(table) - set(rules))
-    if unknown:
-        raise err(f"{key}.{unknown[0]}", f"is not a key of [{key}]; valid keys: {', '.join(rules)}")
-    out = {}
-    for k, v in table.items():
-        msg = rules[k](v)
-        if msg:
-            raise err(f"{key}.{k}", msg)
-        out[k] = float(v) if _is_number(v) else v
-    return out
-
-
-def _time_or_force(unit: str):
-    """Times [s] must be >= 0; forces [N] finite."""
-    return _Number(lambda x: x >= 0, ">= 0") if unit == "s" else _Number(lambda x: True, "finite")
-
-
-def _disturbance(key: str, v, err) -> dict[str, Any]:
-    """The [f_m] or [f_M] sub-table ``key``: a kind of ``DISTURBANCES`` and its keys."""
-    table = dict(_table(v, key, err))
-    kind = table.pop("kind", None)
-    if kind not in DISTURBANCES:
-        raise err(f"{key}.kind", f"must be one of {', '.join(repr(k) for k in DISTURBANCES)}, got {kind!r}")
-    cls = DISTURBANCES.load(kind)
-    rules = {k: _time_or_force(unit) for k, (unit, _) in cls.KEYS.items()}
-    if kind == "gauss":
-        rules["sigma"] = _Number(lambda x: x >= 0, ">= 0")
-        rules["hold"] = _Number(lambda x: x >= MIN_HOLD, f">= {MIN_HOLD:g} (the physics step)")
-    values = _keys(table, rules, key, err)
-    missing = [k for k, (_, default) in cls.KEYS.items() if default is None and k not in values]
-    if missing:
-        raise err(f"{key}.{missing[0]}", f"is required for kind = {kind!r} (keys: {', '.join(cls.KEYS)})")
-    spec = DisturbanceSpec(kind, tuple(sorted(values.items())))
-    try:  # the kind's own checks (e.g. pulse times in order)
-        spec.build(key, 0, 0, 1.0)
-    except ValueError as e:
-        raise err(key, str(e)) from None
-    return {key: spec}
-
-
-def _measure(v):
-    if v not in (list(ENCODERS), list(FULL_STATE)):
-        return f"must be {list(ENCODERS)} or the full state {list(FULL_STATE)}, got {v!r}"
-    return None
-
-
-_SENSOR_RULES = {
-    "measure": _measure,
-    "x_resolution": _Number(lambda v: 0 <= v <= 1, ">= 0 and <= 1 (an encoder count, in m)"),
-    "theta_resolution": _Number(lambda v: 0 <= v <= 0.1, ">= 0 and <= 0.1 (an encoder count, in rad)"),
-    "x_sigma": _Number(lambda v: 0 <= v <= 1, ">= 0 and <= 1 (in m)"),
-    "theta_sigma": _Number(lambda v: 0 <= v <= 0.1, ">= 0 and <= 0.1 (in rad)"),
-    "delay": _Number(lambda v: 0 <= v <= MAX_DELAY, f">= 0 and <= {MAX_DELAY:g} (in s, whole control periods)"),
-}
-
-
-def _sensor(v, err):
-    values = _keys(_table(v, "sensor", err), _SENSOR_RULES, "sensor", err)
-    return {"sensor": SensorSettings(**values)}  # it makes ``measure`` a tuple
-
-
 def validate(sc: "Scenario") -> None:
     """The rules of a scenario, the same whether it comes from a file, a sweep's point or a
     script (``Scenario(...)`` runs them): each key's rule of the tables above, the disturbance
@@ -431,179 +241,6 @@ def validate(sc: "Scenario") -> None:
         sc.sensor.delay_steps(DEFAULT_TS)
     except ValueError as e:
         raise ValueError(f"sensor.delay: {e}") from None
-
-
-def _frozen(v):
-    """A setting's value as a Scenario holds it (hashable: lists become tuples)."""
-    return tuple(_frozen(x) for x in v) if isinstance(v, (list, tuple)) else v
-
-
-def _dotted(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """A TOML table with sub-tables as dotted keys: {"plan": {"force_reserve": 5}} -> {"plan.force_reserve": 5}."""
-    out: dict[str, Any] = {}
-    for k, v in table.items():
-        if isinstance(v, dict):
-            out.update(_dotted(v, f"{prefix}{k}."))
-        else:
-            out[prefix + k] = v
-    return out
-
-
-def check_controller(settings: dict[str, Any]) -> None:
-    """A scenario's controller settings: with a ``kind``, settings that kind reads; without one
-    (the run's controller decides, e.g. a sweep's controllers), settings that some controller
-    reads (``gsmpc.study.runner.controller_config`` checks them against the run's kind)."""
-    settings = dict(settings)
-    if "kind" in settings:
-        kind = settings.pop("kind")
-        if kind not in CONTROLLERS:
-            raise SettingsError(f"controller.kind must be one of {', '.join(map(repr, CONTROLLERS))}, got {kind!r}")
-        ControllerConfig(kind=kind).with_settings(settings)
-        return
-    errors = []
-    for kind in CONTROLLERS:
-        try:
-            ControllerConfig(kind=kind).with_settings(settings)
-            return
-        except SettingsError as e:
-            errors.append(e)
-    if any("is not a setting of" not in str(e) for e in errors):  # a bad value: the first kind's words
-        raise next(e for e in errors if "is not a setting of" not in str(e))
-    raise SettingsError(f"controller: {', '.join(settings)} is not a setting of any controller "
-                        f"({', '.join(CONTROLLERS)}); e.g. {errors[0]}")
-
-
-def _controller(v, err):
-    """[scenario.controller]: kind and that kind's settings, by name (``ControllerConfig.settings_keys``)."""
-    values = _dotted(_table(v, "controller", err))
-    try:
-        check_controller(values)
-    except SettingsError as e:
-        raise err(*str(e).split(" ", 1)) from None
-    return {"controller": tuple((k, _frozen(x)) for k, x in values.items())}
-
-
-def _estimator_kind(v):
-    if v not in ESTIMATOR_KINDS:
-        return f"must be one of {', '.join(map(repr, ESTIMATOR_KINDS))}, got {v!r}"
-    return None
-
-
-def _estimator(v, err):
-    """[scenario.estimator]: kind, and the filter's settings by name (``EstimatorSettings``)."""
-    table = _dotted(_table(v, "estimator", err))
-    if "kind" in table:  # else the default rule (``Scenario.estimator_for``), with these settings
-        msg = _estimator_kind(table["kind"])
-        if msg:
-            raise err("estimator.kind", msg)
-    rest = {k: x for k, x in table.items() if k != "kind"}
-    try:
-        apply(EstimatorSettings(), rest, "estimator.")
-    except SettingsError as e:
-        text = str(e).replace("valid keys: ", "valid keys: kind, ", 1)
-        raise err(*text.split(" ", 1)) from None
-    return {"estimator": table.get("kind"), "estimator_settings": tuple((k, _frozen(x)) for k, x in rest.items())}
-
-
-def _plant(v, err):
-    values = _keys(_table(v, "plant", err), _PLANT_RULES, "plant", err)
-    return {"plant": tuple((k, values[k]) for k in PLANT_KEYS if k in values)}
-
-
-def _initial(v, err):
-    values = _keys(_table(v, "initial", err), _INITIAL_RULES, "initial", err)
-    return {"initial": tuple(values.get(k, 0.0) for k in INITIAL_KEYS)}
-
-
-SUBTABLES.update({"f_m": partial(_disturbance, "f_m"), "f_M": partial(_disturbance, "f_M"), "plant": _plant,
-                  "initial": _initial, "sensor": _sensor, "estimator": _estimator, "controller": _controller})
-
-
-def parse_scenarios(doc: Mapping[str, Any], source: str) -> dict[str, Scenario]:
-    """Scenarios from a parsed TOML document; ``source`` names the file in messages."""
-    if set(doc) - {"scenario"}:
-        extra = sorted(set(doc) - {"scenario"})[0]
-        raise ScenarioFileError(f"{source}: unknown top-level key {extra!r}; a scenario file holds "
-                                "[[scenario]] tables only")
-    tables = doc.get("scenario")
-    if not isinstance(tables, list) or not tables:
-        raise ScenarioFileError(f"{source}: no [[scenario]] tables")
-    out: dict[str, Scenario] = {}
-    for i, t in enumerate(tables, 1):
-        label = f"scenario #{i}"
-        if isinstance(t, dict) and isinstance(t.get("name"), str):
-            label = f"scenario {t['name']!r}"
-
-        def err(key: str, msg: str, label=label) -> ScenarioFileError:
-            return ScenarioFileError(f"{source}: {label}: {key} {msg}")
-
-        if not isinstance(t, dict):
-            raise err("[[scenario]]", "must be a table")
-        kw: dict[str, Any] = {}
-        for k, v in t.items():
-            if k in SUBTABLES:
-                kw.update(SUBTABLES[k](v, err))
-            elif k in SCENARIO_KEYS:
-                msg = SCENARIO_KEYS[k][0](v)
-                if msg:
-                    raise err(k, msg)
-                kw[k] = float(v) if _is_number(v) and k not in ("seed",) else v
-            else:
-                valid = ", ".join(list(SCENARIO_KEYS) + [f"[{s}]" for s in SUBTABLES])
-                raise err(k, f"is not a scenario key; valid keys: {valid}")
-        for req in ("name", "x_d"):
-            if req not in kw:
-                raise err(req, "is required")
-        if kw["name"] in out:
-            raise err("name", f"{kw['name']!r} is defined twice in the file")
-        if "cases" in kw:
-            kw["cases"] = tuple(kw["cases"])
-        if "description" in kw:
-            kw["text"] = kw.pop("description")
-        try:  # the rules that tie keys together live in Scenario itself
-            out[kw["name"]] = Scenario(**kw, source=source)
-        except ValueError as e:
-            raise ScenarioFileError(f"{source}: {label}: {e}") from None
-    return out
-
-
-#: The largest scenario or sweep file read [bytes]: they are text of a few kB, and the bound keeps a
-#: wrong path (a device such as /dev/zero) from filling the memory.
-MAX_FILE_BYTES = 10 * 2**20
-
-
-def read_toml(path) -> dict[str, Any]:
-    """A TOML file of the user's, parsed: a regular file of at most MAX_FILE_BYTES of UTF-8 (a
-    byte-order mark is allowed). Raises OSError when it cannot be read, ValueError naming what is
-    wrong otherwise (a FIFO, a device or a folder; too large; not UTF-8; malformed TOML)."""
-    p = Path(path)
-    st = p.stat()
-    if not stat.S_ISREG(st.st_mode):
-        raise ValueError("is not a regular file (a folder, a FIFO or a device)")
-    if st.st_size > MAX_FILE_BYTES:
-        raise ValueError(f"is {st.st_size} bytes, more than a TOML file of this kind can be ({MAX_FILE_BYTES} bytes)")
-    with open(p, "rb") as fh:
-        data = fh.read(MAX_FILE_BYTES + 1)
-    try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError as e:
-        raise ValueError(f"is not UTF-8 text: {e}") from None
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"malformed TOML: {e}") from None
-
-
-def load_scenarios(path) -> dict[str, Scenario]:
-    """The scenarios of a TOML file, by name, in file order."""
-    path = Path(path)
-    try:
-        doc = read_toml(path)
-    except OSError as e:
-        raise ScenarioFileError(f"{path}: cannot read the scenario file ({e.strerror or e})") from None
-    except ValueError as e:
-        raise ScenarioFileError(f"{path}: {e}") from None
-    return parse_scenarios(doc, str(path))
 
 
 #: The scenario files shipped in the package: group -> file name beside this module. "paper" is
