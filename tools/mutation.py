@@ -43,6 +43,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: module -> (source file, its own test files). Smallest first: the order of --all.
 MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     "governor": ("gsmpc/control/governor.py", ("tests/test_governor.py",)),
+    "registry": ("gsmpc/registry.py", ("tests/test_registry.py",)),
     "metrics": ("gsmpc/study/metrics.py", ("tests/test_metrics.py",)),
     "params": ("gsmpc/model/params.py", ("tests/test_params.py", "tests/test_params_general.py")),
     "ode": ("gsmpc/plant/ode.py", ("tests/test_plant.py", "tests/test_params_general.py")),
@@ -56,6 +57,10 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     "base": ("gsmpc/control/base.py", ("tests/test_controllers.py",)),
     "disturbances": ("gsmpc/study/disturbances.py", ("tests/test_disturbances.py",
                                                      "tests/test_disturbance_timing.py")),
+    "scenario_rules": ("gsmpc/study/scenario_rules.py", ("tests/test_scenario_files.py", "tests/test_scenario_edges.py",
+                                                         "tests/test_scenarios.py", "tests/test_sensor_edges.py")),
+    "scenario_file": ("gsmpc/study/scenario_file.py", ("tests/test_scenario_files.py", "tests/test_scenario_edges.py",
+                                                       "tests/test_sensors.py", "tests/test_sensor_edges.py")),
     "scenarios": ("gsmpc/study/scenarios.py", ("tests/test_scenarios.py", "tests/test_scenario_files.py",
                                                "tests/test_disturbance_timing.py", "tests/test_scenario_edges.py",
                                                "tests/test_sensors.py", "tests/test_sensor_edges.py")),

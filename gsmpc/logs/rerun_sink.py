@@ -23,7 +23,7 @@ Entity paths (timeline ``sim_time``, a duration in seconds of simulation time):
 The rows of a case are buffered and sent at end_case as columns (one ``send_columns`` per entity);
 ``record_columns`` takes a finished case's columns whole (the replay of a finished case, which is
 how the .rrd file is written). A blueprint (a 3D view per case, time series of x, theta, u and controller with the cases overlaid, the
-event log; timeline sim_time) is sent with the recording.
+event log; timeline sim_time; ``gsmpc.logs.rerun_blueprint``) is sent with the recording.
 
 The file is written as ``<path>.part`` and renamed to ``<path>`` by close(); a run killed hard
 leaves only the ``.part``. With ``connect_url`` the same data is streamed to a running viewer as
@@ -47,6 +47,8 @@ import rerun.blueprint as rrb
 
 from .files import WriteError, commit, discard, temp_path
 from .records import CaseInfo, RecorderSink
+from .rerun_blueprint import (CAMERA_DISTANCE, CAMERA_HEIGHT, CAMERA_TARGET_HEIGHT, FRAME_HALF_WIDTH,  # noqa: F401
+                              PLOTTED_FIELDS, TIMELINE, blueprint, case_view, frame_corners, series_path)
 from .rerun_url import DEFAULT_CONNECT_URL, RerunURLError, parse_rerun_url  # noqa: F401
 from .scene import ARROW_OFFSET, CASE_COLORS, COLORS, FORCE_SCALE, GEOMETRY
 
@@ -54,40 +56,9 @@ __all__ = ["RerunRecorder", "RerunFileSink", "RerunLiveSink", "probe_viewer", "v
            "DEFAULT_CONNECT_URL", "TIMELINE", "CASE_SPACING", "series_path", "PLOTTED_FIELDS",
            "CAMERA_DISTANCE", "CAMERA_HEIGHT", "CAMERA_TARGET_HEIGHT", "FRAME_HALF_WIDTH", "frame_corners"]
 
-TIMELINE = "sim_time"
 #: Distance between the cases' scenes along y [m].
 CASE_SPACING = 1.0
-#: Fields shown in the blueprint's time-series views, with their y-axis titles.
-PLOTTED_FIELDS = (("x", "x [m]"), ("theta", "theta [rad]"), ("u", "u [N]"),
-                  ("controller", "controller index"))
 
-#: The case views' camera: distance from the cart along -y [m], height of the eye above the
-#: point it looks at [m], and that point's height above the pivot [m]. 2.5 m frames the 1 m
-#: pole, the cart and a 1 m force arrow (100 N) with room for a swing, in a quarter of a window.
-CAMERA_DISTANCE = 2.5
-CAMERA_HEIGHT = 0.6
-CAMERA_TARGET_HEIGHT = 0.4
-#: Half the width of the region the camera frames, along x [m]: the pole's reach (1 m) and more.
-FRAME_HALF_WIDTH = 1.2
-
-#: The viewer's rule for a tracked entity (rerun 0.41, re_view_spatial's eye.rs): once the entity
-#: has a bounding box, the eye looks at the box's centre from 1.5 x the box's half-diagonal, in
-#: the blueprint's direction. Until then (a viewer that draws before the data is in, as the web
-#: viewer does) the blueprint's own eye distance stays. Tracking the cart box itself (half-diagonal
-#: 0.24 m) put the native viewer's eye 0.36 m from the cart.
-_TRACKING_DISTANCE_PER_HALF_DIAGONAL = 1.5
-
-
-def frame_corners() -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-    """The two opposite corners, in the cart frame, of the region the case view frames: the
-    ``cart/frame`` entity the camera tracks. Centred on the point the camera looks at,
-    FRAME_HALF_WIDTH to either side, and as high as makes the viewer's tracking distance (1.5 x the
-    half-diagonal) the blueprint's eye distance, so that both viewers show the same view."""
-    eye_distance = float(np.hypot(CAMERA_DISTANCE, CAMERA_HEIGHT))
-    half_diagonal = eye_distance / _TRACKING_DISTANCE_PER_HALF_DIAGONAL
-    half_height = float(np.sqrt(half_diagonal ** 2 - FRAME_HALF_WIDTH ** 2))
-    z = CAMERA_TARGET_HEIGHT
-    return (-FRAME_HALF_WIDTH, 0.0, z - half_height), (FRAME_HALF_WIDTH, 0.0, z + half_height)
 
 _CASE_COLORS = CASE_COLORS
 _DEFAULT_CASES = ("A", "B", "C", "D")
@@ -106,11 +77,6 @@ _LEVELS = {"debug": rr.TextLogLevel.DEBUG, "info": rr.TextLogLevel.INFO,
            "warn": rr.TextLogLevel.WARN, "warning": rr.TextLogLevel.WARN,
            "error": rr.TextLogLevel.ERROR, "fatal": rr.TextLogLevel.CRITICAL,
            "critical": rr.TextLogLevel.CRITICAL}
-
-
-def series_path(case: str, field: str) -> str:
-    """Entity path of the time series of ``field`` for ``case``."""
-    return f"cases/{case}/{field}"
 
 
 def _warn(text: str) -> None:
@@ -241,56 +207,10 @@ class RerunRecorder:
         self._send_blueprint()
 
     def blueprint(self) -> rrb.Blueprint:
-        """The layout sent with the recording."""
-        cases = self._blueprint_cases
-        plots = [
-            rrb.TimeSeriesView(
-                name=title,
-                origin="/cases",
-                contents=[f"/{series_path(c, field)}" for c in cases],
-                plot_legend=rrb.PlotLegend(visible=True),
-            )
-            for field, title in PLOTTED_FIELDS
-        ]
-        views = [self.case_view(c) for c in cases]
-        scene: rrb.Container = rrb.Grid(*views, grid_columns=2 if len(views) > 1 else 1, name="3D")
-        if self._video_cases:
-            videos = [rrb.Spatial2DView(name=f"case {c} (video)", origin=f"/video/{c}")
-                      for c in self._video_cases]
-            scene = rrb.Tabs(scene, rrb.Grid(*videos, grid_columns=2 if len(videos) > 1 else 1, name="video"),
-                             active_tab=0)
-        return rrb.Blueprint(
-            rrb.Horizontal(
-                rrb.Vertical(
-                    scene,
-                    rrb.TextLogView(name="events", origin="/"),
-                    row_shares=[3, 1],
-                ),
-                rrb.Vertical(*plots),
-                column_shares=[1, 1],
-            ),
-            rrb.TimePanel(timeline=TIMELINE),
-            collapse_panels=False,
-        )
+        """The layout sent with the recording (``rerun_blueprint.blueprint``)."""
+        return blueprint(self._blueprint_cases, self._video_cases)
 
-    @staticmethod
-    def case_view(case: str) -> rrb.Spatial3DView:
-        """The 3D view of one case: its scene only, the camera framing the cart and following it
-        (EyeControls3D tracking ``cart/frame``, which moves with the cart) at CAMERA_DISTANCE, from
-        the side and a little above, so that the cart, the whole pole and the force arrow are in
-        view. Tracking the cart box itself put the native viewer's eye 0.36 m from the cart (the
-        viewer frames the tracked entity's bounding box as soon as it has one; see
-        frame_corners)."""
-        frame = f"/world/{case}/cart/frame"
-        target = (0.0, 0.0, CAMERA_TARGET_HEIGHT)
-        eye = (0.0, -CAMERA_DISTANCE, CAMERA_TARGET_HEIGHT + CAMERA_HEIGHT)
-        return rrb.Spatial3DView(
-            name=f"case {case} (camera follows the cart)",
-            origin=f"/world/{case}",
-            contents=f"/world/{case}/**",
-            eye_controls=rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=eye, look_target=target,
-                                           eye_up=(0.0, 0.0, 1.0), tracking_entity=frame),
-        )
+    case_view = staticmethod(case_view)
 
     def _send_blueprint(self) -> None:
         bp = self.blueprint()

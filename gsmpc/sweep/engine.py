@@ -13,7 +13,6 @@ staging folder), and ``resume`` goes on only in the same sweep (``_sweep.json``'
 
 from __future__ import annotations
 
-import logging
 import math
 import os
 import time
@@ -28,6 +27,8 @@ from ..study.runner import RunOptions, estimator_name, run_unit
 from ..study.scenarios import Scenario
 from ..study.workshop import WORKSHOP, Workshop
 from . import dataset
+from .cluster import (SCHEDULER_TIMEOUT, SchedulerError, _check_scheduler, _child_pids,  # noqa: F401
+                      _dashboard_available, _kill_children, _leave_terminal_group, _local_cluster, _stopped)
 from .spec import SweepSpec
 
 __all__ = ["WORKER_CACHE", "Run", "Batch", "run_batch", "run_one", "row_of", "options", "plan", "batch_size",
@@ -52,12 +53,6 @@ FLUSH_SECONDS = 10.0  # [s]
 FLUSH_ROWS = 20_000
 #: After a stop, how long to wait for the running batches to end their current run [s].
 STOP_GRACE = 30.0  # [s]
-#: ``scheduler=``: the peer must have answered as a Dask scheduler (a connection, Dask's handshake
-#: and an ``identity`` reply) within this time [s], or the sweep fails with ``SchedulerError``
-#: before anything is written: a peer that is not a Dask scheduler (an HTTP server, a service
-#: that answers garbage) or does not answer would otherwise hang the client, or fail deep in
-#: its decoder.
-SCHEDULER_TIMEOUT = 5.0  # [s]
 #: This worker's plants, controllers and estimators: the study's own workshop, so that a sweep's
 #: run is assembled exactly as the CLI assembles a case (``gsmpc.study.runner.run_unit``).
 WORKER_CACHE = WORKSHOP
@@ -193,157 +188,6 @@ class SweepResult:
     dashboard: str | None = None
     parts: list = field(default_factory=list)
     complete: bool = False  # every row of the sweep is in the dataset (its _sweep.json says so too)
-
-
-def _dashboard_available() -> bool:
-    try:
-        import bokeh  # noqa: F401  (distributed serves its dashboard with bokeh)
-    except ImportError:
-        return False
-    return True
-
-
-class SchedulerError(Exception):
-    """``scheduler=`` cannot be used: nothing listens there, or the peer is not a Dask scheduler, or
-    it did not answer within SCHEDULER_TIMEOUT."""
-
-
-def _stopped(stop) -> bool:
-    return stop is not None and stop.is_set()
-
-
-def _local_cluster(n: int, stop=None, spare: frozenset = frozenset()):
-    """A LocalCluster of n single-threaded worker processes that ignore the stop signals; None
-    when ``stop`` was set while it started (it is closed again).
-
-    A terminal's Ctrl-C, ``timeout`` or a closing terminal signals the whole process group, and
-    it is this process that stops the sweep (the workers finish their current run and return
-    their rows) instead of each worker dying. The cluster is started by a thread of its own
-    inside ``helpers_ignore_signals``: the stop signals are blocked in that thread, in the threads
-    it creates (Dask's event loop and process watchers) and so in the worker processes they
-    spawn; this thread keeps handling signals meanwhile, so a stop works during the start too.
-    A second signal while it starts (the handler raises KeyboardInterrupt) kills the workers
-    started so far (not the children of ``spare``, pids started before)."""
-    import threading
-
-    from distributed import LocalCluster
-
-    from ..study.pool import helpers_ignore_signals
-
-    kw = dict(n_workers=n, threads_per_worker=1, processes=True, silence_logs=logging.ERROR,
-              dashboard_address=":0" if _dashboard_available() else None)
-    if threading.current_thread() is not threading.main_thread():
-        return LocalCluster(**kw)
-    box: dict[str, Any] = {}
-
-    def start() -> None:
-        try:
-            with helpers_ignore_signals():
-                box["cluster"] = LocalCluster(**kw)
-        except BaseException as e:  # noqa: BLE001 - raised in the caller's thread
-            box["error"] = e
-
-    t = threading.Thread(target=start, name="gsmpc-cluster-start", daemon=True)
-    t.start()
-    try:
-        while t.is_alive():
-            t.join(0.1)  # signal handlers run in this thread meanwhile
-    except BaseException:
-        _kill_children(spare, until=t)
-        raise
-    if "error" in box:
-        raise box["error"]
-    cluster = box["cluster"]
-    if _stopped(stop):
-        cluster.close()
-        _kill_children(spare)
-        return None
-    return cluster
-
-
-def _child_pids() -> frozenset:
-    import multiprocessing as mp
-
-    return frozenset(p.pid for p in mp.active_children())
-
-
-def _kill_children(spare: frozenset = frozenset(), until=None, grace: float = 5.0) -> None:
-    """SIGKILL this process's multiprocessing children but those in ``spare`` (the LocalCluster's
-    worker processes, which ignore SIGTERM) that are still alive, also those a starting thread
-    ``until`` spawns before it ends (at most ``grace`` seconds)."""
-    import multiprocessing as mp
-
-    deadline = time.monotonic() + grace
-    while True:
-        for p in mp.active_children():
-            if p.pid not in spare:
-                p.kill()
-                p.join(1.0)
-        if until is None or not until.is_alive() or time.monotonic() > deadline:
-            return
-        until.join(0.1)
-
-
-def _check_scheduler(address: str, stop=None, timeout: float = SCHEDULER_TIMEOUT) -> bool:
-    """That the peer at ``address`` is a Dask scheduler, within ``timeout`` seconds; False when
-    ``stop`` was set meanwhile. Raises SchedulerError."""
-    import asyncio
-
-    from distributed.comm import connect
-
-    async def identity() -> dict:
-        comm = await connect(address, timeout=0.8 * timeout)  # its own error first: refused, unreachable
-        try:
-            await comm.write({"op": "identity", "reply": True})
-            return await comm.read()
-        finally:
-            comm.abort()
-
-    async def bounded():
-        task = asyncio.ensure_future(identity())
-        t0 = time.monotonic()
-        try:
-            while not task.done():
-                await asyncio.wait({task}, timeout=0.1)
-                if _stopped(stop):
-                    return None
-                if time.monotonic() - t0 > timeout:
-                    raise SchedulerError(f"{address} did not answer as a Dask scheduler within {timeout:g} s")
-            return task.result()
-        finally:
-            if not task.done():
-                task.cancel()
-                await asyncio.gather(task, return_exceptions=True)
-
-    quiet = logging.getLogger("distributed")
-    level = quiet.level
-    quiet.setLevel(logging.CRITICAL)  # the connector logs each failed attempt with its traceback
-    try:
-        info = asyncio.run(bounded())
-    except SchedulerError:
-        raise
-    except MemoryError:  # Dask read a frame length out of bytes that are not its protocol
-        raise SchedulerError(f"{address} is not a Dask scheduler: it answered bytes that are not Dask's "
-                             "protocol") from None
-    except Exception as e:  # noqa: BLE001 - refused, reset, or bytes Dask cannot decode
-        text = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
-        raise SchedulerError(f"{address} is not a Dask scheduler that answers ({text[:200]})") from None
-    finally:
-        quiet.setLevel(level)
-    if info is None:
-        return False
-    if not isinstance(info, dict) or info.get("type") != "Scheduler":
-        raise SchedulerError(f"{address} answered, but not as a Dask scheduler")
-    return True
-
-
-def _leave_terminal_group() -> int:
-    """On a LocalCluster worker: its own process group, so that a terminal's Ctrl-C reaches only
-    the command (a QP solver that catches SIGINT itself, as OSQP does, would otherwise cut the
-    run in progress short)."""
-    if hasattr(os, "setpgrp"):
-        os.setpgrp()
-    return os.getpid()
 
 
 #: The version of ``_sweep.json``'s ``fingerprint``: what ``--resume`` compares.
