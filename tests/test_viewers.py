@@ -354,7 +354,12 @@ def _native_screenshot(rrd: Path, display: str, out: Path, tmp_path: Path) -> tu
 
     runtime = tmp_path / "xdg-runtime"
     runtime.mkdir(mode=0o700, exist_ok=True)
-    env = dict(os.environ, DISPLAY=display, XDG_RUNTIME_DIR=str(runtime), BROWSER="true")
+    # A fresh home for the viewer's persisted state (~/.local/share/rerun: its window, zoom and the
+    # blueprints it saved when it last quit), so that what is checked is the file's own layout as a
+    # first opening shows it, not what an earlier run of the viewer left behind.
+    home = Path(tempfile.mkdtemp(prefix="rerun-home-", dir=tmp_path))
+    env = dict(os.environ, DISPLAY=display, XDG_RUNTIME_DIR=str(runtime), BROWSER="true", HOME=str(home),
+               XDG_DATA_HOME=str(home / "data"), XDG_CONFIG_HOME=str(home / "config"), XDG_CACHE_HOME=str(home / "cache"))
     env.pop("WAYLAND_DISPLAY", None)
     errors = []
     for renderer in ("vulkan", "gl"):

@@ -1,19 +1,18 @@
 """The Rerun blueprint of a scenario's recording: the layout of its views, and the case view's
 camera (what ``gsmpc.logs.rerun_sink.RerunRecorder`` sends with the recording).
 
-A 3D view per case, whose camera frames the cart and the whole pole and follows the cart
-(``rrb.EyeControls3D(tracking_entity=...)`` on ``world/<case>/cart/frame``, see ``frame_corners``),
+A 3D view per case, whose camera frames the cart and the whole pole and follows the cart (the
+view's origin is the cart's own frame, ``world/<case>/cart``; see ``case_view``),
 a "video" tab with the cases' videos when there are any, the event log, and time series of
 ``PLOTTED_FIELDS`` with the cases overlaid; timeline ``TIMELINE``.
 """
 
 from __future__ import annotations
 
-import numpy as np
 import rerun.blueprint as rrb
 
 __all__ = ["TIMELINE", "PLOTTED_FIELDS", "CAMERA_DISTANCE", "CAMERA_HEIGHT", "CAMERA_TARGET_HEIGHT",
-           "FRAME_HALF_WIDTH", "frame_corners", "series_path", "blueprint", "case_view"]
+           "series_path", "blueprint", "case_view"]
 
 TIMELINE = "sim_time"
 #: Fields shown in the blueprint's time-series views, with their y-axis titles.
@@ -26,28 +25,6 @@ PLOTTED_FIELDS = (("x", "x [m]"), ("theta", "theta [rad]"), ("u", "u [N]"),
 CAMERA_DISTANCE = 2.5
 CAMERA_HEIGHT = 0.6
 CAMERA_TARGET_HEIGHT = 0.4
-#: Half the width of the region the camera frames, along x [m]: the pole's reach (1 m) and more.
-FRAME_HALF_WIDTH = 1.2
-
-#: The viewer's rule for a tracked entity (rerun 0.41, re_view_spatial's eye.rs): once the entity
-#: has a bounding box, the eye looks at the box's centre from 1.5 x the box's half-diagonal, in
-#: the blueprint's direction. Until then (a viewer that draws before the data is in, as the web
-#: viewer does) the blueprint's own eye distance stays. Tracking the cart box itself (half-diagonal
-#: 0.24 m) put the native viewer's eye 0.36 m from the cart.
-_TRACKING_DISTANCE_PER_HALF_DIAGONAL = 1.5
-
-
-def frame_corners() -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-    """The two opposite corners, in the cart frame, of the region the case view frames: the
-    ``cart/frame`` entity the camera tracks. Centred on the point the camera looks at,
-    FRAME_HALF_WIDTH to either side, and as high as makes the viewer's tracking distance (1.5 x the
-    half-diagonal) the blueprint's eye distance, so that both viewers show the same view."""
-    eye_distance = float(np.hypot(CAMERA_DISTANCE, CAMERA_HEIGHT))
-    half_diagonal = eye_distance / _TRACKING_DISTANCE_PER_HALF_DIAGONAL
-    half_height = float(np.sqrt(half_diagonal ** 2 - FRAME_HALF_WIDTH ** 2))
-    z = CAMERA_TARGET_HEIGHT
-    return (-FRAME_HALF_WIDTH, 0.0, z - half_height), (FRAME_HALF_WIDTH, 0.0, z + half_height)
-
 
 def series_path(case: str, field: str) -> str:
     """Entity path of the time series of ``field`` for ``case``."""
@@ -90,19 +67,22 @@ def blueprint(cases, video_cases=()) -> rrb.Blueprint:
 
 
 def case_view(case: str) -> rrb.Spatial3DView:
-    """The 3D view of one case: its scene only, the camera framing the cart and following it
-    (EyeControls3D tracking ``cart/frame``, which moves with the cart) at CAMERA_DISTANCE, from
-    the side and a little above, so that the cart, the whole pole and the force arrow are in
-    view. Tracking the cart box itself put the native viewer's eye 0.36 m from the cart (the
-    viewer frames the tracked entity's bounding box as soon as it has one; see
-    frame_corners)."""
-    frame = f"/world/{case}/cart/frame"
+    """The 3D view of one case: its scene only, seen from the cart's own frame (the view's origin
+    is ``world/<case>/cart``, so the camera moves with the cart), from CAMERA_DISTANCE to the side
+    and a little above, so that the cart, the whole pole and the force arrow are in view; the rail
+    and the target, outside the cart's subtree, are drawn in the cart's frame too.
+
+    Not a tracked entity: rerun 0.41's native viewer places a tracking eye by the tracked entity's
+    bounding box (1.5 x its half-diagonal, re_view_spatial's eye.rs) once the data is in, which put
+    the eye 0.36 m from a tracked cart box; an invisible stand-in entity of the right size still
+    left the loaded view framing the whole scene. The web viewer, which draws before the data is
+    in, kept the blueprint's eye either way. The origin is the same view in both."""
     target = (0.0, 0.0, CAMERA_TARGET_HEIGHT)
     eye = (0.0, -CAMERA_DISTANCE, CAMERA_TARGET_HEIGHT + CAMERA_HEIGHT)
     return rrb.Spatial3DView(
         name=f"case {case} (camera follows the cart)",
-        origin=f"/world/{case}",
+        origin=f"/world/{case}/cart",
         contents=f"/world/{case}/**",
         eye_controls=rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=eye, look_target=target,
-                                       eye_up=(0.0, 0.0, 1.0), tracking_entity=frame),
+                                       eye_up=(0.0, 0.0, 1.0)),
     )

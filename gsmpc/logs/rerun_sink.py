@@ -12,10 +12,9 @@ Entity paths (timeline ``sim_time``, a duration in seconds of simulation time):
   end) and at the end of the case (its metrics, or that it was interrupted).
 * ``world/<case>``: one 3D scene per case, case k (A, B, C, D) shifted by k * 1 m along y; the
   blueprint gives each case its own 3D view, whose camera frames the cart and the whole pole and
-  follows the cart (``rrb.EyeControls3D(tracking_entity=...)`` on ``world/<case>/cart/frame``).
+  follows the cart (the view's origin is the cart, ``gsmpc.logs.rerun_blueprint.case_view``).
   Static: ``world/<case>/rail`` (box), ``world/<case>/target`` (a vertical line at x_d),
-  ``world/<case>/cart`` (box), ``world/<case>/cart/frame`` (two points of radius 0, not drawn: the
-  corners of the region the camera frames, see ``frame_corners``), ``world/<case>/cart/pole``
+  ``world/<case>/cart`` (box), ``world/<case>/cart/pole``
   (line from the pivot to the tip) and ``.../pole/bob`` (the point mass). Animated through ``send_columns``: the ``Transform3D`` translation (x, 0, 0) of the cart,
   the rotation of the pole about (0, -1, 0) by theta (as a quaternion), and the force arrow
   ``world/<case>/cart/force`` (``Arrows3D``, 1 m per 100 N).
@@ -47,14 +46,14 @@ import rerun.blueprint as rrb
 
 from .files import WriteError, commit, discard, temp_path
 from .records import CaseInfo, RecorderSink
-from .rerun_blueprint import (CAMERA_DISTANCE, CAMERA_HEIGHT, CAMERA_TARGET_HEIGHT, FRAME_HALF_WIDTH,  # noqa: F401
-                              PLOTTED_FIELDS, TIMELINE, blueprint, case_view, frame_corners, series_path)
+from .rerun_blueprint import (CAMERA_DISTANCE, CAMERA_HEIGHT, CAMERA_TARGET_HEIGHT,  # noqa: F401
+                              PLOTTED_FIELDS, TIMELINE, blueprint, case_view, series_path)
 from .rerun_url import DEFAULT_CONNECT_URL, RerunURLError, parse_rerun_url  # noqa: F401
 from .scene import ARROW_OFFSET, CASE_COLORS, COLORS, FORCE_SCALE, GEOMETRY
 
 __all__ = ["RerunRecorder", "RerunFileSink", "RerunLiveSink", "probe_viewer", "verify_rrd", "replay",
            "DEFAULT_CONNECT_URL", "TIMELINE", "CASE_SPACING", "series_path", "PLOTTED_FIELDS",
-           "CAMERA_DISTANCE", "CAMERA_HEIGHT", "CAMERA_TARGET_HEIGHT", "FRAME_HALF_WIDTH", "frame_corners"]
+           "CAMERA_DISTANCE", "CAMERA_HEIGHT", "CAMERA_TARGET_HEIGHT"]
 
 #: Distance between the cases' scenes along y [m].
 CASE_SPACING = 1.0
@@ -232,8 +231,6 @@ class RerunRecorder:
                                                   labels=[f"{c}: x_d = {x_d:g} m"])),
             (f"world/{c}/cart", rr.Boxes3D(half_sizes=[GEOMETRY.cart_half_size], colors=[color],
                                            labels=[c], fill_mode=rr.components.FillMode.Solid)),
-            # two points of radius 0 (not drawn): only their bounding box counts, see frame_corners
-            (f"world/{c}/cart/frame", rr.Points3D(frame_corners(), radii=0.0)),
             (f"world/{c}/cart/pole", rr.LineStrips3D([[[0.0, 0.0, 0.0], [0.0, 0.0, 2 * l]]],
                                                      radii=GEOMETRY.pole_radius, colors=[_rgb("pole")])),
             (f"world/{c}/cart/pole/bob", rr.Points3D([[0.0, 0.0, l]], radii=GEOMETRY.bob_radius,
