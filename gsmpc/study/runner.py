@@ -117,13 +117,14 @@ def estimator_settings(scenario: Scenario, opts: RunOptions) -> EstimatorSetting
     return apply(s, _set(opts, "estimator"), "--set estimator.")
 
 
-def estimator_name(scenario: Scenario, opts: RunOptions) -> str:
+def estimator_name(scenario: Scenario, opts: RunOptions, config: ControllerConfig | None = None) -> str:
     """The estimator a case of ``scenario`` runs with: ``opts.estimator`` when given (the CLI's
     --estimator), else the scenario's (``Scenario.estimator_for``: none for the exact sensor, as
     the paper ran it, else the controller's own filter)."""
     if opts.estimator is not None:
         return opts.estimator
-    return scenario.estimator_for(controller_class(controller_config(scenario, opts).kind).ESTIMATOR)
+    config = config if config is not None else controller_config(scenario, opts)  # given: already resolved
+    return scenario.estimator_for(controller_class(config.kind).ESTIMATOR)
 
 
 @dataclass
@@ -186,7 +187,7 @@ def case_info(scenario: Scenario, case: str, opts: RunOptions, controller: Contr
     """The identity of one case for the logs' metadata."""
     settings = flatten(controller.config.as_dict())
     if estimator is not None and estimator.fields:  # only when the run has a sensor or estimator
-        settings.update(flatten({"estimator": estimator_name(scenario, opts), **estimator.info()}))
+        settings.update(flatten({"estimator": estimator_name(scenario, opts, controller.config), **estimator.info()}))
     return CaseInfo(scenario.name, case, opts.plant, controller.config.kind,
                     scenario.seed if opts.seed is None else opts.seed, scenario.x_d, duration, controller.Ts,
                     scenario.plant_params.l, loop_fields(controller, estimator), controller.info(),
@@ -217,7 +218,7 @@ def run_unit(scenario: Scenario, case: str, opts: RunOptions, stage: Path | None
     if stop is not None and stop.is_set():  # stopped while building: the case never started
         return None
     duration = scenario_duration(scenario, opts, controller.Ts)
-    estimator = workshop.estimator(estimator_name(scenario, opts), scenario.sensor, config,
+    estimator = workshop.estimator(estimator_name(scenario, opts, config), scenario.sensor, config,
                                    estimator_settings(scenario, opts))
     sinks: tuple = ()
     info = None

@@ -169,6 +169,8 @@ def check_controller(settings: dict[str, Any]) -> None:
     """A scenario's controller settings: with a ``kind``, settings that kind reads; without one
     (the run's controller decides, e.g. a sweep's controllers), settings that some controller
     reads (``gsmpc.study.runner.controller_config`` checks them against the run's kind)."""
+    if not settings:  # most scenarios (and every sweep point of a plant axis): nothing to check
+        return
     settings = dict(settings)
     if "kind" in settings:
         kind = settings.pop("kind")
