@@ -1,5 +1,6 @@
-"""The command line ``python -m gsmpc.sim``: options, validation before any work, signals, the
-progress display and the summary table (rich)."""
+"""The command line ``python -m gsmpc.sim``: options, validation before any work, the progress
+display and the summary table (rich). Exit codes and signals: the commands' skeleton,
+``gsmpc.command``."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import time
 from pathlib import Path
 from typing import Sequence
 
+from .command import EXIT_BAD_INPUT, EXIT_FAILED, StopOnSignals
 from .control.base import CONTROLLERS
 from .control.estimator import ESTIMATORS
 from .control.governor import GOVERNOR_LEAD
@@ -27,9 +29,10 @@ from .study.scenarios import (CASES, MAX_DURATION, MIN_DURATION, SCENARIOS, Scen
 
 __all__ = ["main", "build_parser", "parse_options", "summary_table", "EXIT_BAD_INPUT", "EXIT_FAILED_CHECK"]
 
-EXIT_BAD_INPUT = 2  # a bad option, value or file (argparse's own code)
-EXIT_FAILED_CHECK = 1  # --check: a case failed the study's criteria; also a file that could not be written
-STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
+PROG = "gsmpc.sim"
+#: --check: a case failed the study's criteria (the skeleton's EXIT_FAILED, like a file that could
+#: not be written); kept under this name for scripts.
+EXIT_FAILED_CHECK = EXIT_FAILED
 
 
 #: Headings of the shipped scenario files in --list.
@@ -349,38 +352,6 @@ def parse_options(argv: Sequence[str] | None = None, prog: str = "python -m gsmp
     return scenarios, opts, False, a.check, a.quiet, notes
 
 
-# -- signals ------------------------------------------------------------------------------------
-
-class StopOnSignals:
-    """SIGINT, SIGTERM and SIGHUP set the run's stop token (installed whatever the inherited
-    disposition: a script that starts us in the background leaves SIGINT ignored); the run then
-    ends at a control-step boundary and writes everything. Restores the old handlers on exit."""
-
-    def __init__(self, stop: StopToken, console):
-        self.stop, self.console = stop, console
-        self.signum: int | None = None
-        self._old: dict[int, object] = {}
-
-    def _handler(self, signum, frame):
-        first = self.signum is None
-        self.signum = self.signum or signum
-        self.stop.set(signal.Signals(signum).name)
-        if first:
-            self.console.print(f"\n{signal.Signals(signum).name}: stopping at the next control step and "
-                               "writing every file...", markup=False)
-
-    def __enter__(self):
-        for name in STOP_SIGNALS:
-            sig = getattr(signal, name, None)
-            if sig is not None:
-                self._old[sig] = signal.signal(sig, self._handler)
-        return self
-
-    def __exit__(self, *exc):
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     from rich.console import Console
 
@@ -407,7 +378,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     stop = StopToken()
     term = Terminal(n_units, enabled=not quiet)
     t0 = time.perf_counter()
-    with StopOnSignals(stop, err) as sig:
+    with StopOnSignals(stop, PROG, "stopping at the next control step and writing every file...",
+                       say=lambda text: err.print(text, markup=False)) as sig:
         try:
             study = run_study(scenarios, opts, stop, term)
         except WriteError as e:
@@ -431,9 +403,4 @@ def main(argv: Sequence[str] | None = None) -> int:
     if sig.signum is not None:
         err.print(f"interrupted ({signal.Signals(sig.signum).name}): the finished cases and the cases in "
                   "progress were written", markup=False)
-        return 128 + sig.signum
-    if study.interrupted:
-        return 128 + signal.SIGINT
-    if check and n_pass < len(study.results):
-        return EXIT_FAILED_CHECK
-    return 0
+    return sig.code(EXIT_FAILED_CHECK if check and n_pass < len(study.results) else 0, stopped=study.interrupted)

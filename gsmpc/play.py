@@ -48,7 +48,12 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable, Sequence
 
-import numpy as np
+if __name__ == "__main__":
+    from .command import exit_on_stop_signals
+
+    exit_on_stop_signals("gsmpc.play")  # until the command's own handlers: a signal is a clean exit
+
+import numpy as np  # noqa: E402
 
 from .control.base import CONTROLLERS, Controller
 from .logs.files import remove_stage, stage_dir, swap_in
@@ -522,32 +527,29 @@ def _display_problem() -> str | None:
 def main(argv: Sequence[str] | None = None) -> int:
     from rich.console import Console
 
-    from .cli import EXIT_BAD_INPUT, EXIT_FAILED_CHECK, StopOnSignals
+    from .command import EXIT_BAD_INPUT, EXIT_FAILED, StopOnSignals, error
     from .logs.files import WriteError
 
     a, scenario, opts = parse_args(argv)
     why = _display_problem()
     if why is not None:
-        print(f"{PROG}: error: {why}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return error(PROG, why, EXIT_BAD_INPUT)
     err = Console(stderr=True, highlight=False, soft_wrap=True)
     stop = StopToken()
-    with StopOnSignals(stop, err) as sig:
+    with StopOnSignals(stop, PROG, "stopping at the next control step and writing every file...",
+                       say=lambda text: err.print(text, markup=False)) as sig:
         try:
             result = play(scenario, a.case, opts, steps=a.steps, duration=a.duration, realtime=not a.no_realtime,
                           perturb=_all(a.drags), stop=stop, show_ui=a.show_ui)
         except WriteError as e:
-            print(f"{PROG}: error: {e}", file=sys.stderr)
-            return EXIT_FAILED_CHECK
+            return error(PROG, str(e), EXIT_FAILED)
     m = result.metrics
     print(f"{m['steps']} steps ({m['steps'] * result.info.Ts:g} s simulated) in "
           f"{result.wall_time:.1f} s; peak |theta| {math.degrees(m.get('peak_theta', 0.0)):.1f} deg, "
           f"peak pull pole {m.get('peak_f_user_pole', 0.0):.1f} N, cart {m.get('peak_f_user_cart', 0.0):.1f} N")
     for f in result.files:
         print(f"-> {f}")
-    if sig.signum is not None:
-        return 128 + sig.signum
-    return 0
+    return sig.code()
 
 
 if __name__ == "__main__":

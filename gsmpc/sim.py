@@ -3,7 +3,7 @@ code is in ``gsmpc.cli``)."""
 
 import sys
 
-from .early_stop import exit_on_stop_signals
+from .command import exit_on_stop_signals
 
 if __name__ == "__main__":
     exit_on_stop_signals("gsmpc.sim")  # until the command's own handlers: a signal is a clean exit

@@ -24,6 +24,7 @@ import signal
 import threading
 from typing import Any, Callable, Iterable
 
+from ..command import stop_signals
 from .loop import StopToken
 
 __all__ = ["run_pool", "worker_stop", "background_worker", "helpers_ignore_signals", "ignore_stop_signals",
@@ -39,7 +40,7 @@ PRELOAD = ["gsmpc.control.gsmpc", "gsmpc.plant.mujoco", "gsmpc.study.runner", "g
            "scipy.sparse"]
 
 #: The signals that stop a run; its helper processes ignore them (the main process decides).
-STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
+STOP_SIGNALS = stop_signals()
 
 _WORKER_STOP: StopToken | None = None  # this worker process's stop token (set by the initializer)
 

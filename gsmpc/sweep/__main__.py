@@ -2,7 +2,7 @@
 
 import sys
 
-from ..early_stop import exit_on_stop_signals
+from ..command import exit_on_stop_signals
 
 if __name__ == "__main__":
     exit_on_stop_signals("gsmpc.sweep")  # until the command's own handlers: a signal is a clean exit

@@ -17,20 +17,18 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import sys
 import time
 from pathlib import Path
 from typing import Sequence
 
+from ..command import EXIT_BAD_INPUT, EXIT_FAILED, STOP_SIGNALS, StopOnSignals, error
 from ..study.loop import StopToken
 
 __all__ = ["main", "build_parser", "build_plot_parser", "EXIT_BAD_INPUT", "EXIT_FAILED", "STOP_SIGNALS",
            "DEFAULT_OUT"]
 
-EXIT_BAD_INPUT = 2
-EXIT_FAILED = 1
-STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
+PROG = "gsmpc.sweep"
 DEFAULT_OUT = Path("runs") / "sweeps"
 
 
@@ -71,8 +69,7 @@ def build_plot_parser() -> argparse.ArgumentParser:
 
 
 def _fail(msg: str, code: int = EXIT_BAD_INPUT) -> int:
-    print(f"gsmpc.sweep: error: {msg}", file=sys.stderr, flush=True)
-    return code
+    return error(PROG, msg, code)
 
 
 class _Progress:
@@ -150,33 +147,15 @@ def _building_points(done: int, total: int) -> None:
 def run_main(argv: Sequence[str]) -> int:
     args = build_parser().parse_args(argv)
     stop = StopToken()
-    caught: list[int] = []
-
-    def on_signal(signum, frame):
-        if caught:  # a second signal: stop waiting
-            raise KeyboardInterrupt
-        caught.append(signum)
-        stop.set(signal.Signals(signum).name)
-        print(f"\ngsmpc.sweep: {signal.Signals(signum).name}: stopping; the finished rows are kept "
-              "(--resume runs the rest)", file=sys.stderr, flush=True)
-
     # From the start: a stop signal is a clean stop at every moment (the imports, the start of the
-    # cluster, the runs), never a traceback.
-    previous = {}
-    for name in STOP_SIGNALS:
-        if hasattr(signal, name):
-            sig = getattr(signal, name)
-            previous[sig] = signal.signal(sig, on_signal)
-    try:
-        return _run(args, stop, caught)
-    except KeyboardInterrupt:
-        return 128 + (caught[0] if caught else signal.SIGINT)
-    finally:
-        for sig, h in previous.items():
-            signal.signal(sig, h)
+    # cluster, the runs), never a traceback; a second one stops the waiting for the workers.
+    with StopOnSignals(stop, PROG, "stopping; the finished rows are kept (--resume runs the rest)",
+                       second_interrupts=True) as sig:
+        return _run(args, stop, sig)
+    return sig.code()  # a second signal ended the wait
 
 
-def _run(args, stop: StopToken, caught: list[int]) -> int:
+def _run(args, stop: StopToken, sig: StopOnSignals) -> int:
     from .spec import SweepFileError, load_sweep
 
     if args.workers is not None and args.workers < 1:
@@ -222,9 +201,7 @@ def _run(args, stop: StopToken, caught: list[int]) -> int:
     finally:
         progress.stop()
     print(_summary(res), file=sys.stderr, flush=True)
-    if res.stopped:
-        return 128 + int(caught[0] if caught else signal.SIGINT)
-    return 0
+    return sig.code(stopped=res.stopped)
 
 
 def plot_main(argv: Sequence[str]) -> int:
