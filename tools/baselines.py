@@ -3,9 +3,9 @@ beside the time-optimal limit: the table of docs/comparison.md and docs/comparis
 
 Usage (from the repository root)::
 
-    PYTHONPATH=$PWD python tools/baselines.py --jobs 2            # all five controllers
-    PYTHONPATH=$PWD python tools/baselines.py --only nmpc --jobs 1  # one of them (the rest from the JSON)
-    PYTHONPATH=$PWD python tools/baselines.py --render             # table and figure from the JSON only
+    python -m tools.baselines --jobs 2            # all five controllers
+    python -m tools.baselines --only nmpc --jobs 1  # one of them (the rest from the JSON)
+    python -m tools.baselines --render             # table and figure from the JSON only
 
 Every controller runs through the public API (``gsmpc.run_study`` with ``RunOptions`` and a
 ``ControllerConfig``) on MuJoCo with no sinks, the linear MPCs on DAQP. The per-case figures
@@ -20,8 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import platform
 import sys
 import tempfile
 import time
@@ -32,6 +30,8 @@ import numpy as np
 import gsmpc
 from gsmpc.control.trajectory import PlanCache, PlanSettings, plan_move
 from gsmpc.study.metrics import CRITERIA, in_band
+
+from .machine import describe, split_load
 
 DOCS = Path("docs")
 RESULTS = DOCS / "baselines_results.json"
@@ -59,12 +59,6 @@ FIGURE_XLIM = 9.0  # [s] drawn: GSMPC, the slowest that holds the pole, settles 
 LIMIT = PlanSettings(force_reserve=0.0, theta_limit=math.radians(85.0), free_intervals=200)
 
 
-def machine() -> str:
-    load = os.getloadavg() if hasattr(os, "getloadavg") else ("?",) * 3
-    return (f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, Python "
-            f"{platform.python_version()}, load average {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f}")
-
-
 def run_controller(key: str, jobs: int) -> dict:
     """The 24 cases of one controller: per-case rows and the figure case's trace."""
     title, kind = CONTROLLERS[key]
@@ -84,7 +78,7 @@ def run_controller(key: str, jobs: int) -> dict:
         if (r.scenario, r.case) == FIGURE_CASE:
             keep = np.asarray(r.trace["t"]) <= FIGURE_SPAN
             trace = {k: np.round(np.asarray(r.trace[k], dtype=float)[keep], 5).tolist() for k in ("t", "x", "theta", "u")}
-    return {"title": title, "rows": rows, "trace": trace, "wall_time": wall, "machine": machine(),
+    return {"title": title, "rows": rows, "trace": trace, "wall_time": wall, "machine": describe(),
             "jobs": res.jobs}
 
 
@@ -116,7 +110,7 @@ def limits() -> dict:
                            "plan_band_entry": band_entry(cold.X, cold.Ts, d),
                            "plan_cold_s": t_cold, "plan_warm_s": t_warm, "limit_X": lim.X[:, [0, 2]].tolist(),
                            "limit_u": lim.u.tolist(), "Ts": lim.Ts}
-    out["machine"] = machine()
+    out["machine"] = describe()
     return out
 
 
@@ -178,9 +172,9 @@ def render(data: dict) -> None:
              "of 1500 that moves neither figure; the planning table gives that cost).", ""]
     lines += table(results, lim)
     lines += ["", "Peak θ is over all 24 cases; after a fall the run goes on and the pole swings down "
-              "(the single MPC's figure). Runs: " + (next(iter(results.values()))["machine"].split(", load")[0]
+              "(the single MPC's figure). Runs: " + (split_load(next(iter(results.values()))["machine"])[0]
                                                    if results else "") + "; " + "; ".join(
-        f"{k} {v['wall_time']:.0f} s with {v['jobs']} job(s) (load {v['machine'].split('load average ')[1]})"
+        f"{k} {v['wall_time']:.0f} s with {v['jobs']} job(s) (load {split_load(v['machine'])[1]})"
         for k, v in results.items()) + ". The machine was shared with other work: the step times are "
         "inflated and comparable only with each other.", ""]
     if lim:
@@ -256,7 +250,7 @@ def main(argv=None) -> int:
     data = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
     data.setdefault("controllers", {})
     if not a.render:
-        print(machine(), flush=True)
+        print(describe(), flush=True)
         if not a.no_limits:
             data["limits"] = limits()
             print("limits:", {k: (round(v["t_min"], 3), round(v["plan_cold_s"], 2), round(v["plan_warm_s"] * 1e3, 1))

@@ -4,9 +4,9 @@ frame. A benchmark, not a timed unit test: it prints the figures and the machine
 
 Usage (from the repository root)::
 
-    python tools/bench_logs.py                  # pulse_xd20, its four cases, 30 s each
-    python tools/bench_logs.py --video          # also the rendered video (MUJOCO_GL=egl or osmesa)
-    python tools/bench_logs.py --profile mcap   # cProfile of the MCAP sink's record() + finish()
+    python -m tools.bench_logs                  # pulse_xd20, its four cases, 30 s each
+    python -m tools.bench_logs --video          # also the rendered video (MUJOCO_GL=egl or osmesa)
+    python -m tools.bench_logs --profile mcap   # cProfile of the MCAP sink's record() + finish()
 
 What is timed: the cases are run once with no log sink (the CSV only, which the study always
 writes), then each sink is fed the finished cases the way the study feeds it: the MCAP sink per
@@ -20,8 +20,6 @@ from __future__ import annotations
 
 import argparse
 import cProfile
-import os
-import platform
 import pstats
 import sys
 import tempfile
@@ -29,27 +27,10 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from .machine import describe, loadavg
+
 MCAP_GOAL_US = 8.0  # the MCAP writer's goal [us per row]
 RERUN_GOAL_US = 3.0  # the Rerun writer's goal [us per row]
-
-
-def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.lower().startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, {platform.system()} {platform.release()}"
-
-
-def load() -> str:
-    try:
-        return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
-    except OSError:
-        return "load average unknown"
 
 
 def run_cases(scenario: str, duration: float | None, out: Path):
@@ -121,8 +102,8 @@ def main(argv=None) -> int:
     ap.add_argument("--profile", choices=["mcap", "rerun", "video"], help="cProfile one writer")
     a = ap.parse_args(argv)
 
-    print(f"machine: {machine()}")
-    print(f"start: {load()}")
+    print(f"machine: {describe()}")
+    print(f"start: load average {loadavg()}")
     from gsmpc.logs.mcap_sink import McapSink
     from gsmpc.logs.rerun_sink import RerunFileSink
     from gsmpc.study.runner import ScenarioRun
@@ -170,7 +151,7 @@ def main(argv=None) -> int:
                   f"OpenGL {sinks[0].backend if sinks else '?'}: "
                   f"{t / frames * 1e3:.2f} ms per frame in all (render {render / frames * 1e3:.2f} ms, "
                   f"encode {encode / frames * 1e3:.2f} ms), {t / n_rows * 1e6:.1f} us per row")
-    print(f"end: {load()}")
+    print(f"end: load average {loadavg()}")
     return 0
 
 

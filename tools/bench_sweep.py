@@ -5,10 +5,10 @@ PASS/MISS; it never fails on a number.
 
 Usage (from the repository root)::
 
-    python tools/bench_sweep.py                 # ~2-4 min on 2 idle cores
-    python tools/bench_sweep.py --runs 20       # quicker, noisier
-    python tools/bench_sweep.py --shipped       # also run the three shipped sweeps (minutes)
-    python tools/bench_sweep.py --out docs/bench_sweep.json
+    python -m tools.bench_sweep                 # ~2-4 min on 2 idle cores
+    python -m tools.bench_sweep --runs 20       # quicker, noisier
+    python -m tools.bench_sweep --shipped       # also run the three shipped sweeps (minutes)
+    python -m tools.bench_sweep --out docs/bench_sweep.json
 
 What is measured (one machine, one run; compare only figures of the same run):
 
@@ -31,21 +31,19 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import shutil
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from gsmpc.control.base import Controller, ControllerConfig
+from gsmpc.plant import make_plant
+from gsmpc.study.loop import run_case
+from gsmpc.sweep.engine import run_sweep
+from gsmpc.sweep.spec import load_sweep, parse_sweep, shipped_sweeps
 
-from gsmpc.control.base import Controller, ControllerConfig  # noqa: E402
-from gsmpc.plant import make_plant  # noqa: E402
-from gsmpc.study.loop import run_case  # noqa: E402
-from gsmpc.sweep.engine import run_sweep  # noqa: E402
-from gsmpc.sweep.spec import load_sweep, parse_sweep, shipped_sweeps  # noqa: E402
+from .machine import describe, loadavg, machine
 
 #: Simulated seconds per benchmark run: long enough that a run (some 0.2-0.4 s) dwarfs a task's
 #: fixed cost, short enough that the benchmark takes minutes. The shipped sweeps use 10-30 s.
@@ -54,21 +52,6 @@ BENCH_DURATION = 10.0  # [s]
 RUNS = 60
 GOAL_SPEEDUP = 1.8
 GOAL_COST = 1.1
-
-
-def machine() -> dict:
-    cpu = platform.processor() or platform.machine()
-    try:
-        cpu = next(ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
-                   if ln.lower().startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
-            "platform": f"{platform.system()} {platform.release()}", "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
-
-
-def load() -> list[float]:
-    return [round(x, 2) for x in os.getloadavg()]
 
 
 def spec(runs: int):
@@ -122,14 +105,14 @@ def shipped(out: Path, workers: int) -> list[dict]:
     rows = []
     for name in shipped_sweeps():
         sp = load_sweep(name)
-        l0 = load()
+        l0 = loadavg()
         res = run_sweep(sp, out, workers=workers)
         size = sum(p.stat().st_size for p in res.path.rglob("part-*.parquet"))
         rows.append({"sweep": name, "runs": res.written, "total_wall": res.wall, "run_wall": res.run_wall,
                      "cpu_in_runs": res.busy, "bytes_per_row": size / max(1, res.written), "load_before": l0,
-                     "load_after": load()})
+                     "load_after": loadavg()})
         print(f"  {name:>10}: {res.written} runs in {res.wall:.1f} s ({res.run_wall:.1f} s running, "
-              f"{res.busy:.0f} s in run_case), {size / max(1, res.written):.0f} B/row, load {l0} -> {load()}",
+              f"{res.busy:.0f} s in run_case), {size / max(1, res.written):.0f} B/row, load {l0} -> {loadavg()}",
               flush=True)
     return rows
 
@@ -141,19 +124,19 @@ def main() -> int:
     ap.add_argument("--out", type=Path, help="write the figures as JSON here")
     args = ap.parse_args()
     m = machine()
-    print(f"machine: {m['cpu']}, {m['cores']} cores, {m['platform']}, Python {m['python']}, {m['date']}")
-    print(f"load average at start: {load()}  (other processes share these cores: read the figures with it)")
+    print(f"machine: {describe(m)}")
+    print(f"load average at start: {loadavg()}  (other processes share these cores: read the figures with it)")
     sp = spec(args.runs)
     out = Path(tempfile.mkdtemp(prefix="bench-sweep-"))
-    figures: dict = {"machine": m, "runs": args.runs, "duration": BENCH_DURATION, "load_start": load()}
+    figures: dict = {"machine": m, "runs": args.runs, "duration": BENCH_DURATION, "load_start": loadavg()}
     try:
         results = []
         for w in (1, 2):
             t_alone, c_alone = alone(sp)
             print(f"run_case alone: {t_alone * 1e3:.0f} ms wall, {c_alone * 1e3:.0f} ms CPU per {BENCH_DURATION:g} s "
-                  f"run (load {load()})", flush=True)
+                  f"run (load {loadavg()})", flush=True)
             r = on_cluster(sp, w, out / f"w{w}")
-            r.update(load=load(), alone=t_alone, alone_cpu=c_alone, cost=r["per_run"] / t_alone,
+            r.update(load=loadavg(), alone=t_alone, alone_cpu=c_alone, cost=r["per_run"] / t_alone,
                      cost_cpu=r["cpu_per_run"] / c_alone)
             results.append(r)
             print(f"{w} worker(s): {r['rows']} runs in {r['run_wall']:.2f} s ({r['rows'] / r['run_wall']:.2f} runs/s; "
@@ -187,7 +170,7 @@ def main() -> int:
         if args.shipped:
             print("\nshipped sweeps, 2 workers:")
             figures["shipped"] = shipped(out / "shipped", 2)
-        figures["load_end"] = load()
+        figures["load_end"] = loadavg()
         print(f"\nload average at end: {figures['load_end']}")
     finally:
         shutil.rmtree(out, ignore_errors=True)

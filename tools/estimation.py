@@ -2,10 +2,10 @@
 with and without an estimator. Each finished scenario appends its cases' figures to a JSON-lines
 file; ``--report`` prints the markdown table of such files.
 
-    PYTHONPATH=. python tools/estimation.py --out FILE.jsonl [--scenarios NAME ...]
+    python -m tools.estimation --out FILE.jsonl [--scenarios NAME ...]
                                             [--estimators none kalman ekf] [--controller NAME] [--jobs N]
-    PYTHONPATH=. python tools/estimation.py --report FILE.jsonl ...
-    PYTHONPATH=. python tools/estimation.py --theory [--scenarios NAME ...]
+    python -m tools.estimation --report FILE.jsonl ...
+    python -m tools.estimation --theory [--scenarios NAME ...]
 
 ``--theory`` is the cross-check of the sensor-noise figures (sensors without delay): the loop linearized at the upright
 (the plant's ZOH model at theta = 0, the Kalman filter's model and gain there, the GSMPC's local
@@ -19,8 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import platform
 import sys
 import tempfile
 import time
@@ -31,6 +29,8 @@ from gsmpc.control.estimator import ESTIMATORS
 from gsmpc.study.metrics import check_case, settle_deadline
 from gsmpc.study.runner import RunOptions, run_study
 from gsmpc.study.scenarios import SCENARIOS, all_shipped
+
+from .machine import describe, loadavg
 
 #: Goals of the study for a constant push: the run ends within these of the rest state.
 GOAL_X = 0.01  # [m] final |x - x_d|
@@ -177,7 +177,7 @@ def main(argv=None) -> int:
     ap.add_argument("--theory", action="store_true", help="the linear noise floor beside MuJoCo (sensor cases)")
     a = ap.parse_args(argv)
     if a.theory:
-        print(f"# {platform.node()} {platform.machine()} {os.cpu_count()} CPUs, load {os.getloadavg()}")
+        print(f"# {describe()}")
         names = a.scenarios if a.scenarios != ap.get_default("scenarios") else \
             [n for n, sc in pool.items() if sc.sensor.noisy and not sc.sensor.delay and n.startswith("pulse_")]
         late = [n for n in names if pool[n].sensor.delay]
@@ -190,7 +190,7 @@ def main(argv=None) -> int:
         return 0
     if a.out is None:
         ap.error("--out is required (or --report)")
-    print(f"# {platform.node()} {platform.machine()} {os.cpu_count()} CPUs, load {os.getloadavg()}", file=sys.stderr)
+    print(f"# {describe()}", file=sys.stderr)
     for est in a.estimators:
         for name in a.scenarios:
             sc = pool[name]
@@ -204,7 +204,7 @@ def main(argv=None) -> int:
                 for r in study.results:
                     fh.write(json.dumps({"controller": a.controller, **figures(r, sc, est)}) + "\n")
             print(f"{a.controller} {est} {name}: {sum(r.passed for r in study.results)}/{len(study.results)} pass "
-                  f"({time.perf_counter() - t0:.0f} s, load {os.getloadavg()[0]:.1f})", file=sys.stderr, flush=True)
+                  f"({time.perf_counter() - t0:.0f} s, load {loadavg()})", file=sys.stderr, flush=True)
     return 0
 
 

@@ -29,7 +29,6 @@ import argparse
 import ast
 import json
 import os
-import platform
 import shutil
 import subprocess
 import sys
@@ -37,6 +36,8 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from tools.machine import describe
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -314,8 +315,7 @@ def main(argv=None) -> int:
     bad = [m for m in mods if m not in MODULES]
     if bad or not mods:
         ap.error(f"unknown module(s) {bad}; valid: {', '.join(MODULES)}" if bad else "name a module or --all")
-    print(f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} CPUs, "
-          f"load {os.getloadavg()[0]:.1f}; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
+    print(f"machine: {describe()}")
     results = []
     for m in mods:
         print(f"{m}: running...", flush=True)

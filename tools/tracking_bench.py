@@ -2,7 +2,7 @@
 
 Usage (from the repository root)::
 
-    PYTHONPATH=$PWD python tools/tracking_bench.py [--repeats 3] [--solver daqp]
+    python -m tools.tracking_bench [--repeats 3] [--solver daqp]
 
 For x_d = 1, 20 and 40 m (the pulse scenarios, case A): plans each move into an empty cache
 (cold) and again (warm, from disk), then runs the case ``--repeats`` times with a warm
@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import sys
 import tempfile
 import time
@@ -26,6 +25,8 @@ import numpy as np
 import gsmpc
 from gsmpc.control.trajectory import PlanCache
 
+from .machine import describe, loadavg
+
 #: The study's goal for the tracking controller's step: at most 50 us median with DAQP, planning excluded [s].
 STEP_GOAL = 50e-6
 
@@ -35,8 +36,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--solver", choices=["osqp", "daqp"], default="daqp")
     a = ap.parse_args(argv)
-    print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
-          f"load average before {os.getloadavg()}")
+    print(f"machine (before): {describe()}")
     cfg = gsmpc.ControllerConfig(kind="tracking", mpc=gsmpc.MPCSettings(solver=a.solver))
     with tempfile.TemporaryDirectory() as tmp:
         os.environ["GSMPC_CACHE"] = tmp
@@ -66,7 +66,7 @@ def main(argv=None) -> int:
                 v = np.asarray(v)
                 print(f"  {mode:>5}: {len(v)} steps, controller's own step median {np.median(v) * 1e6:.1f} us, "
                       f"p95 {np.percentile(v, 95) * 1e6:.1f} us")
-    print(f"load average after {os.getloadavg()}")
+    print(f"load average after {loadavg()}")
     return 0
 
 

@@ -2,10 +2,10 @@
 
 Usage (from the repository root)::
 
-    python tools/tune.py --grid all --plant mujoco --jobs 2          # -> docs/tuning_results.csv
-    python tools/tune.py --grid governor,terminal --out gov_terminal.csv
-    python tools/tune.py --list                                      # the grids and their configs
-    python tools/tune.py --tables docs/tuning_results.csv            # markdown tables from a CSV
+    python -m tools.tune --grid all --plant mujoco --jobs 2          # -> docs/tuning_results.csv
+    python -m tools.tune --grid governor,terminal --out gov_terminal.csv
+    python -m tools.tune --list                                      # the grids and their configs
+    python -m tools.tune --tables docs/tuning_results.csv            # markdown tables from a CSV
 
 Each candidate is a ``ControllerConfig`` (kind, model, MPCSettings, governor). For each one the
 six scenarios x cases A-D are run with ``gsmpc.run_case`` (``stop_on_fall=True``, no sinks);
@@ -457,7 +457,7 @@ def markdown_tables(rows: list[dict], grid_names: Sequence[str] | None = None) -
 # -- CLI --------------------------------------------------------------------------------------------
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python tools/tune.py", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m tools.tune", description=__doc__.split("\n\n")[0])
     ap.add_argument("--grid", default="all",
                     help=f"grid(s) to run, comma-separated: {', '.join(GRID_NAMES)} (default: all)")
     ap.add_argument("--plant", default="mujoco", help=f"simulated plant: {', '.join(PLANTS)} (default: mujoco)")

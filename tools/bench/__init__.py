@@ -6,7 +6,7 @@ A benchmark, not a timed unit test: it measures, prints the machine, the load an
 writes the figures as JSON, and prints the goals PASS/MISS (they never fail the run). It uses
 gsmpc's public API only.
 
-Modules: ``common`` (timing, statistics, the stage log), ``machine`` (what it ran on),
+Modules: ``common`` (timing, statistics, the stage log), ``tools.machine`` (what it ran on),
 ``latency`` (the recorded closed loops), ``methods`` (the same QP by other means, replayed),
 ``throughput`` (one case: physics floor, logs off/on, log cost per row), ``endtoend`` (the main
 command and the whole paper as subprocesses against the same physics run alone), ``physics``

@@ -22,7 +22,7 @@ from pathlib import Path
 from gsmpc.logs import jsonable
 
 from .common import loadavg, optional, stage
-from .machine import machine
+from ..machine import machine
 from .report import goals, report
 
 SECTIONS = ("latency", "methods", "throughput", "main", "paper", "scaling", "jobs")

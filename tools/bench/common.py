@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-import os
 import sys
 import time
 import warnings
 from pathlib import Path
 
 import numpy as np
+
+from ..machine import NOT_INSTALLED, loadavg
 
 __all__ = ["ns", "TOL_U", "REPO", "NOT_INSTALLED", "stats", "agreement", "stage", "loadavg", "optional",
            "median"]
@@ -17,7 +18,6 @@ ns = time.perf_counter_ns
 #: [N] two answers agree when their first moves differ by at most this
 TOL_U = 1e-4
 REPO = Path(__file__).resolve().parents[2]
-NOT_INSTALLED = "not installed"
 _T0 = time.perf_counter()
 
 
@@ -45,13 +45,6 @@ def agreement(u, u_ref, active) -> dict:
 def stage(text: str) -> None:
     """A progress line on stderr, with the bench's elapsed time and the load."""
     print(f"[bench {time.perf_counter() - _T0:5.0f} s, load {loadavg()}] {text}", file=sys.stderr, flush=True)
-
-
-def loadavg():
-    try:
-        return [round(x, 2) for x in os.getloadavg()]
-    except OSError:
-        return None
 
 
 _OPTIONAL: dict[str, object] = {}

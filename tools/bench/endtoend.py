@@ -23,7 +23,7 @@ from gsmpc import Controller, ControllerConfig, MPCSettings, get_scenario
 from gsmpc.control import GainSchedule
 from gsmpc.model.mjcf import physics_dt
 
-from .common import REPO, loadavg, median, ns, stage
+from .common import REPO, loadavg, ns, stage
 from .throughput import case_physics
 
 __all__ = ["MAIN_SCENARIO", "sim_command", "run_sim", "physics_alone", "bare_osqp_s", "main_command", "paper",
