@@ -14,13 +14,13 @@ from foxglove_schemas_protobuf.Log_pb2 import Log
 from mcap.well_known import SchemaEncoding
 from mcap_protobuf.schema import build_file_descriptor_set
 
-__all__ = ["state_json_schema", "register_schema", "FrameTransformsLayout", "FRAME_WORLD", "FRAME_CART",
+__all__ = ["LEVELS", "TF_LAYOUT", "json_texts", "set_stamp", "stringify", "to_ns", "state_json_schema", "register_schema", "FrameTransformsLayout", "FRAME_WORLD", "FRAME_CART",
            "FRAME_PIVOT", "FRAME_POLE"]
 
 FRAME_WORLD, FRAME_CART, FRAME_PIVOT, FRAME_POLE = "world", "cart", "pole_pivot", "pole"
 
 
-_LEVELS = {
+LEVELS = {
     "debug": Log.DEBUG,
     "info": Log.INFO,
     "warn": Log.WARNING,
@@ -59,18 +59,18 @@ def state_json_schema(fields) -> dict[str, Any]:
     }
 
 
-def _to_ns(t: float) -> int:
+def to_ns(t: float) -> int:
     ns = int(round(float(t) * 1e9))
     if ns < 0:
         raise ValueError(f"MCAP times are unsigned: sim time t = {t!r} s < 0")
     return ns
 
 
-def _set_stamp(stamp: Any, ns: int) -> None:
+def set_stamp(stamp: Any, ns: int) -> None:
     stamp.seconds, stamp.nanos = divmod(ns, 1_000_000_000)
 
 
-def _stringify(value: Any) -> str:
+def stringify(value: Any) -> str:
     if isinstance(value, str):
         return value
     if isinstance(value, bool):
@@ -166,10 +166,10 @@ class FrameTransformsLayout:
         return [blob[k:k + size] for k in range(0, n * size, size)]
 
 
-_TF_LAYOUT = FrameTransformsLayout(((FRAME_WORLD, FRAME_CART), (FRAME_CART, FRAME_PIVOT),
+TF_LAYOUT = FrameTransformsLayout(((FRAME_WORLD, FRAME_CART), (FRAME_CART, FRAME_PIVOT),
                                     (FRAME_PIVOT, FRAME_POLE)))
 
-def _json_texts(kind: str, values: Any) -> list[str]:
+def json_texts(kind: str, values: Any) -> list[str]:
     """One column of /state rows as JSON texts (NaN and infinities as null)."""
     if kind == "number":
         a = np.asarray(values, dtype=np.float64)

@@ -61,8 +61,8 @@ from mcap.writer import CompressionType
 
 from .. import __version__ as gsmpc_version
 from ..files import WriteError, commit, discard, temp_path
-from .foxglove import (FRAME_CART, FRAME_PIVOT, FRAME_POLE, FRAME_WORLD, _LEVELS, _TF_LAYOUT,  # noqa: F401
-                       _json_texts, _set_stamp, _stringify, _to_ns, register_schema, state_json_schema)
+from .foxglove import (FRAME_CART, FRAME_PIVOT, FRAME_POLE, FRAME_WORLD, LEVELS, TF_LAYOUT,  # noqa: F401
+                       json_texts, set_stamp, stringify, to_ns, register_schema, state_json_schema)
 from .mcap_file import McapFileWriter, verify_mcap  # noqa: F401
 from .records import CaseInfo, RecorderSink
 from .scene import ARROW_OFFSET, COLORS, FORCE_SCALE, GEOMETRY
@@ -163,9 +163,9 @@ class _CaseFile:
             "start_time_ns": str(int(i.start_time_ns)),
             "units": "x_d, l: m; duration, Ts: s; angles: rad; start_time_ns: ns since the Unix epoch",
         })
-        self._writer.add_metadata("settings", {str(k): _stringify(v)
+        self._writer.add_metadata("settings", {str(k): stringify(v)
                                                for k, v in i.settings.items()})
-        self._writer.add_metadata("versions", {str(k): _stringify(v)
+        self._writer.add_metadata("versions", {str(k): stringify(v)
                                                for k, v in i.versions.items()})
 
     def _build_messages(self) -> None:
@@ -268,8 +268,8 @@ class _CaseFile:
 
     def event(self, t: float, text: str, level: str) -> None:
         # kept with the number of rows before it: written in the order the calls came
-        self._events.append((len(self._rows), self._start_ns + _to_ns(max(0.0, float(t))),
-                             str(text), _LEVELS.get(str(level).lower(), Log.INFO)))
+        self._events.append((len(self._rows), self._start_ns + to_ns(max(0.0, float(t))),
+                             str(text), LEVELS.get(str(level).lower(), Log.INFO)))
 
     def add_video(self, path: Path) -> None:
         """The frames of a case's MP4 (gsmpc.logs.video) as /video messages at their sim times."""
@@ -289,7 +289,7 @@ class _CaseFile:
         msg = CompressedVideo(frame_id=FRAME_VIDEO, format="h264")
         out = []
         for t_ns, data in self._video:
-            _set_stamp(msg.timestamp, self._start_ns + t_ns)
+            set_stamp(msg.timestamp, self._start_ns + t_ns)
             msg.data = data
             out.append((t_ns, ch, msg.SerializeToString()))
         return out
@@ -297,7 +297,7 @@ class _CaseFile:
     def _state_texts(self, columns: dict[str, Any]) -> list[bytes]:
         """The /state messages: every row as JSON, formatted a column at a time."""
         template = "{" + ",".join(json.dumps(f.name).replace("%", "%%") + ":%s" for f in self._fields) + "}"
-        texts = [_json_texts(f.kind, columns[f.name]) for f in self._fields]
+        texts = [json_texts(f.kind, columns[f.name]) for f in self._fields]
         return [(template % row).encode() for row in zip(*texts)]
 
     def _messages(self, columns: dict[str, Any], n: int, video: list):
@@ -315,7 +315,7 @@ class _CaseFile:
         # labels of cart and pole stand apart in a viewer.
         half = 0.5 * np.asarray(columns["theta"], dtype=np.float64)
         l = float(self.info.pole_half_length)
-        tfs = _TF_LAYOUT.encode(t_ns + self._start_ns, [
+        tfs = TF_LAYOUT.encode(t_ns + self._start_ns, [
             {"tx": np.asarray(columns["x"], dtype=np.float64), "ty": 0.0, "tz": 0.0,
              "qx": 0.0, "qy": 0.0, "qz": 0.0, "qw": 1.0},
             {"tx": 0.0, "ty": 0.0, "tz": 0.0, "qx": 0.0, "qy": -np.sin(half), "qz": 0.0, "qw": np.cos(half)},
@@ -354,7 +354,7 @@ class _CaseFile:
 
     def _log_bytes(self, ev: tuple[int, int, str, int]) -> bytes:
         msg = self._log
-        _set_stamp(msg.timestamp, ev[1])
+        set_stamp(msg.timestamp, ev[1])
         msg.level = ev[3]
         msg.message = ev[2]
         return msg.SerializeToString()
@@ -366,7 +366,7 @@ class _CaseFile:
             columns = dict(zip(self._names, zip(*self._rows))) if n else {name: () for name in self._names}
             video = self._video_messages()  # registers /video before the chunks
             self._writer.add_messages(self._messages(columns, n, video))
-            result = {str(k): _stringify(v) for k, v in metrics.items()}
+            result = {str(k): stringify(v) for k, v in metrics.items()}
             result["interrupted"] = "true" if interrupted else "false"
             result["rows"] = str(n)
             self._writer.add_metadata("result", result)

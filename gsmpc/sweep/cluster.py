@@ -11,7 +11,8 @@ import os
 import time
 from typing import Any
 
-__all__ = ["SCHEDULER_TIMEOUT", "SchedulerError"]
+__all__ = ["SCHEDULER_TIMEOUT", "SchedulerError", "check_scheduler", "child_pids", "dashboard_available", "kill_children",
+           "leave_terminal_group", "local_cluster", "is_stopped"]
 
 #: ``scheduler=``: the peer must have answered as a Dask scheduler (a connection, Dask's handshake
 #: and an ``identity`` reply) within this time [s], or the sweep fails with ``SchedulerError``
@@ -20,7 +21,7 @@ __all__ = ["SCHEDULER_TIMEOUT", "SchedulerError"]
 #: its decoder.
 SCHEDULER_TIMEOUT = 5.0  # [s]
 
-def _dashboard_available() -> bool:
+def dashboard_available() -> bool:
     try:
         import bokeh  # noqa: F401  (distributed serves its dashboard with bokeh)
     except ImportError:
@@ -33,11 +34,11 @@ class SchedulerError(Exception):
     it did not answer within SCHEDULER_TIMEOUT."""
 
 
-def _stopped(stop) -> bool:
+def is_stopped(stop) -> bool:
     return stop is not None and stop.is_set()
 
 
-def _local_cluster(n: int, stop=None, spare: frozenset = frozenset()):
+def local_cluster(n: int, stop=None, spare: frozenset = frozenset()):
     """A LocalCluster of n single-threaded worker processes that ignore the stop signals; None
     when ``stop`` was set while it started (it is closed again).
 
@@ -56,7 +57,7 @@ def _local_cluster(n: int, stop=None, spare: frozenset = frozenset()):
     from ..study.pool import helpers_ignore_signals
 
     kw = dict(n_workers=n, threads_per_worker=1, processes=True, silence_logs=logging.ERROR,
-              dashboard_address=":0" if _dashboard_available() else None)
+              dashboard_address=":0" if dashboard_available() else None)
     if threading.current_thread() is not threading.main_thread():
         return LocalCluster(**kw)
     box: dict[str, Any] = {}
@@ -74,25 +75,25 @@ def _local_cluster(n: int, stop=None, spare: frozenset = frozenset()):
         while t.is_alive():
             t.join(0.1)  # signal handlers run in this thread meanwhile
     except BaseException:
-        _kill_children(spare, until=t)
+        kill_children(spare, until=t)
         raise
     if "error" in box:
         raise box["error"]
     cluster = box["cluster"]
-    if _stopped(stop):
+    if is_stopped(stop):
         cluster.close()
-        _kill_children(spare)
+        kill_children(spare)
         return None
     return cluster
 
 
-def _child_pids() -> frozenset:
+def child_pids() -> frozenset:
     import multiprocessing as mp
 
     return frozenset(p.pid for p in mp.active_children())
 
 
-def _kill_children(spare: frozenset = frozenset(), until=None, grace: float = 5.0) -> None:
+def kill_children(spare: frozenset = frozenset(), until=None, grace: float = 5.0) -> None:
     """SIGKILL this process's multiprocessing children but those in ``spare`` (the LocalCluster's
     worker processes, which ignore SIGTERM) that are still alive, also those a starting thread
     ``until`` spawns before it ends (at most ``grace`` seconds)."""
@@ -109,7 +110,7 @@ def _kill_children(spare: frozenset = frozenset(), until=None, grace: float = 5.
         until.join(0.1)
 
 
-def _check_scheduler(address: str, stop=None, timeout: float = SCHEDULER_TIMEOUT) -> bool:
+def check_scheduler(address: str, stop=None, timeout: float = SCHEDULER_TIMEOUT) -> bool:
     """That the peer at ``address`` is a Dask scheduler, within ``timeout`` seconds; False when
     ``stop`` was set meanwhile. Raises SchedulerError."""
     import asyncio
@@ -130,7 +131,7 @@ def _check_scheduler(address: str, stop=None, timeout: float = SCHEDULER_TIMEOUT
         try:
             while not task.done():
                 await asyncio.wait({task}, timeout=0.1)
-                if _stopped(stop):
+                if is_stopped(stop):
                     return None
                 if time.monotonic() - t0 > timeout:
                     raise SchedulerError(f"{address} did not answer as a Dask scheduler within {timeout:g} s")
@@ -162,7 +163,7 @@ def _check_scheduler(address: str, stop=None, timeout: float = SCHEDULER_TIMEOUT
     return True
 
 
-def _leave_terminal_group() -> int:
+def leave_terminal_group() -> int:
     """On a LocalCluster worker: its own process group, so that a terminal's Ctrl-C reaches only
     the command (a QP solver that catches SIGINT itself, as OSQP does, would otherwise cut the
     run in progress short)."""

@@ -27,8 +27,8 @@ from ..study.runner import RunOptions, estimator_name, run_unit
 from ..study.scenarios import Scenario
 from ..study.workshop import WORKSHOP, Workshop
 from . import dataset
-from .cluster import (SCHEDULER_TIMEOUT, SchedulerError, _check_scheduler, _child_pids,  # noqa: F401
-                      _dashboard_available, _kill_children, _leave_terminal_group, _local_cluster, _stopped)
+from .cluster import (SCHEDULER_TIMEOUT, SchedulerError, check_scheduler, child_pids,  # noqa: F401
+                      dashboard_available, kill_children, leave_terminal_group, local_cluster, is_stopped)
 from .spec import SweepSpec
 
 __all__ = ["WORKER_CACHE", "Run", "Batch", "run_batch", "run_one", "row_of", "options", "plan", "batch_size",
@@ -327,7 +327,7 @@ def run_sweep(spec: SweepSpec, out, scheduler: str | None = None, workers: int |
     are run and added."""
     root = dataset.dataset_path(out, spec.name)
     res = SweepResult(root, total=spec.runs)
-    if _stopped(stop):  # stopped before it began
+    if is_stopped(stop):  # stopped before it began
         res.stopped, res.stop_reason = True, getattr(stop, "reason", None)
         return res
     with dataset.writer_lock(root):
@@ -349,16 +349,16 @@ def _run_locked(spec: SweepSpec, root: Path, res: SweepResult, scheduler, worker
     cluster = None
     if scheduler is None:
         n = workers or os.cpu_count() or 1
-        spare = _child_pids()
-        cluster = _local_cluster(n, stop, spare)
+        spare = child_pids()
+        cluster = local_cluster(n, stop, spare)
         if cluster is None:
             res.stopped, res.stop_reason = True, getattr(stop, "reason", None)
             res.wall = time.perf_counter() - t0
             return res
         client = Client(cluster)
-        client.run(_leave_terminal_group)
+        client.run(leave_terminal_group)
     else:
-        if not _check_scheduler(scheduler, stop):
+        if not check_scheduler(scheduler, stop):
             res.stopped, res.stop_reason = True, getattr(stop, "reason", None)
             res.wall = time.perf_counter() - t0
             return res
@@ -401,7 +401,7 @@ def _run_locked(spec: SweepSpec, root: Path, res: SweepResult, scheduler, worker
         batches = plan(spec, skip, n_workers, batch, event_name)
         todo = sum(len(b.runs) for b in batches)
         res.batches = len(batches)
-        res.dashboard = client.dashboard_link if (cluster is None or _dashboard_available()) else None
+        res.dashboard = client.dashboard_link if (cluster is None or dashboard_available()) else None
         if on_start is not None:
             on_start({"dashboard": res.dashboard, "workers": n_workers, "todo": todo, "skipped": res.skipped,
                       "batches": len(batches), "scheduler": scheduler or client.scheduler.address})
@@ -480,7 +480,7 @@ def _run_locked(spec: SweepSpec, root: Path, res: SweepResult, scheduler, worker
         client.close()
         if cluster is not None:
             cluster.close()
-            _kill_children(spare)  # any worker process the close left: none outlives the sweep
+            kill_children(spare)  # any worker process the close left: none outlives the sweep
         discard()
     res.wall = time.perf_counter() - t0
     return res

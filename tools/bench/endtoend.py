@@ -26,7 +26,7 @@ from gsmpc.model.mjcf import physics_dt
 from .common import REPO, loadavg, ns, stage
 from .throughput import case_physics
 
-__all__ = ["MAIN_SCENARIO", "sim_command", "run_sim", "physics_alone", "bare_osqp_s", "main_command", "paper",
+__all__ = ["sim_env", "MAIN_SCENARIO", "sim_command", "run_sim", "physics_alone", "bare_osqp_s", "main_command", "paper",
            "LOGS_OFF"]
 
 MAIN_SCENARIO = "pulse_xd20"
@@ -37,7 +37,7 @@ def sim_command(scenario: str, solver: str, extra=()) -> list[str]:
     return [sys.executable, "-m", "gsmpc.sim", "--scenario", scenario, "--qp-solver", solver, "--quiet", *extra]
 
 
-def _env() -> dict:
+def sim_env() -> dict:
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
     return env
@@ -46,7 +46,7 @@ def _env() -> dict:
 def run_sim(cmd: list[str], out: Path) -> dict:
     """One run of the command line into ``out``: wall time [s], return code, the pass line."""
     t0 = ns()
-    p = subprocess.run(cmd + ["--out", str(out)], capture_output=True, text=True, cwd=REPO, env=_env())
+    p = subprocess.run(cmd + ["--out", str(out)], capture_output=True, text=True, cwd=REPO, env=sim_env())
     wall = (ns() - t0) / 1e9
     passed = next((line.split(" cases pass")[0].strip() for line in p.stdout.splitlines() if "cases pass" in line),
                   None)
@@ -96,7 +96,7 @@ def physics_alone(cases, Ts: float, procs: int = 1) -> dict:
             f.write_bytes(pickle.dumps(job[w::procs]))
             files.append(f)
         t0 = ns()
-        ps = [subprocess.Popen([sys.executable, "-m", "tools.bench.physics", str(f)], cwd=REPO, env=_env(),
+        ps = [subprocess.Popen([sys.executable, "-m", "tools.bench.physics", str(f)], cwd=REPO, env=sim_env(),
                                stdout=subprocess.PIPE, text=True) for f in files]
         outs = [p.communicate()[0] for p in ps]
         wall = (ns() - t0) / 1e9

@@ -20,7 +20,7 @@ from gsmpc.logs import SinkContext, make_sink
 from gsmpc.study import runner
 from gsmpc.study.pool import PRELOAD
 
-from .endtoend import LOGS_OFF, MAIN_SCENARIO, _env, run_sim, sim_command
+from .endtoend import LOGS_OFF, MAIN_SCENARIO, sim_env, run_sim, sim_command
 from .throughput import CASE, DURATION, case_physics
 
 __all__ = ["cpu_costs", "jobs_evidence"]
@@ -74,7 +74,7 @@ def cpu_costs(repeats: int) -> dict:
     ws = []
     for _ in range(repeats):
         r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-        subprocess.run([sys.executable, "-c", code], check=True, env=_env())
+        subprocess.run([sys.executable, "-c", code], check=True, env=sim_env())
         r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         ws.append(r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime)
     out["worker_start_cpu_s"] = min(ws)
