@@ -21,10 +21,38 @@ def test_exit_codes():
     assert [s.name for s in command.stop_signals()] == ["SIGINT", "SIGTERM", "SIGHUP"]
 
 
-def test_error_line(capsys):
+class Stream:
+    """A stand-in for sys.stderr that records what is written and whether it was flushed after."""
+
+    def __init__(self):
+        self.text, self.flushed = "", False
+
+    def write(self, s):
+        self.text += s
+        self.flushed = False
+        return len(s)
+
+    def flush(self):
+        self.flushed = True
+
+
+def test_error_line(monkeypatch):
+    err = Stream()
+    monkeypatch.setattr(sys, "stderr", err)
     assert command.error("gsmpc.x", "bad --y: valid: a, b") == EXIT_BAD_INPUT
+    assert err.flushed  # a line that must be seen before the process ends
     assert command.error("gsmpc.x", "disk full", EXIT_FAILED) == EXIT_FAILED
-    assert capsys.readouterr().err.splitlines() == ["gsmpc.x: error: bad --y: valid: a, b", "gsmpc.x: error: disk full"]
+    assert err.text.splitlines() == ["gsmpc.x: error: bad --y: valid: a, b", "gsmpc.x: error: disk full"]
+    assert err.flushed
+
+
+def test_the_stop_message_goes_to_stderr_flushed_by_default(monkeypatch):
+    err = Stream()
+    monkeypatch.setattr(sys, "stderr", err)
+    with StopOnSignals(StopToken(), "gsmpc.x", "stopping and writing") as s:
+        os.kill(os.getpid(), signal.SIGTERM)
+    assert err.text == "\ngsmpc.x: SIGTERM: stopping and writing\n" and err.flushed
+    assert s.code() == 143
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
@@ -32,10 +60,13 @@ def test_a_signal_sets_the_stop_once_and_gives_its_exit_code(sig):
     said: list[str] = []
     stop = StopToken()
     before = signal.getsignal(sig)
+    reached = []
     with StopOnSignals(stop, "gsmpc.x", "stopping", say=said.append) as s:
         assert s.code(EXIT_FAILED) == EXIT_FAILED and not stop.is_set()
         os.kill(os.getpid(), sig)
         os.kill(os.getpid(), signal.SIGINT)  # a second one: one more request to stop, ignored
+        reached.append("after")  # by default the second one does not interrupt the block
+    assert reached == ["after"]
     assert stop.is_set() and stop.reason == sig.name
     assert said == [f"\ngsmpc.x: {sig.name}: stopping"]
     assert s.code(EXIT_FAILED) == 128 + sig and s.code(stopped=True) == 128 + sig
@@ -66,6 +97,22 @@ def test_keyboard_interrupt_without_a_signal_is_not_swallowed():
     with pytest.raises(KeyboardInterrupt):
         with StopOnSignals(StopToken(), "gsmpc.x", "stopping", say=lambda t: None, second_interrupts=True):
             raise KeyboardInterrupt
+
+
+def test_start_up_handler_raises_system_exit_with_the_signal(monkeypatch):
+    err = Stream()
+    monkeypatch.setattr(sys, "stderr", err)
+    before = {s: signal.getsignal(s) for s in command.stop_signals()}
+    try:
+        command.exit_on_stop_signals("gsmpc.x")
+        for sig in command.stop_signals():
+            with pytest.raises(SystemExit) as e:
+                os.kill(os.getpid(), sig)
+            assert e.value.code == 128 + sig
+            assert err.text.endswith(f"\ngsmpc.x: {sig.name}: stopped\n") and err.flushed
+    finally:
+        for s, h in before.items():
+            signal.signal(s, h)
 
 
 def test_start_up_handler_exits_with_the_signal_and_one_line():

@@ -226,3 +226,138 @@ def test_every_estimator_setting_reaches_the_filter_from_a_file_the_cli_and_a_sw
     assert getattr(estimator_settings(sc, options("gsmpc", Batch("mujoco", "A", False, spec.keys, ()))), key) \
         == pytest.approx(want)
     assert sc.estimator == "own"  # the base scenario's kind is kept
+
+
+# -- the machinery, branch by branch, with its exact messages -------------------------------------
+
+class _Mode(enum.Enum):
+    A = "a"
+    B = "b"
+
+
+@dataclass(frozen=True)
+class _Leaf:
+    r: float = 1.0
+
+    def __post_init__(self):
+        if not self.r > 0:
+            raise ValueError("r must be > 0")
+
+
+@dataclass(frozen=True)
+class _Toy:
+    n: int = 3
+    hidden: int = field(default=0, init=False)  # not a setting, and not the last field
+    x: float = 0.5
+    flag: bool = False
+    name: str = "s"
+    mode: _Mode = _Mode.A
+    weights: tuple[float, ...] = (1.0, 2.0)
+    pair: tuple[float, int] = (1.0, 2)
+    maybe: None | int = None  # None first: the union's other member still counts
+    either: int | float = 1
+    odd: complex = 1j
+    leaf: _Leaf = _Leaf()
+    spare: _Leaf | None = None
+
+    def __post_init__(self):
+        if self.n < 0:
+            raise ValueError("n must be >= 0")
+
+
+TOY_KEYS = ["n", "x", "flag", "name", "mode", "weights", "pair", "maybe", "either", "odd", "leaf.r", "spare.r"]
+
+
+def test_keys_of_a_class_or_an_instance_with_their_prefix():
+    assert keys(_Toy) == TOY_KEYS and keys(_Toy()) == TOY_KEYS
+    assert keys(_Toy, "controller.")[-2:] == ["controller.leaf.r", "controller.spare.r"]
+
+
+@pytest.mark.parametrize("overrides, want", [
+    ({"n": 4}, {"n": 4}), ({"n": 4.0}, {"n": 4}), ({"x": 2}, {"x": 2.0}), ({"flag": True}, {"flag": True}),
+    ({"name": "t"}, {"name": "t"}), ({"mode": "b"}, {"mode": _Mode.B}), ({"weights": [3, 4, 5]}, {"weights": (3.0, 4.0, 5.0)}),
+    ({"pair": [1, 2]}, {"pair": (1.0, 2)}), ({"maybe": 5}, {"maybe": 5}), ({"maybe": "NONE"}, {"maybe": None}),
+    ({"maybe": None}, {"maybe": None}), ({"leaf.r": 2}, {"leaf": _Leaf(2.0)}), ({"spare.r": 3}, {"spare": _Leaf(3.0)}),
+])
+def test_apply_takes_each_kind_of_value(overrides, want):
+    got = apply(_Toy(), overrides)
+    for k, v in want.items():
+        assert getattr(got, k) == v and type(getattr(got, k)) is type(v)
+    assert got.hidden == 0
+
+
+def test_a_union_of_int_and_float_keeps_a_float_a_float():
+    got = apply(_Toy(), {"either": 2.0})
+    assert got.either == 2.0 and type(got.either) is float
+    assert type(apply(_Toy(), {"either": 2}).either) is int
+
+
+def test_a_tuple_takes_its_members_types():
+    got = apply(_Toy(), {"pair": [3, 4]})
+    assert type(got.pair[0]) is float and type(got.pair[1]) is int
+
+
+@pytest.mark.parametrize("overrides, message", [
+    ({"n": 4.5}, "controller.n must be an integer, got 4.5"),
+    ({"n": True}, "controller.n must be an integer, got True"),
+    ({"n": "none"}, "controller.n cannot be none"),
+    ({"n": None}, "controller.n cannot be none"),
+    ({"x": True}, "controller.x must be a number, got True"),
+    ({"flag": 1}, "controller.flag must be true or false, got 1"),
+    ({"name": 3}, "controller.name must be a string, got 3"),
+    ({"mode": "c"}, "controller.mode must be one of 'a', 'b', got 'c'"),
+    ({"mode": 3}, "controller.mode must be one of 'a', 'b', got 3"),
+    ({"weights": ["a"]}, "controller.weights[0] must be a number, got 'a'"),
+    ({"weights": 3}, "controller.weights must be a list of numbers, got 3"),
+    ({"pair": [1]}, "controller.pair must be a list of 2 values, got 1"),
+    ({"pair": [1, 2.5]}, "controller.pair[1] must be an integer, got 2.5"),
+    ({"pair": 5}, "controller.pair must be a list of 2 numbers, got 5"),
+    ({"maybe": "x"}, "controller.maybe must be \"none\" or an integer, got 'x'"),
+    ({"odd": "x"}, "controller.odd must be complex, got 'x'"),
+    ({"leaf": 1}, "controller.leaf is a group of settings; give one of them: controller.leaf.r"),
+    ({"n.sub": 1}, "controller.n.sub: controller.n is a single setting, not a group"),
+    ({"zz": 1}, "controller.zz is not a setting; valid keys: " + ", ".join(TOY_KEYS)),
+    ({"leaf.r": -1}, "controller.leaf: r must be > 0"),
+    ({"n": -1}, "controller: n must be >= 0"),
+])
+def test_apply_refuses_by_name(overrides, message):
+    with pytest.raises(SettingsError) as e:
+        apply(_Toy(), overrides, "controller.")
+    assert str(e.value) == message
+
+
+def test_without_a_prefix_the_class_names_its_own_rule():
+    with pytest.raises(SettingsError) as e:
+        apply(_Toy(), {"n": -1})
+    assert str(e.value) == "_Toy: n must be >= 0"
+    with pytest.raises(SettingsError) as e:
+        apply(_Toy(), {"leaf.r": 0})
+    assert str(e.value) == "leaf: r must be > 0"
+
+
+def test_no_override_is_the_same_object():
+    toy = _Toy()
+    assert apply(toy, {}) is toy
+
+
+def test_flat_gives_plain_values_by_dotted_key():
+    got = flat(apply(_Toy(), {"mode": "b", "spare.r": 2}))
+    assert list(got) == TOY_KEYS
+    assert got["mode"] == "b" and got["weights"] == [1.0, 2.0] and got["pair"] == [1.0, 2]
+    assert got["leaf.r"] == 1.0 and got["spare.r"] == 2.0 and got["n"] == 3 and got["odd"] == 1j
+    assert flat(_Leaf(), "estimator.") == {"estimator.r": 1.0}
+
+
+@pytest.mark.parametrize("text, want", [("40", 40), ("0.02", 0.02), ("true", True), ("[1.0, 2]", [1.0, 2]),
+                                        ('"text"', "text"), ("paper", "paper"), (" paper ", "paper"),
+                                        ("none", "none")])
+def test_parse_value_reads_toml_or_a_bare_word(text, want):
+    got = parse_value(text)
+    assert got == want and type(got) is type(want)
+
+
+@pytest.mark.parametrize("text", ["inf", "-inf", "nan"])
+def test_parse_value_refuses_a_number_that_is_not_finite(text):
+    with pytest.raises(SettingsError) as e:
+        parse_value(text)
+    assert str(e.value) == f"{text!r} is not a finite number"
