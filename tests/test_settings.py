@@ -238,6 +238,7 @@ class _Mode(enum.Enum):
 @dataclass(frozen=True)
 class _Leaf:
     r: float = 1.0
+    q: int = 1
 
     def __post_init__(self):
         if not self.r > 0:
@@ -265,12 +266,14 @@ class _Toy:
             raise ValueError("n must be >= 0")
 
 
-TOY_KEYS = ["n", "x", "flag", "name", "mode", "weights", "pair", "maybe", "either", "odd", "leaf.r", "spare.r"]
+TOY_KEYS = ["n", "x", "flag", "name", "mode", "weights", "pair", "maybe", "either", "odd", "leaf.r", "leaf.q", "spare.r",
+            "spare.q"]
 
 
 def test_keys_of_a_class_or_an_instance_with_their_prefix():
     assert keys(_Toy) == TOY_KEYS and keys(_Toy()) == TOY_KEYS
-    assert keys(_Toy, "controller.")[-2:] == ["controller.leaf.r", "controller.spare.r"]
+    assert keys(_Toy, "controller.")[-4:] == ["controller.leaf.r", "controller.leaf.q", "controller.spare.r",
+                                              "controller.spare.q"]
 
 
 @pytest.mark.parametrize("overrides, want", [
@@ -314,7 +317,7 @@ def test_a_tuple_takes_its_members_types():
     ({"pair": 5}, "controller.pair must be a list of 2 numbers, got 5"),
     ({"maybe": "x"}, "controller.maybe must be \"none\" or an integer, got 'x'"),
     ({"odd": "x"}, "controller.odd must be complex, got 'x'"),
-    ({"leaf": 1}, "controller.leaf is a group of settings; give one of them: controller.leaf.r"),
+    ({"leaf": 1}, "controller.leaf is a group of settings; give one of them: controller.leaf.r, controller.leaf.q"),
     ({"n.sub": 1}, "controller.n.sub: controller.n is a single setting, not a group"),
     ({"zz": 1}, "controller.zz is not a setting; valid keys: " + ", ".join(TOY_KEYS)),
     ({"leaf.r": -1}, "controller.leaf: r must be > 0"),
@@ -335,6 +338,11 @@ def test_without_a_prefix_the_class_names_its_own_rule():
     assert str(e.value) == "leaf: r must be > 0"
 
 
+def test_a_group_keeps_its_other_settings():
+    got = apply(_Toy(leaf=_Leaf(5.0, 3)), {"leaf.q": 2})
+    assert got.leaf == _Leaf(5.0, 2)
+
+
 def test_no_override_is_the_same_object():
     toy = _Toy()
     assert apply(toy, {}) is toy
@@ -345,7 +353,7 @@ def test_flat_gives_plain_values_by_dotted_key():
     assert list(got) == TOY_KEYS
     assert got["mode"] == "b" and got["weights"] == [1.0, 2.0] and got["pair"] == [1.0, 2]
     assert got["leaf.r"] == 1.0 and got["spare.r"] == 2.0 and got["n"] == 3 and got["odd"] == 1j
-    assert flat(_Leaf(), "estimator.") == {"estimator.r": 1.0}
+    assert flat(_Leaf(), "estimator.") == {"estimator.r": 1.0, "estimator.q": 1}
 
 
 @pytest.mark.parametrize("text, want", [("40", 40), ("0.02", 0.02), ("true", True), ("[1.0, 2]", [1.0, 2]),
