@@ -30,7 +30,7 @@ from rerun_util import free_port, rerun_exe
 
 pytestmark = pytest.mark.viewer
 
-JS_DIR = Path(__file__).resolve().parent / "js"
+JS_DIR = Path(__file__).resolve().parents[1] / "js"
 SCENARIO, DURATION = "pulse_xd1", "4"
 #: Chromium's flags: headless with software WebGL (SwiftShader), nothing fetched in the background.
 CHROMIUM_FLAGS = ("--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",

@@ -25,7 +25,7 @@ from gsmpc.sweep.cli import main  # noqa: E402
 from gsmpc.sweep.engine import WORKER_CACHE, plan, row_of, run_batch, run_sweep  # noqa: E402
 from gsmpc.sweep.spec import SweepFileError, load_sweep, shipped_sweeps  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 # 2 s runs: short, but long enough for a tilted start to either settle or fall.
 SMALL = """

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-PKG = Path(__file__).resolve().parents[1] / "gsmpc"
+PKG = Path(__file__).resolve().parents[2] / "gsmpc"
 
 
 def imported(path: Path) -> set[str]:

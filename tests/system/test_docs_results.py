@@ -12,7 +12,7 @@ import pytest
 from gsmpc.cli import main
 from gsmpc.study.scenarios import SCENARIOS
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def results_tool():

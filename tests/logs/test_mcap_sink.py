@@ -390,7 +390,7 @@ def test_missing_field_is_an_error(tmp_path):
 
 
 def test_foxglove_layout_matches_the_channels():
-    layout_path = Path(__file__).resolve().parents[1] / "docs" / "foxglove-layout.json"
+    layout_path = Path(__file__).resolve().parents[2] / "docs" / "foxglove-layout.json"
     layout = json.loads(layout_path.read_text())
     panels = layout["configById"]
 
@@ -430,7 +430,7 @@ def test_foxglove_layout_matches_the_channels():
 def test_foxglove_layout_titles_legends_and_frames():
     """Titles for Foxglove and Lichtblick alike; legends above the plots in a narrow sidebar; the
     3D panel preloads /tf, so the followed frame `cart` exists from the first frame on."""
-    layout = json.loads((Path(__file__).resolve().parents[1] / "docs" / "foxglove-layout.json").read_text())
+    layout = json.loads((Path(__file__).resolve().parents[2] / "docs" / "foxglove-layout.json").read_text())
     for pid, cfg in layout["configById"].items():
         assert cfg["foxglovePanelTitle"] and cfg["lichtblickPanelTitle"] == cfg["foxglovePanelTitle"], pid
         if pid.startswith("Plot!"):

@@ -18,7 +18,7 @@ def model():
 def test_model_path_is_the_one_copy():
     path = model_path()
     assert path.is_file() and path.name == "cips.xml"
-    checkout = Path(__file__).resolve().parent.parent / "models" / "cips.xml"
+    checkout = Path(__file__).resolve().parents[2] / "models" / "cips.xml"
     if checkout.is_file():  # in a checkout the packaged copy (if any) has the same bytes
         assert path.read_bytes() == checkout.read_bytes()
 

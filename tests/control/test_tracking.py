@@ -21,7 +21,7 @@ from gsmpc.study.disturbances import TriangularPulse, Zero  # noqa: E402
 from gsmpc.study.loop import closed_loop, run_case  # noqa: E402
 from gsmpc.study.scenarios import SCENARIOS, get_scenario, load_scenarios  # noqa: E402
 
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).resolve().parents[1] / "data"
 #: The study's goal for this controller's peak pole angle [rad].
 PEAK_THETA_GOAL = math.radians(62.0)
 

@@ -164,7 +164,7 @@ def _state(pid):
     return ""
 
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 LINGER = 5.0  # [s] after the run exits, no process of its session may be left

@@ -35,7 +35,7 @@ from gsmpc.sweep.cli import main  # noqa: E402
 from gsmpc.sweep.engine import run_sweep  # noqa: E402
 from gsmpc.sweep.spec import load_sweep  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 BASE = """
 [[scenario]]
