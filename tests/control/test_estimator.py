@@ -1,4 +1,7 @@
-"""The estimators (Kalman filter on the scheduled models, EKF on eq. 14) and offset-free MPC."""
+"""The estimators (Kalman filter on the scheduled models, EKF on eq. 14) and offset-free MPC; and
+their parts, each against its definition: the settings and their messages, the covariances built
+from them, the augmented model, the Kalman gain, the series for e^M, the first reading and the
+delay line, one step of each filter written out by hand, the logged row and info, the registry."""
 
 import math
 
@@ -7,15 +10,32 @@ import pytest
 import scipy.linalg as sla
 
 from gsmpc.control import Controller
-from gsmpc.control.estimator import (ESTIMATORS, EstimatorSettings, ExactState, ScheduledKalman, augmented,
-                                     make_estimator, steady_state_gain)
-from gsmpc.control.mpc import DISTURBANCE_COLUMNS, LinearMPC, MPCSettings, dlqr
-from gsmpc.model.linearize import linearize
+from gsmpc.control.estimator import (
+    DEFAULT_ESTIMATOR,
+    ESTIMATE_FIELDS,
+    ESTIMATORS,
+    EXPM_TERMS,
+    MEASURE_FIELDS,
+    Estimate,
+    Estimator,
+    EstimatorSettings,
+    ExactState,
+    ExtendedKalman,
+    ScheduledKalman,
+    augmented,
+    make_estimator,
+    steady_state_gain,
+    taylor_expm,
+)
+from gsmpc.control.mpc import DISTURBANCE_COLUMNS, dlqr
+from gsmpc.model.dynamics import f, jacobians
+from gsmpc.model.linearize import OPERATING_ANGLES, linearize
 from gsmpc.model.params import PARAMS
 from gsmpc.plant.ode import OdePlant
 from gsmpc.plant.sensors import ENCODERS, Sensor, SensorSettings
 from gsmpc.study.disturbances import Step, Zero
 from gsmpc.study.loop import closed_loop
+
 
 TS = 0.02
 ENC = SensorSettings(measure=ENCODERS)
@@ -113,33 +133,6 @@ def test_a_push_scenario_is_passed_offset_free_and_failed_without_the_estimator(
     assert b["rest_theta"] == pytest.approx(math.radians(-5.82), abs=math.radians(0.01))
 
 
-def test_mpc_without_d_and_with_zero_d_is_the_same_qp():
-    mpc = LinearMPC(linearize(math.pi / 6, TS), MPCSettings())
-    X = np.array([0.1, 0.2, 0.3, -0.1])
-    q0, l0, u0, _ = mpc.qp_vectors(X, 1.0, 2.0)
-    q1, l1, u1, _ = mpc.qp_vectors(X, 1.0, 2.0, np.zeros(2))
-    assert np.array_equal(q0, q1) and np.array_equal(l0, l1) and np.array_equal(u0, u1)
-    a = mpc.solve(X, 1.0, 2.0).u
-    mpc.reset()
-    b = mpc.solve(X, 1.0, 2.0, np.zeros(2)).u
-    assert a == b
-    mpc.reset()
-    assert mpc.solve(X, 1.0, 2.0, np.array([3.0, 0.0])).u != a  # ... and d does enter
-
-
-def test_mpc_target_is_the_model_equilibrium_under_d():
-    mdl = linearize(0.0, TS)
-    mpc = LinearMPC(mdl, MPCSettings())
-    d = np.array([2.0, 0.7])
-    Xs = np.array([1.0, 0.0, 0.0, 0.0]) + mpc.T @ d
-    assert Xs[2] == pytest.approx(-0.7 / (PARAMS.m * PARAMS.g), rel=1e-6)  # small-angle rest lean
-    # some u_s holds the model still there: X_s = Ad X_s + Bu u_s + Bd d + cd
-    resid = (mdl.Ad - np.eye(4)) @ Xs + mdl.Bd[:, DISTURBANCE_COLUMNS] @ d + mdl.cd
-    u_s = -np.linalg.lstsq(mdl.Bu[:, None], resid, rcond=None)[0][0]
-    assert np.abs(resid + mdl.Bu * u_s).max() < 1e-12
-    assert u_s == pytest.approx(2.0 + 0.7, rel=1e-6)  # u = f_M + f_m at rest
-
-
 def test_delay_is_compensated_by_forward_prediction():
     """Readings two periods late, on the filter's own linear model without noise: the estimate
     of now still converges to the state now."""
@@ -190,3 +183,356 @@ def test_taylor_expm_matches_scipy_on_the_ekf_jacobians():
         Ac = np.zeros((6, 6))
         Ac[:4, :4], Ac[:4, 4:] = A, B[:, DISTURBANCE_COLUMNS]
         assert np.allclose(taylor_expm(Ac * TS), sla.expm(Ac * TS), rtol=1e-6, atol=1e-9)
+
+
+NOISY_ENC = SensorSettings(measure=ENCODERS, x_sigma=1e-3, theta_resolution=2e-3)
+NOISY_FULL = SensorSettings(x_sigma=1e-3)
+#: Settings with every value distinct, so that a swapped pair shows.
+DISTINCT = EstimatorSettings(q_position=0.11, q_velocity=0.23, w_cart=0.37, q_d_cart=0.41, w_pole=0.53,
+                             q_d_pole=0.67, r_floor=0.013, ekf_substeps=3)
+SETTING_NAMES = ("q_position", "q_velocity", "w_cart", "q_d_cart", "w_pole", "q_d_pole", "r_floor")
+
+
+# -- settings ---------------------------------------------------------------------------------------
+
+def test_defaults_are_the_documented_ones():
+    s = EstimatorSettings()
+    assert (s.q_position, s.q_velocity) == (1e-5, 1e-3)
+    assert (s.w_cart, s.q_d_cart, s.w_pole, s.q_d_pole) == (0.3, 0.1, 2.0, 0.03)
+    assert s.r_floor == 1e-6 and s.ekf_substeps == 2
+    # ... and the docstring's table says the same
+    rows = {}
+    for line in EstimatorSettings.__doc__.splitlines():
+        parts = line.split()
+        if len(parts) >= 2 and parts[0] in EstimatorSettings.__dataclass_fields__:
+            rows[parts[0]] = parts[1]
+    assert len(rows) == 8
+    for name, text in rows.items():
+        assert float(text) == getattr(s, name), name
+
+
+@pytest.mark.parametrize("name", SETTING_NAMES)
+@pytest.mark.parametrize("bad", [0.0, -1.0, math.inf, math.nan])
+def test_each_covariance_setting_is_refused_by_name(name, bad):
+    with pytest.raises(ValueError) as err:
+        EstimatorSettings(**{name: bad})
+    assert str(err.value) == f"EstimatorSettings.{name} must be a finite number > 0, got {bad!r}"
+
+
+@pytest.mark.parametrize("bad", [0, -2, 1.5, 2.0])
+def test_substeps_must_be_a_positive_integer(bad):
+    with pytest.raises(ValueError) as err:
+        EstimatorSettings(ekf_substeps=bad)
+    assert str(err.value) == f"EstimatorSettings.ekf_substeps must be an integer >= 1, got {bad!r}"
+
+
+def test_smallest_settings_are_accepted():
+    s = EstimatorSettings(ekf_substeps=1, **{n: 1e-300 for n in SETTING_NAMES})
+    assert s.ekf_substeps == 1 and s.r_floor == 1e-300
+
+
+def test_process_noise_covariance_from_its_parts(rng):
+    G = rng.normal(size=(4, 2))
+    s = DISTINCT
+    want = np.diag(np.array([s.q_position, s.q_velocity, s.q_position, s.q_velocity, s.q_d_cart, s.q_d_pole]) ** 2)
+    want[:4, :4] += np.outer(G[:, 0], G[:, 0]) * s.w_cart ** 2 + np.outer(G[:, 1], G[:, 1]) * s.w_pole ** 2
+    np.testing.assert_allclose(s.Q(G), want, rtol=1e-14, atol=0)
+
+
+def test_measurement_noise_covariance_is_the_sensors_plus_the_floor():
+    R = DISTINCT.R(NOISY_ENC)
+    want = np.diag([1e-3 ** 2 + 0.013 ** 2, 2e-3 ** 2 / 12.0 + 0.013 ** 2])
+    np.testing.assert_allclose(R, want, rtol=1e-14, atol=0)
+
+
+# -- the linear-algebra parts ---------------------------------------------------------------------
+
+def test_augmented_model_layout(rng):
+    Ad, Bd, cd = rng.normal(size=(4, 4)), rng.normal(size=(4, 3)), rng.normal(size=4)
+    Aa, Ba, ca = augmented(Ad, Bd, cd)
+    want = np.eye(6)
+    want[:4, :4] = Ad
+    want[:4, 4] = Bd[:, 2]  # d_cart acts like f_M (U's column 2) ...
+    want[:4, 5] = Bd[:, 1]  # ... d_pole like f_m (column 1)
+    np.testing.assert_array_equal(Aa, want)
+    np.testing.assert_array_equal(Ba, np.concatenate([Bd[:, 0], [0.0, 0.0]]))
+    np.testing.assert_array_equal(ca, np.concatenate([cd, [0.0, 0.0]]))
+
+
+def test_steady_state_gain_is_the_filters_riccati_fixed_point(rng):
+    A = np.array([[1.0, 0.02, 0.0], [0.0, 1.0, 0.02], [0.0, 0.0, 1.0]])
+    C = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    Q, R = np.diag([1e-4, 2e-3, 3e-2]), np.diag([1e-2, 4e-2])
+    L, P = steady_state_gain(A, C, Q, R)
+    S = C @ P @ C.T + R
+    np.testing.assert_allclose(L, P @ C.T @ np.linalg.inv(S), rtol=1e-12)
+    # P is the a-priori covariance: one update then one prediction gives P back
+    np.testing.assert_allclose(A @ (P - L @ C @ P) @ A.T + Q, P, rtol=1e-9, atol=1e-14)
+
+
+def test_taylor_expm_is_the_nine_term_series(rng):
+    assert EXPM_TERMS == 9
+    M = 0.8 * rng.normal(size=(5, 5)) / 5 ** 0.5
+    series, term = np.eye(5), np.eye(5)
+    for k in range(1, 9):  # terms k = 0 .. 8
+        term = term @ M / k
+        series = series + term
+    np.testing.assert_allclose(taylor_expm(M), series, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(taylor_expm(0.02 * M), sla.expm(0.02 * M), rtol=1e-12)
+
+
+# -- the base class: first reading, delay line, row, info -----------------------------------------
+
+class Recording(Estimator):
+    """An estimator whose filter and prediction are simple marks, to follow the inputs."""
+
+    def __init__(self, sensor, Ts):
+        self.calls = []
+        super().__init__(sensor, Ts)
+
+    def filter(self, z, y, u):
+        self.calls.append(("filter", u))
+        out = z.copy()
+        out[self.idx] = y
+        out[4] += u
+        return out
+
+    def predict(self, z, u):
+        self.calls.append(("predict", u))
+        out = z.copy()
+        out[5] += u
+        return out
+
+
+def test_first_reading_sets_the_positions_and_no_disturbance():
+    est = Recording(SensorSettings(measure=ENCODERS), TS)
+    e = est.update(np.array([0.4, -0.1]), 7.0)
+    assert isinstance(e, Estimate)
+    np.testing.assert_array_equal(e.X, [0.4, 0.0, -0.1, 0.0])
+    np.testing.assert_array_equal(e.d, [0.0, 0.0])
+    assert est.calls == []  # no delay: nothing to predict, and the first reading is not filtered
+
+
+def test_the_delay_line_hands_each_input_to_its_period():
+    """Readings 2 periods old: the filter predicts the reading's state with the input of the
+    period that led to it, then the estimate is carried to now through the 2 inputs since."""
+    est = Recording(SensorSettings(measure=ENCODERS, delay=0.04), TS)
+    assert est.n_delay == 2
+    e = est.update(np.array([1.0, 0.0]), 1.0)
+    assert est.calls == [("predict", 0.0), ("predict", 1.0)]
+    assert e.d[1] == 1.0 and est.z[5] == 0.0  # the prediction is not stored
+    est.calls.clear()
+    est.update(np.array([2.0, 0.0]), 2.0)
+    assert est.calls == [("filter", 0.0), ("predict", 1.0), ("predict", 2.0)]
+    est.calls.clear()
+    e = est.update(np.array([3.0, 0.0]), 3.0)
+    assert est.calls == [("filter", 1.0), ("predict", 2.0), ("predict", 3.0)]
+    assert est.z[0] == 3.0 and est.z[4] == 0.0 + 1.0 and e.d[1] == 5.0
+    est.reset()
+    est.calls.clear()
+    assert est.z is None
+    est.update(np.array([9.0, 0.0]), 4.0)
+    assert est.calls == [("predict", 0.0), ("predict", 4.0)]  # the line starts empty (zeros) again
+
+
+def test_row_and_fields_of_an_encoder_sensor():
+    est = Recording(NOISY_ENC, TS)
+    assert est.fields == MEASURE_FIELDS + ESTIMATE_FIELDS
+    y = np.array([0.5, 0.25])
+    e = Estimate(np.array([1.0, 2.0, 3.0, 4.0]), np.array([5.0, 6.0]))
+    row = est.row(y, e)
+    assert list(row) == [f.name for f in est.fields]
+    assert row == {"x_meas": 0.5, "theta_meas": 0.25, "x_hat": 1.0, "x_dot_hat": 2.0, "theta_hat": 3.0,
+                   "theta_dot_hat": 4.0, "d_cart_hat": 5.0, "d_pole_hat": 6.0}
+
+
+def test_row_of_a_noisy_full_state_sensor_reads_theta_third():
+    est = Recording(NOISY_FULL, TS)
+    row = est.row(np.array([0.5, 9.0, 0.25, 8.0]), Estimate(np.zeros(4), np.zeros(2)))
+    assert (row["x_meas"], row["theta_meas"]) == (0.5, 0.25)
+
+
+def test_exact_sensor_row_has_no_reading():
+    est = Recording(SensorSettings(), TS)
+    assert est.fields == ESTIMATE_FIELDS
+    row = est.row(np.arange(4.0), Estimate(np.arange(4.0), np.array([5.0, 6.0])))
+    assert list(row) == [f.name for f in ESTIMATE_FIELDS]
+
+
+def test_info_names_the_sensor_and_every_setting():
+    est = Recording(NOISY_ENC, TS)
+    info = est.info()
+    assert info == {"estimator.sensor": NOISY_ENC.as_dict(), "estimator.q_position": 1e-5, "estimator.q_velocity": 1e-3,
+                    "estimator.w_cart": 0.3, "estimator.q_d_cart": 0.1, "estimator.w_pole": 2.0,
+                    "estimator.q_d_pole": 0.03, "estimator.r_floor": 1e-6, "estimator.ekf_substeps": 2}
+
+
+def test_estimator_base_has_its_parts():
+    est = Recording(NOISY_ENC, 0.05)
+    assert est.Ts == 0.05 and est.sensor is NOISY_ENC and isinstance(est.settings, EstimatorSettings)
+    np.testing.assert_array_equal(est.C, np.eye(6)[[0, 2]])
+    np.testing.assert_array_equal(est.R, EstimatorSettings().R(NOISY_ENC))
+    with pytest.raises(NotImplementedError):
+        Estimator.filter(est, np.zeros(6), np.zeros(2), 0.0)
+    with pytest.raises(NotImplementedError):
+        Estimator.predict(est, np.zeros(6), 0.0)
+    assert Estimator.ESTIMATES_DISTURBANCE is True and ExactState.ESTIMATES_DISTURBANCE is False
+
+
+# -- no estimator -----------------------------------------------------------------------------------
+
+def test_exact_state_hands_the_reading_on():
+    for sensor in (SensorSettings(), NOISY_FULL):
+        est = make_estimator("none", sensor)
+        y = np.array([0.5, 9.0, 0.25, 8.0])
+        e = est.update(y, 3.0)
+        assert e.X is y and e.d is None
+        est.reset()
+        assert est.Ts == 0.02 and est.sensor is sensor
+    exact, noisy = make_estimator("none"), make_estimator("none", NOISY_FULL)
+    y = np.array([0.5, 9.0, 0.25, 8.0])
+    assert exact.fields == () and exact.row(y, None) == {} and exact.info() == {}
+    assert noisy.fields == MEASURE_FIELDS
+    assert noisy.row(y, None) == {"x_meas": 0.5, "theta_meas": 0.25}
+    assert noisy.info() == {"estimator.sensor": NOISY_FULL.as_dict()}
+
+
+def test_exact_state_refuses_a_partial_sensor_by_name():
+    with pytest.raises(ValueError) as err:
+        ExactState(NOISY_ENC, TS)
+    assert str(err.value) == ("--estimator none hands the reading to the controller, which needs the full state; "
+                              "this sensor measures only ['x', 'theta']: use an estimator (kalman, ekf)")
+
+
+# -- the scheduled Kalman filter, one step by hand ---------------------------------------------------
+
+def test_scheduled_kalman_models_and_gains_are_those_of_its_angles():
+    p = PARAMS.replace(M=1.6, m=0.7)
+    kf = ScheduledKalman(NOISY_ENC, TS, DISTINCT, params=p, model="paper", angles=[0.0, 0.5])
+    np.testing.assert_array_equal(kf.points, [0.0, 0.5])
+    for i, th in enumerate((0.0, 0.5)):
+        mdl = linearize(th, TS, "paper", p)
+        Aa, Ba, ca = augmented(mdl.Ad, mdl.Bd, mdl.cd)
+        for got, want in zip(kf.models[i], (Aa, Ba, ca)):
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
+        Q = DISTINCT.Q(mdl.Bd[:, [2, 1]])
+        np.testing.assert_allclose(kf.Qs[i], Q, rtol=1e-12)
+        L, P = steady_state_gain(Aa, np.eye(6)[[0, 2]], Q, DISTINCT.R(NOISY_ENC))
+        np.testing.assert_allclose(kf.gains[i][0], L, rtol=1e-9)
+    assert len(ScheduledKalman(NOISY_ENC, TS).models) == len(OPERATING_ANGLES)
+
+
+def test_scheduled_kalman_step_uses_the_model_nearest_the_angle():
+    kf = ScheduledKalman(NOISY_ENC, TS, angles=[0.0, 0.5])
+    z = np.array([0.1, 0.2, 0.4, -0.3, 1.0, 0.5])  # theta = 0.4: nearer 0.5
+    assert kf.active(z) == 1 and kf.active(np.array([0, 0, 0.2, 0, 0, 0])) == 0
+    Aa, Ba, ca = kf.models[1]
+    pred = Aa @ z + Ba * 3.0 + ca
+    np.testing.assert_allclose(kf.predict(z, 3.0), pred, rtol=1e-14)
+    y = np.array([0.15, 0.38])
+    L = kf.gains[kf.active(pred)][0]
+    np.testing.assert_allclose(kf.filter(z, y, 3.0), pred + L @ (y - pred[[0, 2]]), rtol=1e-12)
+
+
+# -- the EKF, one step by hand ------------------------------------------------------------------------
+
+def rk4(X, U, p, Ts, n):
+    h = Ts / n
+    for _ in range(n):
+        k1 = f(X, U, p)
+        k2 = f(X + h / 2 * k1, U, p)
+        k3 = f(X + h / 2 * k2, U, p)
+        k4 = f(X + h * k3, U, p)
+        X = X + h * (k1 + 2 * k2 + 2 * k3 + k4) / 6
+    return X
+
+
+P2 = PARAMS.replace(M=1.4, m=0.8, l=0.6)
+
+
+def test_ekf_predicts_with_eq14_and_the_disturbances_as_forces():
+    ekf = ExtendedKalman(NOISY_ENC, TS, DISTINCT, params=P2)
+    z = np.array([0.1, 0.5, 0.3, -1.0, 2.0, 0.7])
+    # d_cart = z[4] acts like f_M, d_pole = z[5] like f_m: U = [u, f_m, f_M]
+    want = rk4(z[:4], np.array([4.0, 0.7, 2.0]), P2, TS, 3)
+    got = ekf.predict(z, 4.0)
+    np.testing.assert_allclose(got[:4], want, rtol=1e-13)
+    np.testing.assert_array_equal(got[4:], z[4:])
+    # 3 substeps, not 2: RK4 of one step is another answer
+    assert np.abs(rk4(z[:4], np.array([4.0, 0.7, 2.0]), P2, TS, 2) - want).max() > 1e-13
+
+
+def test_ekf_transition_is_e_to_the_held_jacobian():
+    ekf = ExtendedKalman(NOISY_ENC, TS, params=P2)
+    z = np.array([0.1, 0.5, 0.3, -1.0, 2.0, 0.7])
+    A, B = jacobians(z[:4], np.array([4.0, 0.7, 2.0]), P2)
+    Ac = np.zeros((6, 6))
+    Ac[:4, :4], Ac[:4, 4], Ac[:4, 5] = A, B[:, 2], B[:, 1]
+    np.testing.assert_allclose(ekf.transition(z, 4.0), sla.expm(Ac * TS), rtol=1e-7, atol=1e-12)
+
+
+def test_ekf_step_is_the_joseph_update():
+    ekf = ExtendedKalman(NOISY_ENC, TS, DISTINCT, params=P2)
+    y0 = np.array([0.1, 0.3])
+    ekf.update(y0, 0.0)
+    np.testing.assert_array_equal(ekf.P, ekf.P0)
+    z, P = ekf.z.copy(), ekf.P.copy()
+    y, u = np.array([0.12, 0.29]), 4.0
+    F = ekf.transition(z, u)
+    pred = ekf.predict(z, u)
+    Pp = F @ P @ F.T + ekf.Q
+    C, R = np.eye(6)[[0, 2]], DISTINCT.R(NOISY_ENC)
+    K = Pp @ C.T @ np.linalg.inv(C @ Pp @ C.T + R)
+    P_new = (np.eye(6) - K @ C) @ Pp @ (np.eye(6) - K @ C).T + K @ R @ K.T
+    e = ekf.update(y, u)
+    np.testing.assert_allclose(ekf.z, pred + K @ (y - pred[[0, 2]]), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(ekf.P, P_new, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(e.X, ekf.z[:4])
+    # the start covariance is kept for the next run
+    assert not np.allclose(ekf.P, ekf.P0)
+    ekf.reset()
+    ekf.update(y0, 0.0)
+    np.testing.assert_array_equal(ekf.P, ekf.P0)
+
+
+def test_ekf_start_covariance_is_the_linear_filters_at_upright():
+    ekf = ExtendedKalman(NOISY_ENC, TS, DISTINCT, params=P2)
+    m0 = linearize(0.0, TS, "affine", P2)
+    Q = DISTINCT.Q(m0.Bd[:, [2, 1]])
+    np.testing.assert_allclose(ekf.Q, Q, rtol=1e-12)
+    _, P0 = steady_state_gain(augmented(m0.Ad, m0.Bd, m0.cd)[0], np.eye(6)[[0, 2]], Q, DISTINCT.R(NOISY_ENC))
+    np.testing.assert_allclose(ekf.P0, P0, rtol=1e-9)
+    assert ekf.params is P2
+
+
+# -- the registry -------------------------------------------------------------------------------------
+
+def test_make_estimator_passes_everything_on():
+    p = PARAMS.replace(M=1.6)
+    kf = make_estimator("kalman", NOISY_ENC, 0.05, params=p, model="paper", settings=DISTINCT)
+    assert isinstance(kf, ScheduledKalman) and kf.Ts == 0.05 and kf.settings is DISTINCT and kf.sensor is NOISY_ENC
+    for th, (Aa, Ba, ca) in zip(OPERATING_ANGLES, kf.models):  # the paper's models (no drift c)
+        mdl = linearize(th, 0.05, "paper", p)
+        np.testing.assert_allclose(Aa, augmented(mdl.Ad, mdl.Bd, mdl.cd)[0], rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(ca, augmented(mdl.Ad, mdl.Bd, mdl.cd)[2], atol=1e-15)
+    assert np.abs(make_estimator("kalman", NOISY_ENC, 0.05, params=p).models[-1][2]).max() > 1e-3  # affine: drift
+    ekf = make_estimator("ekf", NOISY_ENC, 0.05, params=p, settings=DISTINCT)
+    assert isinstance(ekf, ExtendedKalman) and ekf.params is p and ekf.settings is DISTINCT
+    default = make_estimator("kalman")
+    assert default.Ts == 0.02 and default.sensor == SensorSettings() and default.settings == EstimatorSettings()
+
+
+def test_registry_names_and_default():
+    assert {k: ESTIMATORS.load(k) for k in ESTIMATORS} == {"none": ExactState, "kalman": ScheduledKalman,
+                                                          "ekf": ExtendedKalman}
+    assert DEFAULT_ESTIMATOR == "kalman"
+    with pytest.raises(ValueError) as err:
+        make_estimator("luenberger")
+    assert str(err.value) == "unknown estimator 'luenberger'; valid estimators: none, kalman, ekf"
+
+
+def test_fields_are_the_logged_names_with_units():
+    assert [(f.name, f.unit) for f in MEASURE_FIELDS] == [("x_meas", "m"), ("theta_meas", "rad")]
+    assert [(f.name, f.unit) for f in ESTIMATE_FIELDS] == [
+        ("x_hat", "m"), ("x_dot_hat", "m/s"), ("theta_hat", "rad"), ("theta_dot_hat", "rad/s"),
+        ("d_cart_hat", "N"), ("d_pole_hat", "N")]

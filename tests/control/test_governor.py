@@ -3,11 +3,8 @@
 import numpy as np
 import pytest
 
-from gsmpc.control import Controller, ControllerConfig
+from gsmpc.control import ControllerConfig
 from gsmpc.control.governor import GOVERNOR_LEAD, governed_target
-from gsmpc.plant.ode import OdePlant
-from gsmpc.study.disturbances import Zero
-from gsmpc.study.loop import closed_loop
 
 
 def test_the_default_lead_is_three_metres():
@@ -44,23 +41,3 @@ def test_target_never_more_than_the_lead_away(rng):
         assert abs(g - x) <= 3.0 + 1e-12
         assert abs(g - x_d) == pytest.approx(max(0.0, abs(x_d - x) - 3.0), abs=1e-9)
         assert np.sign(g - x) == np.sign(x_d - x)
-
-
-def run(governor, duration=1.0, x_d=20.0):
-    ctrl = Controller(ControllerConfig(governor=governor))
-    tr = closed_loop(OdePlant(), ctrl, x_d, Zero("f_m"), Zero("f_M"), duration)
-    return tr.arrays()
-
-
-def test_the_controller_sees_the_governed_target():
-    a = run(GOVERNOR_LEAD, duration=0.2)
-    np.testing.assert_allclose(a["x_target"], a["x"] + 3.0)  # 20 m away: always x + 3
-    assert np.all(a["x_ref"] == 20.0)  # the logged step is x_d itself
-
-
-def test_switching_the_governor_off_changes_the_closed_loop():
-    on, off = run(GOVERNOR_LEAD), run(None)
-    assert np.all(off["x_target"] == 20.0)
-    assert not np.allclose(on["u"], off["u"])
-    # without the governor the first push is the one for a 20 m error: harder than for 3 m
-    assert abs(off["u"][0]) > abs(on["u"][0])

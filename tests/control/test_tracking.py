@@ -12,7 +12,6 @@ pytest.importorskip("casadi", reason="the tracking controller plans with CasADi 
 
 from gsmpc.control import Controller, ControllerConfig  # noqa: E402
 from gsmpc.control.tracking import TRACKER, Tracking, TrackingSettings  # noqa: E402
-from gsmpc.model.linearize import zoh_series  # noqa: E402
 from gsmpc.control.trajectory import CACHE_ENV  # noqa: E402
 from gsmpc.model.dynamics import jacobians  # noqa: E402
 from gsmpc.model.linearize import zoh  # noqa: E402
@@ -20,6 +19,7 @@ from gsmpc.plant import OdePlant  # noqa: E402
 from gsmpc.study.disturbances import TriangularPulse, Zero  # noqa: E402
 from gsmpc.study.loop import closed_loop, run_case  # noqa: E402
 from gsmpc.study.scenarios import SCENARIOS, get_scenario, load_scenarios  # noqa: E402
+
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 #: The study's goal for this controller's peak pole angle [rad].
@@ -30,12 +30,6 @@ PEAK_THETA_GOAL = math.radians(62.0)
 def cache(tmp_path, monkeypatch):
     monkeypatch.setenv(CACHE_ENV, str(tmp_path / "plans"))
     return tmp_path / "plans"
-
-
-def test_zoh_series_is_the_zoh():
-    A, B = jacobians(np.array([0.0, 8.0, 0.9, 3.0]), np.array([90.0, 0.0, 0.0]))
-    for a, b in zip(zoh_series(A, B, 0.02), zoh(A, B, 0.02)):
-        assert np.allclose(a, b, rtol=0, atol=1e-13)
 
 
 def test_tracking_moves_1m_near_the_limit_and_hands_over(cache):

@@ -116,3 +116,10 @@ def test_zoh_terms_is_the_floor_plus_two_in_reserve():
             for t in (11, 12)}
     assert errs[12] <= 3e-16 < 1e-15 < errs[11]
     assert ZOH_TERMS == 12 + 2
+
+
+def test_zoh_series_is_the_zoh_mid_move():
+    """At a state of the planned moves (the tracker's TV-LQR takes its models from zoh_series)."""
+    A, B = jacobians(np.array([0.0, 8.0, 0.9, 3.0]), np.array([90.0, 0.0, 0.0]))
+    for a, b in zip(zoh_series(A, B, 0.02), zoh(A, B, 0.02)):
+        assert np.allclose(a, b, rtol=0, atol=1e-13)
