@@ -1,4 +1,6 @@
-"""Eq. 14 against MuJoCo, the sign conventions, and the analytic Jacobians (eqs. 22-25)."""
+"""Eq. 14: its equilibria, the analytic Jacobians (eqs. 22-25), the rest angle, bad shapes; and eq. 14
+and its Jacobians at parameters other than Table 1's, against the model derived from the Lagrangian
+(tests/lagrangian.py)."""
 
 import math
 
@@ -6,6 +8,10 @@ import numpy as np
 import pytest
 
 from gsmpc.model.dynamics import f, jacobians, rest_angle
+from gsmpc.model.params import PARAMS
+
+from lagrangian import P, fd_jacobians, lagrange, points
+
 
 LO = np.array([-50.0, -15.0, -np.pi, -20.0])
 HI = -LO
@@ -17,68 +23,9 @@ def random_points(rng, n):
     return X, U
 
 
-def test_mujoco_qacc_matches_eq14(mujoco_plant, rng):
-    X, U = random_points(rng, 1000)
-    err = max(np.abs(mujoco_plant.accelerations(x, u) - f(x, u)[[1, 3]]).max() for x, u in zip(X, U))
-    assert err <= 1e-5
-
-
 def test_upright_and_hanging_are_equilibria():
     for th in (0.0, np.pi):
         np.testing.assert_allclose(f([3.0, 0, th, 0], [0, 0, 0]), 0, atol=1e-12)
-
-
-@pytest.mark.parametrize(
-    "U, sign_xdd, sign_thdd",
-    [
-        ([10.0, 0, 0], +1, +1),  # u > 0 pushes the cart to +x; the pole falls back toward -x
-        ([0, 0, 3.0], -1, -1),  # f_M > 0 pushes the cart to -x; the pole falls toward +x
-    ],
-)
-def test_signs_of_cart_forces_on_both_plants(any_plant, U, sign_xdd, sign_thdd):
-    any_plant.reset(np.zeros(4))
-    X1 = any_plant.step(*U)
-    assert np.sign(X1[1]) == sign_xdd and np.sign(X1[3]) == sign_thdd
-    Xdot = f(np.zeros(4), U)
-    assert np.sign(Xdot[1]) == sign_xdd and np.sign(Xdot[3]) == sign_thdd
-
-
-def test_sign_of_pole_disturbance_on_both_plants(any_plant):
-    # f_m > 0 pushes the pole's centre along -x: theta_ddot > 0 (it leans toward -x). At theta = 0
-    # the pivot passes none of it to the cart: x_ddot = -f_m sin^2(theta) / D = 0.
-    any_plant.reset(np.zeros(4))
-    X1 = any_plant.step(0.0, 2.0, 0.0)
-    assert X1[3] > 0 and abs(X1[1]) < 1e-3 * X1[3]  # second order in the step
-    Xdot = f(np.zeros(4), [0, 2.0, 0])
-    assert Xdot[3] > 0 and Xdot[1] == 0.0
-    # tilted, f_m drags the cart toward -x relative to the undisturbed motion
-    tilted = [0, 0, 0.2, 0]
-    any_plant.reset(tilted)
-    pushed = any_plant.step(0.0, 2.0, 0.0)
-    any_plant.reset(tilted)
-    free = any_plant.step(0.0, 0.0, 0.0)
-    assert pushed[1] < free[1] and pushed[3] > free[3]
-
-
-def test_sign_of_tilt_on_both_plants(any_plant):
-    # a small tilt toward -x (theta > 0) keeps falling toward -x and pulls the cart toward +x
-    any_plant.reset([0, 0, 0.05, 0])
-    X1 = any_plant.step(0.0)
-    assert X1[3] > 0 and X1[1] > 0
-    assert f([0, 0, 0.05, 0], [0, 0, 0])[3] > 0
-
-
-def test_open_loop_mujoco_vs_ode(mujoco_plant, ode_plant):
-    X0 = [0.0, 0.0, 0.05, 0.0]
-    mujoco_plant.reset(X0)
-    ode_plant.reset(X0)
-    dth = 0.0
-    for _ in range(round(1.0 / mujoco_plant.dt)):
-        a = mujoco_plant.step(1.0, 0.3, -0.5)
-        b = ode_plant.step(1.0, 0.3, -0.5)
-        dth = max(dth, abs(a[2] - b[2]))
-    assert dth <= 1e-4
-    assert abs(a[2]) > 0.5  # it really fell: the comparison covers a large motion
 
 
 def test_jacobians_against_central_differences(rng):
@@ -116,7 +63,6 @@ def test_bad_shapes_are_named():
         jacobians(np.zeros(4), [0, 0])
 
 
-
 @pytest.mark.parametrize("f_m", [1.0, -2.5, 0.0])
 def test_the_rest_angle_is_an_equilibrium_of_eq14(f_m):
     from gsmpc.model.params import Params
@@ -129,3 +75,25 @@ def test_the_rest_angle_is_an_equilibrium_of_eq14(f_m):
         if f_m:
             assert np.sign(th) == -np.sign(f_m)  # the pole leans into the push
     assert math.degrees(rest_angle(1.0)) == pytest.approx(-5.82, abs=0.005)  # Table 1's pole, 1 N
+
+
+def test_eq14_matches_the_lagrangian_at_other_parameters(rng):
+    for X, U in zip(*points(rng, 300)):
+        np.testing.assert_allclose(f(X, U, P), lagrange(X, U, P), rtol=1e-10, atol=1e-10)
+
+
+@pytest.mark.parametrize("name, value", [("M", 3.0), ("m", 0.25), ("l", 1.7), ("eta", 0.5), ("g", 3.0)])
+def test_each_parameter_enters_eq14(name, value, rng):
+    p = PARAMS.replace(**{name: value})
+    X, U = points(rng, 20)
+    for x, u in zip(X, U):
+        np.testing.assert_allclose(f(x, u, p), lagrange(x, u, p), rtol=1e-10, atol=1e-10)
+    assert not np.allclose(f(X[0], U[0], p), f(X[0], U[0]))
+
+
+def test_jacobians_against_finite_differences_at_other_parameters(rng):
+    for X, U in zip(*points(rng, 100)):
+        A, B = jacobians(X, U, P)
+        Af, Bf = fd_jacobians(X, U, P)
+        np.testing.assert_allclose(A, Af, rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(B, Bf, rtol=1e-6, atol=1e-6)

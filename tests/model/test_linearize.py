@@ -1,11 +1,19 @@
-"""Linear models at the operating angles and their zero-order hold."""
+"""Linear models at the operating angles and their zero-order hold, also at parameters other than
+Table 1's (against the Lagrangian's finite-difference Jacobians, tests/lagrangian.py), and the
+model banks and controllers built with them."""
+
 
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
 from scipy.signal import cont2discrete
 
+from gsmpc.control import Controller
+from gsmpc.control.schedule import build_gsmpc, build_single
 from gsmpc.model.dynamics import f, jacobians
 from gsmpc.model.linearize import OPERATING_ANGLES, ZOH_TERMS, ModelKind, linearize, model_bank, zoh, zoh_series
+
+from lagrangian import P, fd_jacobians, lagrange
 
 
 def test_operating_angles_are_the_papers():
@@ -123,3 +131,35 @@ def test_zoh_series_is_the_zoh_mid_move():
     A, B = jacobians(np.array([0.0, 8.0, 0.9, 3.0]), np.array([90.0, 0.0, 0.0]))
     for a, b in zip(zoh_series(A, B, 0.02), zoh(A, B, 0.02)):
         assert np.allclose(a, b, rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("theta_o", [0.0, np.pi / 6, -4 * np.pi / 9])
+@pytest.mark.parametrize("kind", list(ModelKind))
+def test_linear_models_use_the_parameters(theta_o, kind):
+    Ts = 0.02
+    mdl = linearize(theta_o, Ts, kind, P)
+    assert mdl.kind is kind and mdl.theta_o == theta_o and mdl.Ts == Ts
+    Xo = np.array([0.0, 0.0, theta_o, 0.0])
+    Af, Bf = fd_jacobians(Xo, np.zeros(3), P)
+    np.testing.assert_allclose(mdl.A, Af, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(mdl.B, Bf, rtol=1e-6, atol=1e-6)
+    drift = {ModelKind.AFFINE: lagrange(Xo, np.zeros(3), P) - Af @ Xo, ModelKind.PAPER: np.zeros(4),
+             ModelKind.DELTA: -Af @ Xo}[kind]
+    np.testing.assert_allclose(mdl.c, drift, rtol=1e-6, atol=1e-6)
+    # ZOH: one held step of the continuous model, integrated numerically
+    X0, U = np.array([0.3, -0.2, theta_o + 0.05, 0.4]), np.array([7.0, 0.5, -1.0])
+    sol = solve_ivp(lambda t, x: Af @ x + Bf @ U + drift, (0.0, Ts), X0, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(mdl.Ad @ X0 + mdl.Bd @ U + mdl.cd, sol.y[:, -1], rtol=1e-6, atol=1e-8)
+
+
+def test_model_bank_and_controllers_carry_the_parameters():
+    Ts = 0.02
+    bank = model_bank(Ts, p=P)
+    for th, mdl in zip(OPERATING_ANGLES, bank):
+        np.testing.assert_array_equal(mdl.A, linearize(th, Ts, p=P).A)
+    assert not np.allclose(bank[3].A, linearize(0.0, Ts).A)
+    for sched in (build_gsmpc(p=P), build_single(p=P)):
+        np.testing.assert_array_equal(sched.controllers[-1].model.A,
+                                      linearize(sched.points[-1], Ts, p=P).A)
+    ctrl = Controller(p=P)
+    np.testing.assert_array_equal(ctrl.schedule.controllers[3].model.A, linearize(0.0, Ts, p=P).A)

@@ -1,4 +1,5 @@
-"""The MJCF model and the Params dataclass agree; the model loads and steps without warnings."""
+"""The MJCF model and the Params dataclass agree; the model loads and steps without warnings; the
+parameters' validation and the model's path."""
 
 import dataclasses
 from pathlib import Path
@@ -86,3 +87,64 @@ def test_params_reject_nonpositive(name):
 def test_params_are_frozen():
     with pytest.raises(dataclasses.FrozenInstanceError):
         PARAMS.M = 2.0
+
+
+# -- the parameters' validation and the model's path ---------------------------------------------------
+
+@pytest.mark.parametrize("kw, msg", [
+    (dict(M=True), "Params.M must be a number, got True"), (dict(l="0.5"), "Params.l must be a number, got '0.5'"),
+    (dict(m=float("inf")), "Params.m must be finite, got inf"), (dict(g=float("nan")), "Params.g must be finite"),
+    (dict(eta=-1.0), "Params.eta must be >= 0, got -1.0"), (dict(g=-9.81), "Params.g must be >= 0"),
+    (dict(M=0.0), "Params.M must be > 0, got 0.0"), (dict(u_max=-1.0), "Params.u_max must be > 0"),
+])
+def test_bad_parameters_are_named(kw, msg):
+    with pytest.raises(ValueError) as e:
+        Params(**kw)
+    assert str(e.value).startswith(msg)
+
+
+def test_zero_friction_and_zero_gravity_are_allowed():
+    assert Params(eta=0.0).eta == 0.0 and Params(g=0.0).g == 0.0
+    assert type(Params(M=2).M) is float  # ints become floats
+
+
+def test_replace_refuses_unknown_names():
+    with pytest.raises(ValueError) as e:
+        PARAMS.replace(mass=2.0, M=1.0)
+    assert str(e.value) == "unknown plant parameter(s) ['mass']; valid: M, m, l, eta, g, u_max"
+    assert PARAMS.replace(M=2.0) == Params(M=2.0)
+
+
+def test_model_path_is_the_packaged_copy_or_the_checkouts():
+    import gsmpc
+
+    pkg = Path(gsmpc.__file__).resolve().parent
+    packaged = pkg / "models" / "cips.xml"  # an installed wheel carries it here
+    expected = packaged if packaged.is_file() else pkg.parent / "models" / "cips.xml"
+    assert model_path() == expected
+
+
+def test_model_path_prefers_the_packaged_copy(tmp_path, monkeypatch):
+    from importlib import resources
+
+    from gsmpc.model import params as params_module
+
+    (tmp_path / "models").mkdir()
+    (tmp_path / "models" / "cips.xml").write_text("<mujoco/>")
+    asked = []
+    monkeypatch.setattr(resources, "files", lambda pkg: asked.append(pkg) or tmp_path)
+    assert params_module.model_path() == tmp_path / "models" / "cips.xml"
+    assert isinstance(params_module.model_path(), Path) and asked[0] == "gsmpc"
+
+
+def test_model_path_names_both_places_when_missing(tmp_path, monkeypatch):
+    from importlib import resources
+
+    from gsmpc.model import params as params_module
+
+    monkeypatch.setattr(resources, "files", lambda pkg: tmp_path / "pkg")
+    monkeypatch.setattr(params_module, "__file__", str(tmp_path / "src" / "gsmpc" / "model" / "params.py"))
+    with pytest.raises(FileNotFoundError) as e:
+        params_module.model_path()
+    assert str(e.value) == (f"cips.xml not found: looked in the package ({tmp_path / 'pkg' / 'models' / 'cips.xml'}) "
+                            f"and the checkout ({tmp_path / 'src' / 'models' / 'cips.xml'})")

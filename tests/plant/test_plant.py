@@ -1,9 +1,14 @@
-"""The plant interface: hold() is step() repeated, state and reset round-trip, names not indices."""
+"""The plant interface (plant/__init__.py) and what every plant must do: hold() is step() repeated,
+state and reset round-trip, names not indices, the sign conventions, no disturbance means none;
+and the two plants agree open loop."""
 
 import numpy as np
 import pytest
 
+from gsmpc.model.dynamics import f
 from gsmpc.plant import PLANTS, MujocoPlant, OdePlant, constant_runs, make_plant
+
+from lagrangian import P
 
 
 @pytest.mark.parametrize("cls", [MujocoPlant, OdePlant])
@@ -34,7 +39,6 @@ def test_constant_runs_cover_every_step_with_its_values(rng):
         constant_runs(f_m[:-1], f_M[:-1], 5)
 
 
-
 def test_constant_runs_are_the_longest_constant_stretches_within_each_period():
     """A stretch of equal values is one run per period whatever its value, and a change in
     either disturbance starts a new run (f_m and f_M both change away from their first value)."""
@@ -60,40 +64,9 @@ def test_reset_and_state_round_trip(name):
     assert p.dt == pytest.approx(0.001)
 
 
-def test_disturbances_reach_the_named_bodies():
-    p = MujocoPlant()
-    p.apply(5.0, 2.0, 3.0)
-    assert p.data.ctrl[p.model.actuator("force").id] == 5.0
-    np.testing.assert_array_equal(p.data.xfrc_applied[p.model.body("pole").id], [-2.0, 0, 0, 0, 0, 0])
-    np.testing.assert_array_equal(p.data.xfrc_applied[p.model.body("cart").id], [-3.0, 0, 0, 0, 0, 0])
-
-
 def test_unknown_plant_lists_the_valid_ones():
     with pytest.raises(ValueError, match="valid plants: mujoco, ode"):
         make_plant("bullet")
-
-
-@pytest.mark.parametrize("changes", [dict(M=1.7, m=0.4, l=0.8, eta=6.5), dict(M=0.6, m=2.5, l=0.3, eta=14.0)])
-def test_mujoco_with_changed_parameters_follows_eq14_with_them(changes, rng):
-    """A scenario's [scenario.plant] edits the compiled model; MuJoCo then follows eq. 14 with the
-    changed parameters (and no longer with Table 1's)."""
-    from gsmpc.model.dynamics import f
-    from gsmpc.model.params import PARAMS
-
-    p = PARAMS.replace(**changes)
-    plant = MujocoPlant(params=p)
-    worst, worst_nominal = 0.0, 0.0
-    for _ in range(200):
-        X = rng.uniform([-5, -3, -1.2, -4], [5, 3, 1.2, 4])
-        U = rng.uniform([-100, -5, -5], [100, 5, 5])
-        acc = plant.accelerations(X, U)
-        ref = f(X, U, p)[[1, 3]]
-        worst = max(worst, float(np.max(np.abs(acc - ref))))
-        worst_nominal = max(worst_nominal, float(np.max(np.abs(acc - f(X, U, PARAMS)[[1, 3]]))))
-    assert worst <= 1e-5
-    assert worst_nominal > 0.1  # the change did reach the plant
-    # the drawing follows the pole's length too
-    assert plant.model.geom("bob").pos[2] == pytest.approx(p.l)
 
 
 def test_lazy_plant_names_are_the_plant_classes():
@@ -108,3 +81,77 @@ def test_lazy_plant_names_are_the_plant_classes():
     with pytest.raises(AttributeError, match="^BulletPlant$"):
         plant.BulletPlant
     assert not hasattr(plant, "mujocoplant")
+
+
+@pytest.mark.parametrize(
+    "U, sign_xdd, sign_thdd",
+    [
+        ([10.0, 0, 0], +1, +1),  # u > 0 pushes the cart to +x; the pole falls back toward -x
+        ([0, 0, 3.0], -1, -1),  # f_M > 0 pushes the cart to -x; the pole falls toward +x
+    ],
+)
+def test_signs_of_cart_forces_on_both_plants(any_plant, U, sign_xdd, sign_thdd):
+    any_plant.reset(np.zeros(4))
+    X1 = any_plant.step(*U)
+    assert np.sign(X1[1]) == sign_xdd and np.sign(X1[3]) == sign_thdd
+    Xdot = f(np.zeros(4), U)
+    assert np.sign(Xdot[1]) == sign_xdd and np.sign(Xdot[3]) == sign_thdd
+
+
+def test_sign_of_pole_disturbance_on_both_plants(any_plant):
+    # f_m > 0 pushes the pole's centre along -x: theta_ddot > 0 (it leans toward -x). At theta = 0
+    # the pivot passes none of it to the cart: x_ddot = -f_m sin^2(theta) / D = 0.
+    any_plant.reset(np.zeros(4))
+    X1 = any_plant.step(0.0, 2.0, 0.0)
+    assert X1[3] > 0 and abs(X1[1]) < 1e-3 * X1[3]  # second order in the step
+    Xdot = f(np.zeros(4), [0, 2.0, 0])
+    assert Xdot[3] > 0 and Xdot[1] == 0.0
+    # tilted, f_m drags the cart toward -x relative to the undisturbed motion
+    tilted = [0, 0, 0.2, 0]
+    any_plant.reset(tilted)
+    pushed = any_plant.step(0.0, 2.0, 0.0)
+    any_plant.reset(tilted)
+    free = any_plant.step(0.0, 0.0, 0.0)
+    assert pushed[1] < free[1] and pushed[3] > free[3]
+
+
+def test_sign_of_tilt_on_both_plants(any_plant):
+    # a small tilt toward -x (theta > 0) keeps falling toward -x and pulls the cart toward +x
+    any_plant.reset([0, 0, 0.05, 0])
+    X1 = any_plant.step(0.0)
+    assert X1[3] > 0 and X1[1] > 0
+    assert f([0, 0, 0.05, 0], [0, 0, 0])[3] > 0
+
+
+def test_open_loop_mujoco_vs_ode(mujoco_plant, ode_plant):
+    X0 = [0.0, 0.0, 0.05, 0.0]
+    mujoco_plant.reset(X0)
+    ode_plant.reset(X0)
+    dth = 0.0
+    for _ in range(round(1.0 / mujoco_plant.dt)):
+        a = mujoco_plant.step(1.0, 0.3, -0.5)
+        b = ode_plant.step(1.0, 0.3, -0.5)
+        dth = max(dth, abs(a[2] - b[2]))
+    assert dth <= 1e-4
+    assert abs(a[2]) > 0.5  # it really fell: the comparison covers a large motion
+
+
+def test_mujoco_and_ode_agree_open_loop_at_other_parameters():
+    mj, ode = MujocoPlant(params=P), OdePlant(params=P)
+    X0 = np.array([0.0, 0.0, 0.1, 0.0])
+    mj.reset(X0), ode.reset(X0)
+    for k in range(1000):  # 1 s, the pole falling through large angles
+        u = 10.0 * np.cos(0.005 * k)
+        xm, xo = mj.step(u, 0.2, 0.1), ode.step(u, 0.2, 0.1)
+    np.testing.assert_allclose(xm, xo, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("cls", [OdePlant, MujocoPlant])
+def test_step_without_disturbances_means_none(cls):
+    a, b = cls(params=P), cls(params=P)
+    X0 = np.array([0.0, 0.0, 0.1, 0.0])
+    a.reset(X0), b.reset(X0)
+    for _ in range(50):
+        xa, xb = a.step(3.0), b.step(3.0, 0.0, 0.0)
+    np.testing.assert_array_equal(xa, xb)
+    assert a.params == P

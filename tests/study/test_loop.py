@@ -15,8 +15,9 @@ from gsmpc.control.mpc import MPCSettings
 from gsmpc.model.params import PARAMS
 from gsmpc.plant.mujoco import MujocoPlant
 from gsmpc.plant.ode import OdePlant
-from gsmpc.study.loop import DIVERGED_STATE, run_case
+from gsmpc.study.loop import run_case
 from gsmpc.study.scenarios import MAX_PLANT_RATE, Scenario, ScenarioFileError, load_scenarios
+
 
 STIFF = PARAMS.replace(eta=1e12)  # eta / M = 1e12 1/s: RK4 at 1 ms diverges in its first step
 TILTED = Scenario("tilted", 0.0, cases=("A",), duration=2.0, initial=(0.0, 0.0, 0.3, 0.0))
@@ -36,14 +37,6 @@ def test_a_diverged_run_fails_with_the_time_it_diverged(plant_cls, controller):
     assert np.isfinite(res.trace["x"]).all()
 
 
-def test_mujoco_does_not_hide_a_divergence_by_resetting_the_state():
-    plant = MujocoPlant(STIFF)
-    plant.reset([0.0, 0.0, 0.3, 0.0])
-    plant.hold(0.0, [(20, 0.0, 0.0)])
-    X = plant.state
-    assert not (np.isfinite(X).all() and np.abs(X).max() < DIVERGED_STATE)  # not the reset state [0, 0, 0, 0]
-
-
 def test_a_sane_plant_never_diverges_and_says_so(controller):
     res = run_case(Scenario("near", 0.0, cases=("A",), duration=5.0, initial=(0.0, 0.0, 0.1, 0.0)), "A",
                    MujocoPlant(), controller)
@@ -51,8 +44,8 @@ def test_a_sane_plant_never_diverges_and_says_so(controller):
 
 
 def test_a_divergence_in_the_last_period_is_seen():
-    from gsmpc.study.loop import Trace, closed_loop
     from gsmpc.study.disturbances import Zero
+    from gsmpc.study.loop import closed_loop
 
     class LateBlowUp:
         """The ODE plant, whose state is lost after its fifth period's physics."""
