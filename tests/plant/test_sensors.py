@@ -1,15 +1,16 @@
-"""The sensors (quantization, noise, delay) and the [scenario.sensor] sub-table of scenario files."""
+"""The sensors (plant/sensors.py): quantization, noise, delay; and at their edges: the settings'
+checks and messages, variances, the delay's rounding tolerance, the dict form, and readings
+quantized, noised (from stream ``SENSOR_STREAM`` of the case's seed) and delayed exactly as
+documented."""
 
 import math
-import tomllib
 
 import numpy as np
 import pytest
 
-from gsmpc.cli import main
 from gsmpc.plant.sensors import ENCODERS, FULL_STATE, Sensor, SensorSettings, quantize
 from gsmpc.study.disturbances import HeldGaussian
-from gsmpc.study.scenarios import ScenarioFileError, all_shipped, parse_scenarios
+
 
 ENC = SensorSettings(measure=ENCODERS, x_resolution=1e-4, theta_resolution=2 * math.pi / 4096)
 
@@ -82,85 +83,6 @@ def test_variances_count_noise_and_quantization():
     assert SensorSettings().variances().shape == (4,)
 
 
-# -- the scenario files --------------------------------------------------------------------------
-
-def _parse(sensor_toml: str):
-    doc = tomllib.loads(f'[[scenario]]\nname = "s"\nx_d = 1.0\n[scenario.sensor]\n{sensor_toml}\n')
-    return parse_scenarios(doc, "my.toml")["s"]
-
-
-def test_sensor_table_sets_the_scenario_sensor():
-    sc = _parse('measure = ["x", "theta"]\nx_resolution = 1e-4\ntheta_resolution = 0.0015\n'
-                'x_sigma = 0.001\ntheta_sigma = 0.0017\ndelay = 0.02')
-    assert sc.sensor == SensorSettings(ENCODERS, 1e-4, 0.0015, 0.001, 0.0017, 0.02)
-    assert _parse("").sensor == SensorSettings()  # every key optional: today's exact state
-    full = _parse('measure = ["x", "x_dot", "theta", "theta_dot"]').sensor
-    assert full.measure == FULL_STATE and full.exact
-    assert "sensor encoders" in sc.description and "delay 20 ms" in sc.description
-
-
-@pytest.mark.parametrize("body, key, needle", [
-    ("colour = 1", "sensor.colour", "is not a key of [sensor]; valid keys: measure"),
-    ('measure = ["x"]', "sensor.measure", "must be ['x', 'theta'] or the full state"),
-    ('measure = "x"', "sensor.measure", "must be ['x', 'theta']"),
-    ("x_resolution = -1e-4", "sensor.x_resolution", "must be >= 0"),
-    ('theta_resolution = "fine"', "sensor.theta_resolution", "must be a number"),
-    ("x_sigma = nan", "sensor.x_sigma", "must be >= 0"),
-    ("theta_sigma = 1.0", "sensor.theta_sigma", "<= 0.1"),
-    ("delay = 2.0", "sensor.delay", "<= 0.5"),
-    ("delay = true", "sensor.delay", "must be a number"),
-])
-def test_bad_sensor_keys_name_file_scenario_and_key(body, key, needle):
-    with pytest.raises(ScenarioFileError) as e:
-        _parse(body)
-    msg = str(e.value)
-    assert msg.startswith("my.toml: scenario 's': " + key) and needle in msg
-
-
-def test_sensor_must_be_a_table():
-    doc = tomllib.loads('[[scenario]]\nname = "s"\nx_d = 1.0\nsensor = 3\n')
-    with pytest.raises(ScenarioFileError, match=r"my.toml: scenario 's': sensor must be a table"):
-        parse_scenarios(doc, "my.toml")
-
-
-def test_delay_of_no_whole_periods_exits_2(tmp_path, capsys):
-    f = tmp_path / "d.toml"
-    f.write_text('[[scenario]]\nname = "late"\nx_d = 1.0\nsensor = { measure = ["x", "theta"], delay = 0.03 }\n')
-    with pytest.raises(SystemExit) as e:
-        main(["--scenario-file", str(f), "--out", str(tmp_path / "runs")])
-    assert e.value.code == 2
-    err = capsys.readouterr().err
-    assert "'late'" in err and "0.03 s is not a whole number of control periods" in err
-
-
-def test_estimator_none_with_encoders_exits_2(tmp_path, capsys):
-    with pytest.raises(SystemExit) as e:
-        main(["--scenario", "pulse_xd1_encoders", "--estimator", "none", "--out", str(tmp_path)])
-    assert e.value.code == 2
-    assert "needs the full state" in capsys.readouterr().err
-
-
-def test_shipped_sensor_scenarios_are_found_by_name():
-    pool = all_shipped()
-    enc = pool["pulse_xd1_encoders"]
-    assert enc.sensor.measure == ENCODERS and enc.sensor.x_resolution == 1e-4
-    assert enc.sensor.theta_resolution == pytest.approx(2 * math.pi / 4096)
-    assert enc.sensor.x_sigma == 1e-3 and enc.sensor.theta_sigma == pytest.approx(math.radians(0.1))
-    assert pool["pulse_xd1_delay"].sensor.delay == 0.02
-    assert pool["push_xd1"].sensor.exact and pool["push_xd1"].cases == ("B", "C", "D")
-
-
-def test_scenario_all_is_the_papers_six_and_names_find_every_shipped_file(tmp_path):
-    from gsmpc.cli import parse_options
-    from gsmpc.study.scenarios import SCENARIOS
-
-    scs = parse_options(["--scenario", "all", "--out", str(tmp_path)])[0]
-    assert [s.name for s in scs] == list(SCENARIOS)
-    scs, opts = parse_options(["--scenario", "push_xd1", "--out", str(tmp_path), "--estimator", "ekf"])[:2]
-    assert [s.name for s in scs] == ["push_xd1"] and scs[0].source == "beyond.toml" and opts.estimator == "ekf"
-    assert parse_options(["--scenario", "pulse_xd1", "--out", str(tmp_path)])[1].estimator is None  # the scenario's
-
-
 @pytest.mark.parametrize("key", ["x_resolution", "theta_resolution", "x_sigma", "theta_sigma"])
 def test_any_noise_or_count_makes_a_sensor_noisy(key):
     assert SensorSettings(**{key: 1e-4}).noisy
@@ -170,3 +92,134 @@ def test_any_noise_or_count_makes_a_sensor_noisy(key):
 def test_exact_or_late_readings_are_not_noisy():
     assert not SensorSettings().noisy
     assert not SensorSettings(measure=ENCODERS, delay=0.02).noisy  # late but exact: the loop can rest
+
+
+@pytest.mark.parametrize("kw, msg", [
+    (dict(measure=("x",)), "sensor measure must be ['x', 'theta'] or the full state "
+                           "['x', 'x_dot', 'theta', 'theta_dot'], got ['x']"),
+    (dict(measure=("theta", "x")), "sensor measure must be ['x', 'theta'] or the full state "
+                                   "['x', 'x_dot', 'theta', 'theta_dot'], got ['theta', 'x']"),
+    (dict(x_resolution=-1e-6), "sensor x_resolution must be a finite number >= 0, got -1e-06"),
+    (dict(theta_resolution=math.inf), "sensor theta_resolution must be a finite number >= 0, got inf"),
+    (dict(x_sigma=math.nan), "sensor x_sigma must be a finite number >= 0, got nan"),
+    (dict(theta_sigma=-0.1), "sensor theta_sigma must be a finite number >= 0, got -0.1"),
+    (dict(delay=0.5 + 1e-9), "sensor delay must be in 0 .. 0.5 s, got 0.500000001"),
+    (dict(delay=-0.02), "sensor delay must be in 0 .. 0.5 s, got -0.02"),
+    (dict(delay=math.nan), "sensor delay must be in 0 .. 0.5 s, got nan"),
+])
+def test_bad_settings_are_named(kw, msg):
+    with pytest.raises(ValueError) as e:
+        SensorSettings(**kw)
+    assert str(e.value) == msg
+
+
+def test_settings_at_their_edges():
+    st = SensorSettings(measure=["x", "theta"], x_resolution=0.0, theta_sigma=0.0, delay=0.5)
+    assert st.measure == ENCODERS and type(st.measure) is tuple and st.delay_steps(0.02) == 25
+    assert SensorSettings(measure=list(FULL_STATE)).exact  # a list of the full state is the default
+    assert not SensorSettings(delay=0.02).exact and not SensorSettings(x_sigma=1e-9).exact
+    assert SensorSettings().full and SensorSettings(delay=0.02).full and not st.full
+    assert SensorSettings().indices == (0, 1, 2, 3) and st.indices == (0, 2)
+
+
+def test_variances_of_both_encoders_and_of_the_full_state():
+    st = SensorSettings(measure=ENCODERS, x_resolution=2e-3, x_sigma=1e-3, theta_resolution=3e-3,
+                        theta_sigma=4e-3)
+    assert st.variances() == pytest.approx([1e-6 + 4e-6 / 12, 16e-6 + 9e-6 / 12], rel=1e-12)
+    full = SensorSettings(x_sigma=1e-3, theta_resolution=6e-3)
+    assert full.variances() == pytest.approx([1e-6, 0.0, 36e-6 / 12, 0.0], rel=1e-12, abs=0.0)
+
+
+def test_delay_steps_at_the_rounding_tolerance():
+    st = SensorSettings(delay=0.04 + 5e-10)  # within 1e-9 s of two periods: two periods
+    assert st.delay_steps(0.02) == 2 and SensorSettings(delay=0.0).delay_steps(0.02) == 0
+    for off in (2e-9, -2e-9):
+        with pytest.raises(ValueError) as e:
+            SensorSettings(delay=0.04 + off).delay_steps(0.02)
+        assert str(e.value) == (f"sensor delay {0.04 + off:g} s is not a whole number of control periods "
+                                "(Ts = 0.02 s)")
+    assert SensorSettings(delay=0.3).delay_steps(0.1) == 3 and SensorSettings(delay=0.5).delay_steps(0.25) == 2
+    # a control period longer than a second: the tolerance is relative to it
+    assert SensorSettings(delay=0.0).delay_steps(2.0) == 0
+
+
+def test_settings_as_a_dict():
+    st = SensorSettings(ENCODERS, 1e-4, 2e-3, 3e-3, 4e-3, 0.06)
+    assert st.as_dict() == {"measure": ["x", "theta"], "x_resolution": 1e-4, "theta_resolution": 2e-3,
+                            "x_sigma": 3e-3, "theta_sigma": 4e-3, "delay": 0.06}
+    assert SensorSettings(**{**st.as_dict(), "measure": tuple(st.as_dict()["measure"])}) == st
+
+
+def test_full_state_reading_quantizes_and_noises_only_the_positions():
+    st = SensorSettings(x_resolution=0.01, theta_resolution=0.1)
+    s = Sensor(st, Ts=0.02)
+    y = s.read(np.array([0.123, 4.567, 0.26, -1.234]))
+    np.testing.assert_allclose(y, [0.12, 4.567, 0.3, -1.234], rtol=0, atol=1e-12)
+    noisy = Sensor(SensorSettings(x_sigma=1e-3), Ts=0.02, seed=4)
+    r = np.array([noisy.read(np.zeros(4)) for _ in range(500)])
+    assert np.all(r[:, 1:] == 0.0) and np.std(r[:, 0]) == pytest.approx(1e-3, rel=0.15)
+    quiet = Sensor(SensorSettings(theta_sigma=2e-3), Ts=0.02, seed=4)
+    r = np.array([quiet.read(np.zeros(4)) for _ in range(500)])
+    assert np.all(r[:, [0, 1, 3]] == 0.0) and np.std(r[:, 2]) == pytest.approx(2e-3, rel=0.15)
+
+
+def test_reset_with_a_seed_restarts_another_stream():
+    st = SensorSettings(measure=ENCODERS, x_sigma=1e-3)
+    s = Sensor(st, Ts=0.02, seed=1)
+    first = [s.read(np.zeros(4)) for _ in range(3)]
+    s.reset(seed=9)
+    assert s.seed == 9
+    again = [s.read(np.zeros(4)) for _ in range(3)]
+    fresh = Sensor(st, Ts=0.02, seed=9)
+    assert all(np.array_equal(a, fresh.read(np.zeros(4))) for a in again)
+    assert not np.array_equal(first[0], again[0])
+    s.reset()  # no seed: the current one again
+    assert s.seed == 9 and np.array_equal(s.read(np.zeros(4)), again[0])
+
+
+def test_delay_line_holds_n_plus_one_readings():
+    s = Sensor(SensorSettings(measure=ENCODERS, delay=0.02), Ts=0.02)
+    got = [s.read(np.array([float(k), 0.0, 0.0, 0.0]))[0] for k in range(1, 6)]
+    assert got == [1.0, 1.0, 2.0, 3.0, 4.0]  # one period late; the first reading fills the line
+    s0 = Sensor(SensorSettings(measure=ENCODERS, x_resolution=1e-3), Ts=0.02)  # no delay: this reading
+    assert [s0.read(np.array([0.1 * k, 0, 0, 0]))[0] for k in range(3)] == pytest.approx([0.0, 0.1, 0.2])
+
+
+def test_noise_is_stream_2_of_the_case_seed_added_per_quantity():
+    """Reading k of a noisy sensor is the state plus sigma times draw k of the generator of
+    [seed, SENSOR_STREAM] (the disturbances draw streams 0 and 1), one draw per quantity."""
+    from gsmpc.plant.sensors import SENSOR_STREAM
+
+    assert SENSOR_STREAM == 2
+    st = SensorSettings(measure=ENCODERS, x_sigma=1e-3, theta_sigma=2e-3)
+    X = np.array([0.5, 1.0, -0.1, 2.0])
+    s = Sensor(st, Ts=0.02, seed=11)
+    got = np.array([s.read(X) for _ in range(3)])
+    draws = np.random.default_rng([11, 2]).standard_normal((3, 2))
+    np.testing.assert_array_equal(got, X[[0, 2]] + np.array([1e-3, 2e-3]) * draws)
+
+
+def test_sensor_defaults_and_settings():
+    st = SensorSettings(measure=ENCODERS, delay=0.04, x_sigma=1e-3)
+    s = Sensor(st)
+    assert s.settings is st and s.seed == 0
+    assert s.n_delay == 2  # the default control period is the paper's Ts = 0.02 s
+    assert np.array_equal(s.read(np.zeros(4)), Sensor(st, 0.02, seed=0).read(np.zeros(4)))
+
+
+def test_no_resolution_means_no_arithmetic_warning():
+    """Resolution 0 leaves a value untouched without dividing by zero (no RuntimeWarning, which
+    a run with -W error would turn into a failure at the first reading)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert np.array_equal(quantize([0.0, 0.3, -2.0], 0.0), [0.0, 0.3, -2.0])
+        np.testing.assert_allclose(quantize([0.0, 0.26], [0.0, 0.1]), [0.0, 0.3], rtol=0, atol=1e-15)
+
+
+def test_delay_tolerance_scales_with_a_long_control_period():
+    # 1.5e-9 s is within 1e-9 * Ts of zero periods when Ts = 2 s
+    assert SensorSettings(delay=1.5e-9).delay_steps(2.0) == 0
+    with pytest.raises(ValueError):
+        SensorSettings(delay=1.5e-9).delay_steps(0.02)

@@ -1,22 +1,21 @@
-"""A simulation whose physics diverges fails, loudly: the loop stops at the first state that left
-physics (not finite, or beyond DIVERGED_STATE), the case is marked with the time and fails the
-study's criteria, and the sweep's row says so; a scenario cannot ask for a plant the 1 ms step
-cannot integrate."""
+"""The closed loop and a case (study/loop.py): a case runs only its scenario's cases and at least two
+control periods; a simulation whose physics diverges fails, loudly: the loop stops at the first
+state that left physics (not finite, or beyond DIVERGED_STATE), the case is marked with the time
+and fails the study's criteria."""
 
-import math
-import subprocess
-import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
+import gsmpc as gs
 from gsmpc.control import Controller, ControllerConfig
 from gsmpc.control.mpc import MPCSettings
 from gsmpc.model.params import PARAMS
 from gsmpc.plant.mujoco import MujocoPlant
 from gsmpc.plant.ode import OdePlant
 from gsmpc.study.loop import run_case
-from gsmpc.study.scenarios import MAX_PLANT_RATE, Scenario, ScenarioFileError, load_scenarios
+from gsmpc.study.scenarios import MAX_PLANT_RATE, SCENARIOS, Scenario
 
 
 STIFF = PARAMS.replace(eta=1e12)  # eta / M = 1e12 1/s: RK4 at 1 ms diverges in its first step
@@ -71,29 +70,6 @@ def test_a_divergence_in_the_last_period_is_seen():
     assert trace.n == 5 and trace.diverged == pytest.approx(0.1)
 
 
-def test_the_sweeps_row_of_a_diverged_run_never_passes(controller):
-    pytest.importorskip("pyarrow")
-    from gsmpc.sweep.engine import row_of
-
-    res = run_case(TILTED, "A", MujocoPlant(STIFF), controller)
-    row = row_of(res, ("plant.eta",), (1e12,), "none")
-    assert row["passed"] is False and row["diverged"] == pytest.approx(0.02)
-    assert math.isnan(row["settle_time"]) and math.isnan(row["peak_theta"])  # one row: no figures
-
-
-@pytest.mark.parametrize("plant, what", [
-    ("eta = 1e12", "eta / M = 1e+12 1/s"), ("eta = 2500.0", "eta / M = 2500 1/s"),
-    ("M = 0.001", "eta / M = 1e+04 1/s"), ("l = 1e-6", "sqrt(g (M + m) / (M l)) = 4429 1/s"),
-])
-def test_a_plant_too_stiff_for_the_physics_step_is_refused_by_the_parser(tmp_path, plant, what):
-    path = tmp_path / "s.toml"
-    path.write_text(f'[[scenario]]\nname = "s"\nx_d = 0.0\n[scenario.plant]\n{plant}\n')
-    with pytest.raises(ScenarioFileError) as e:
-        load_scenarios(path)
-    assert str(path) in str(e.value) and f"plant: {what} is faster than the 1 ms physics step" in str(e.value)
-    assert f"at most {MAX_PLANT_RATE:g} 1/s" in str(e.value)
-
-
 def test_the_edge_of_the_bound_integrates(controller):
     """eta / M at the bound: the plant stays finite (RK4's limit is 2785 1/s at 1 ms)."""
     sc = Scenario("edge", 0.0, cases=("A",), duration=2.0, initial=(0.0, 0.0, 0.3, 0.0),
@@ -102,10 +78,13 @@ def test_the_edge_of_the_bound_integrates(controller):
     assert res.metrics["diverged"] is None
 
 
-def test_the_red_teams_file_exits_2_naming_the_key(tmp_path):
-    path = tmp_path / "s.toml"
-    path.write_text('[[scenario]]\nname = "s"\nx_d = 0.0\n[scenario.plant]\neta = 1e12\n'
-                    '[scenario.initial]\ntheta = 0.3\n')
-    p = subprocess.run([sys.executable, "-m", "gsmpc.sim", "--scenario-file", str(path), "--check", "--out",
-                        str(tmp_path / "runs")], capture_output=True, text=True, timeout=120)
-    assert p.returncode == 2 and "plant: eta / M = 1e+12 1/s" in p.stderr and "Traceback" not in p.stderr
+def test_run_case_runs_only_the_scenarios_cases():
+    sc = replace(SCENARIOS["pulse_xd1"], cases=("A",), duration=1.0)
+    with pytest.raises(ValueError, match=r"case 'B' is not one of scenario 'pulse_xd1'\'s cases \(A\)"):
+        gs.run_case(sc, "B", gs.MujocoPlant(), gs.Controller())
+
+
+def test_run_case_needs_two_control_periods():
+    sc = replace(SCENARIOS["pulse_xd1"], duration=1.0)
+    with pytest.raises(ValueError, match="shorter than two control periods"):
+        gs.run_case(sc, "A", gs.MujocoPlant(), gs.Controller(), duration=0.02)

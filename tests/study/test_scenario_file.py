@@ -1,17 +1,33 @@
-"""Scenario files: the paper's six as data, a user's own file through the CLI, and every error path
-of the parser (each names the file, the scenario, the key and what is allowed)."""
+"""Scenario files (study/scenario_file.py): a user's file parsed into its values, every key read, the
+sub-tables ([scenario.sensor], [scenario.estimator]), and every error path of the reader and the
+parser (each names the file, the scenario, the key and what is allowed): structure, malformed or
+unreadable files, paths that are not regular files, a byte-order mark."""
 
-import csv
-import json
-import math
+import os
+import tomllib
 
 import pytest
 
 from gsmpc.cli import main
 from gsmpc.model.params import PARAMS
-from gsmpc.study.disturbances import PULSE_F_CART, PULSE_F_M, HeldGaussian, Step, TriangularPulse, Zero
+from gsmpc.plant.sensors import ENCODERS, FULL_STATE, SensorSettings
+from gsmpc.study.disturbances import HeldGaussian, Step
 from gsmpc.study.metrics import settle_deadline
-from gsmpc.study.scenarios import SCENARIOS, ScenarioFileError, load_scenarios, parse_scenarios
+from gsmpc.study.scenarios import ScenarioFileError, load_scenarios, parse_scenarios, shipped_scenarios
+
+
+def parse(**table):
+    (only,) = parse_scenarios({"scenario": [{"name": "s", "x_d": 1.0, **table}]}, "f.toml").values()
+    return only
+
+
+def refused(needle, doc=None, **table):
+    with pytest.raises(ScenarioFileError) as e:
+        parse_scenarios(doc if doc is not None else {"scenario": [{"name": "s", "x_d": 1.0, **table}]}, "f.toml")
+    msg = str(e.value)
+    assert msg.startswith("f.toml: ") and needle in msg, msg
+    return msg
+
 
 GOOD = """
 [[scenario]]
@@ -35,26 +51,6 @@ def write(tmp_path, text, name="s.toml"):
     p = tmp_path / name
     p.write_text(text)
     return p
-
-
-def test_the_paper_file_gives_todays_six_scenarios():
-    # the disturbances of every case are today's, sample for sample
-    for name, sc in SCENARIOS.items():
-        assert sc.duration == 30.0 and sc.initial == (0.0,) * 4 and sc.plant_params == PARAMS
-        for case, (on_m, on_M) in {"A": (0, 0), "B": (1, 0), "C": (0, 1), "D": (1, 1)}.items():
-            f_m, f_M = sc.disturbances(case)
-            if name.startswith("pulse"):
-                assert f_m == (PULSE_F_M if on_m else Zero("f_m"))
-                assert f_M == (PULSE_F_CART if on_M else Zero("f_M"))
-            else:
-                for f, on, sigma, stream in ((f_m, on_m, 0.5, 0), (f_M, on_M, 1.0, 1)):
-                    if on:
-                        ref = HeldGaussian(sigma, 0.01, 0, 31.0, stream=stream)
-                        assert isinstance(f, HeldGaussian) and (f.samples == ref.samples).all()
-                    else:
-                        assert not f.active
-    # today's settle deadlines, now derived from the length of the move
-    assert [settle_deadline(SCENARIOS[n]) for n in ("pulse_xd1", "pulse_xd20", "pulse_xd40")] == [8.0, 8.0, 15.0]
 
 
 def test_a_good_file_parses_into_its_values(tmp_path):
@@ -136,64 +132,10 @@ def test_a_missing_file_is_a_clear_error(tmp_path):
         load_scenarios(tmp_path / "nope.toml")
 
 
-def test_cli_runs_a_users_file_with_todays_layout(tmp_path, capsys):
-    path = write(tmp_path, GOOD)
-    out = tmp_path / "runs"
-    assert main(["--scenario-file", str(path), "--out", str(out), "--quiet", "--no-mcap", "--no-rerun",
-                 "--plant", "ode"]) == 0
-    d = out / "my-push_1"
-    assert sorted(p.name for p in d.iterdir()) == ["A.csv", "C.csv", "metrics.json", "my-push_1.png"]
-    with open(d / "C.csv", newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    assert len(rows) == 200  # 4 s at Ts = 0.02
-    assert float(rows[0]["theta"]) == 0.1 and float(rows[0]["x_dot"]) == -0.5  # X0 from the file
-    f_M = [float(r["f_M"]) for r in rows]
-    assert f_M[49] == 0.0 and f_M[50] == 3.0 and f_M[-1] == 3.0  # the step from t = 1 s
-    m = json.loads((d / "metrics.json").read_text())
-    assert set(m["cases"]) == {"A", "C"} and m["scenario_file"] == str(path)
-    assert "plant M = 1.2, eta = 9" in m["description"]
-
-
-def test_cli_list_shows_a_files_scenarios(tmp_path, capsys):
-    path = write(tmp_path, GOOD)
-    assert main(["--scenario-file", str(path), "--list"]) == 0
-    out = capsys.readouterr().out
-    assert "my-push_1" in out and str(path) in out
-
-
-@pytest.mark.parametrize("args, needle", [
-    (["--scenario-file", "{bad}"], "x_d must be finite"),
-    (["--scenario-file", "{good}", "--scenario", "other"], "unknown scenario 'other'; valid scenarios: my-push_1"),
-    (["--scenario-file", "{good}", "--case", "B"], "--case B: scenario 'my-push_1' has cases A, C"),
-])
-def test_cli_bad_files_exit_2(tmp_path, capsys, args, needle):
-    files = {"{good}": str(write(tmp_path, GOOD, "good.toml")),
-             "{bad}": str(write(tmp_path, '[[scenario]]\nname = "a"\nx_d = nan\n', "bad.toml"))}
-    args = [files.get(a, a) for a in args]
-    with pytest.raises(SystemExit) as e:
-        main(args + ["--out", str(tmp_path / "runs")])
-    assert e.value.code == 2
-    assert needle in capsys.readouterr().err
-
-
-def test_plant_mismatch_reaches_the_plant_only(tmp_path):
-    """[scenario.plant] changes the simulated plant; the controller keeps Table 1."""
-    from gsmpc.control import Controller
-    from gsmpc.study.runner import RunOptions, WORKSHOP
-
-    (sc,) = load_scenarios(write(tmp_path, GOOD)).values()
-    plant = WORKSHOP.plant("mujoco", sc.plant_params)
-    assert plant.params.M == 1.2 and plant.params.eta == 9.0
-    ctrl = WORKSHOP.controller(RunOptions().config)
-    assert isinstance(ctrl, Controller) and ctrl.params == PARAMS
-    assert math.isclose(float(plant.model.body("cart").mass[0]), 1.2)
-    _ = TriangularPulse
-
-
 # -- [scenario.estimator] ---------------------------------------------------------------------------
 
 ONE = '[[scenario]]\nname = "e"\nx_d = 1.0\ncases = ["A"]\nduration = 2.0\n'
-ENCODERS = 'sensor = { measure = ["x", "theta"] }\n'
+ENCODERS_TOML = 'sensor = { measure = ["x", "theta"] }\n'
 
 
 @pytest.mark.parametrize("kind", ["none", "kalman", "ekf", "own"])
@@ -202,24 +144,13 @@ def test_a_scenario_names_its_estimator(tmp_path, kind):
     assert sc.estimator == kind and f"estimator {kind}" in sc.description
 
 
-def test_without_an_estimator_table_the_sensor_decides():
-    from gsmpc.study.scenarios import all_shipped
-
-    shipped = all_shipped()
-    for name, sc in shipped.items():  # the paper's own: none named, exact sensor, so no estimator
-        assert (sc.estimator is None) == (sc.source == "paper.toml"), name
-    assert SCENARIOS["pulse_xd1"].estimator_for("kalman") == "none"
-    assert shipped["push_xd1"].estimator_for("ekf") == "ekf"  # beyond.toml: the controller's own
-    assert shipped["pulse_xd1_encoders"].estimator_for("kalman") == "kalman"
-
-
 @pytest.mark.parametrize("text, needle", [
     ('[scenario.estimator]\nkind = "ukf"\n',
      "scenario 'e': estimator.kind must be one of 'none', 'kalman', 'ekf', 'own', got 'ukf'"),
     ('[scenario.estimator]\nkind = 3\n', "estimator.kind must be one of 'none', 'kalman', 'ekf', 'own', got 3"),
     ('[scenario.estimator]\nq = 1.0\nkind = "ekf"\n', "estimator.q is not a setting; valid keys: kind, q_position, q_velocity, w_cart"),
     ('estimator = "ekf"\n', "estimator must be a table, got 'ekf'"),
-    (ENCODERS + '[scenario.estimator]\nkind = "none"\n',
+    (ENCODERS_TOML + '[scenario.estimator]\nkind = "none"\n',
      "estimator.kind 'none' needs the full state, but the sensor measures only ['x', 'theta']"),
 ])
 def test_a_bad_estimator_exits_2_naming_the_file_the_key_and_the_kinds(tmp_path, capsys, text, needle):
@@ -231,30 +162,144 @@ def test_a_bad_estimator_exits_2_naming_the_file_the_key_and_the_kinds(tmp_path,
     assert str(path) in err and needle in err, err
 
 
-def test_the_api_refuses_what_the_file_refuses():
-    from dataclasses import replace
+def test_every_key_is_read():
+    s = parse(x_d=-5, duration=12.5, cases=["D", "A"], seed=7, settle_by=4, figure="Fig. X", description="text",
+              plant={"m": 0.5, "M": 2, "eta": 0}, initial={"theta": 0.1, "x": 2},
+              f_m={"kind": "gauss", "sigma": 0.25}, f_M={"kind": "step", "value": -2, "t_start": 3})
+    assert s.x_d == -5.0 and isinstance(s.x_d, float) and s.duration == 12.5 and s.cases == ("D", "A")
+    assert s.seed == 7 and isinstance(s.seed, int) and s.settle_by == 4.0 and s.figure == "Fig. X"
+    assert s.text == "text" and s.description == "text"
+    assert s.plant == (("M", 2.0), ("m", 0.5), ("eta", 0.0))  # in PLANT_KEYS order
+    assert s.plant_params == PARAMS.replace(M=2.0, m=0.5, eta=0.0)
+    assert s.initial == (2.0, 0.0, 0.1, 0.0)
+    assert s.noisy
+    f_m, f_M = s.disturbances("D")
+    assert isinstance(f_m, HeldGaussian) and f_m.sigma == 0.25 and f_m.seed == 7
+    assert f_M == Step(-2.0, 3.0, "f_M")
 
-    from gsmpc.plant.sensors import ENCODERS as MEASURE_ENCODERS, SensorSettings
 
-    with pytest.raises(ValueError, match="estimator.kind must be one of 'none', 'kalman', 'ekf', 'own', got 'ukf'"):
-        replace(SCENARIOS["pulse_xd1"], estimator="ukf")
-    with pytest.raises(ValueError, match="needs the full state"):
-        replace(SCENARIOS["pulse_xd1"], estimator="none", sensor=SensorSettings(measure=MEASURE_ENCODERS))
+def test_file_order_and_several_scenarios():
+    doc = {"scenario": [{"name": "b", "x_d": 1.0}, {"name": "a-1", "x_d": 2.0}]}
+    assert list(parse_scenarios(doc, "f.toml")) == ["b", "a-1"]
 
 
-@pytest.mark.parametrize("text, cli, want", [
-    ("", [], "none"),  # the exact sensor: the paper's exact state
-    ('[scenario.estimator]\nkind = "kalman"\n', [], "kalman"),
-    ('[scenario.estimator]\nkind = "own"\n', ["--controller", "lqr"], "kalman"),
-    ('[scenario.estimator]\nkind = "kalman"\n', ["--estimator", "ekf"], "ekf"),  # the option overrides the file
-    (ENCODERS, [], "kalman"),
+def test_structural_errors():
+    refused("no [[scenario]] tables", doc={})
+    refused("no [[scenario]] tables", doc={"scenario": []})
+    refused("unknown top-level key 'extra'", doc={"scenario": [{"name": "s", "x_d": 1}], "extra": 1})
+    refused("scenario #1: [[scenario]] must be a table", doc={"scenario": [3]})
+    refused("scenario #2: name is required", doc={"scenario": [{"name": "a", "x_d": 1}, {"x_d": 1}]})
+    refused("scenario 'a': x_d is required", doc={"scenario": [{"name": "a"}]})
+    refused("'a' is defined twice", doc={"scenario": [{"name": "a", "x_d": 1}, {"name": "a", "x_d": 2}]})
+
+
+def test_files_are_read_and_bad_files_named(tmp_path):
+    good = tmp_path / "good.toml"
+    good.write_text('[[scenario]]\nname = "one"\nx_d = 2.5\n')
+    sc = load_scenarios(good)
+    assert list(sc) == ["one"] and sc["one"].x_d == 2.5 and sc["one"].source == str(good)
+    with pytest.raises(ScenarioFileError, match="cannot read the scenario file"):
+        load_scenarios(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[[scenario]\n")
+    with pytest.raises(ScenarioFileError, match=r"bad.toml: malformed TOML"):
+        load_scenarios(bad)
+    binary = tmp_path / "bin.toml"
+    binary.write_bytes(b"\xff\xfe")
+    with pytest.raises(ScenarioFileError, match="bin.toml: is not UTF-8 text"):
+        load_scenarios(binary)
+
+
+def test_exact_messages():
+    assert refused("", name="all") == ("f.toml: scenario 'all': name must not be 'all' (it means every scenario "
+                                       "on the command line)")
+    assert refused("", initial=3) == "f.toml: scenario 's': initial must be a table, got 3"
+    assert refused("", doc={"scenario": [{"name": "s", "x_d": 1}], "zzz": 1}) == (
+        "f.toml: unknown top-level key 'zzz'; a scenario file holds [[scenario]] tables only")
+    assert refused("", doc={"scenario": [{"name": "a", "x_d": 1}, {"name": "a", "x_d": 2}]}) == (
+        "f.toml: scenario 'a': name 'a' is defined twice in the file")
+
+
+def test_unreadable_file_says_why(tmp_path):
+    with pytest.raises(ScenarioFileError) as e:
+        load_scenarios(tmp_path / "missing.toml")
+    assert str(e.value) == f"{tmp_path / 'missing.toml'}: cannot read the scenario file (No such file or directory)"
+
+
+def test_more_exact_messages():
+    assert refused("", sensor={"measure": ["x"]}) == (
+        "f.toml: scenario 's': sensor.measure must be ['x', 'theta'] or the full state "
+        "['x', 'x_dot', 'theta', 'theta_dot'], got ['x']")
+    assert refused("", sensor=3) == "f.toml: scenario 's': sensor must be a table, got 3"
+    assert refused("", plant=[1]) == "f.toml: scenario 's': plant must be a table, got [1]"
+    assert refused("", figure=3) == "f.toml: scenario 's': figure must be a string, got 3"
+    assert refused("", f_M={"kind": "step", "value": 1, "t_start": -0.5}) == (
+        "f.toml: scenario 's': f_M.t_start must be >= 0, got -0.5")
+    assert refused("", f_M={"kind": "step", "value": "big"}) == (
+        "f.toml: scenario 's': f_M.value must be a number (finite), got 'big'")
+    with pytest.raises(ValueError) as e:
+        shipped_scenarios("mine")
+    assert str(e.value) == "unknown scenario group 'mine'; valid: paper, beyond"
+
+
+# -- the scenario files --------------------------------------------------------------------------
+
+def _parse(sensor_toml: str):
+    doc = tomllib.loads(f'[[scenario]]\nname = "s"\nx_d = 1.0\n[scenario.sensor]\n{sensor_toml}\n')
+    return parse_scenarios(doc, "my.toml")["s"]
+
+
+def test_sensor_table_sets_the_scenario_sensor():
+    sc = _parse('measure = ["x", "theta"]\nx_resolution = 1e-4\ntheta_resolution = 0.0015\n'
+                'x_sigma = 0.001\ntheta_sigma = 0.0017\ndelay = 0.02')
+    assert sc.sensor == SensorSettings(ENCODERS, 1e-4, 0.0015, 0.001, 0.0017, 0.02)
+    assert _parse("").sensor == SensorSettings()  # every key optional: today's exact state
+    full = _parse('measure = ["x", "x_dot", "theta", "theta_dot"]').sensor
+    assert full.measure == FULL_STATE and full.exact
+    assert "sensor encoders" in sc.description and "delay 20 ms" in sc.description
+
+
+@pytest.mark.parametrize("body, key, needle", [
+    ("colour = 1", "sensor.colour", "is not a key of [sensor]; valid keys: measure"),
+    ('measure = ["x"]', "sensor.measure", "must be ['x', 'theta'] or the full state"),
+    ('measure = "x"', "sensor.measure", "must be ['x', 'theta']"),
+    ("x_resolution = -1e-4", "sensor.x_resolution", "must be >= 0"),
+    ('theta_resolution = "fine"', "sensor.theta_resolution", "must be a number"),
+    ("x_sigma = nan", "sensor.x_sigma", "must be >= 0"),
+    ("theta_sigma = 1.0", "sensor.theta_sigma", "<= 0.1"),
+    ("delay = 2.0", "sensor.delay", "<= 0.5"),
+    ("delay = true", "sensor.delay", "must be a number"),
 ])
-def test_the_run_uses_and_records_the_scenarios_estimator(tmp_path, text, cli, want):
-    out = tmp_path / "runs"
-    code = main(["--scenario-file", str(write(tmp_path, ONE + text)), "--out", str(out), "--quiet", "--no-mcap",
-                 "--no-rerun", "--no-figure", *cli])
-    assert code == 0
-    meta = json.loads((out / "e" / "metrics.json").read_text())
-    assert meta["estimator"] == want, meta
-    header = (out / "e" / "A.csv").read_text().splitlines()[0].split(",")
-    assert ("d_cart_hat" in header) == (want != "none"), header
+def test_bad_sensor_keys_name_file_scenario_and_key(body, key, needle):
+    with pytest.raises(ScenarioFileError) as e:
+        _parse(body)
+    msg = str(e.value)
+    assert msg.startswith("my.toml: scenario 's': " + key) and needle in msg
+
+
+def test_sensor_must_be_a_table():
+    doc = tomllib.loads('[[scenario]]\nname = "s"\nx_d = 1.0\nsensor = 3\n')
+    with pytest.raises(ScenarioFileError, match=r"my.toml: scenario 's': sensor must be a table"):
+        parse_scenarios(doc, "my.toml")
+
+
+def test_a_byte_order_mark_is_read_as_utf8(tmp_path):
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + b'[[scenario]]\nname = "s"\nx_d = 1.0\n')
+    assert list(load_scenarios(path)) == ["s"]
+
+
+@pytest.mark.parametrize("make", ["fifo", "folder", "device"])
+def test_a_path_that_is_not_a_file_is_refused_at_once(tmp_path, make):
+    if make == "fifo":
+        path = tmp_path / "f.toml"
+        os.mkfifo(path)
+    elif make == "folder":
+        path = tmp_path / "d.toml"
+        path.mkdir()
+    else:
+        path = "/dev/zero"
+        if not os.path.exists(path):
+            pytest.skip("no /dev/zero here")
+    with pytest.raises(ScenarioFileError, match="is not a regular file"):
+        load_scenarios(path)

@@ -1,5 +1,7 @@
-"""Sweeps on the real engine: a LocalCluster of 2 workers, a `dask scheduler` with two `dask worker`
-processes, rows equal to run_case's, --resume, stops, and bad sweep files (exit 2, the key named)."""
+"""Sweeps on the real engine (sweep/engine.py): a LocalCluster of 2 workers, a `dask scheduler` with
+two `dask worker` processes, rows equal to run_case's (and to the CLI's), --resume, stops; a
+diverged run's row; the dataset as pandas reads it and the plots drawn from it (from this file's
+sweep: its LocalCluster runs once)."""
 
 import math
 import os
@@ -18,14 +20,29 @@ pytest.importorskip("pyarrow", reason="the sweep extra is not installed: pip ins
 import pyarrow.parquet as pq  # noqa: E402
 
 from gsmpc.control.base import Controller, ControllerConfig  # noqa: E402
+from gsmpc.model.params import PARAMS  # noqa: E402
 from gsmpc.plant import make_plant  # noqa: E402
+from gsmpc.plant.mujoco import MujocoPlant  # noqa: E402
 from gsmpc.study.loop import StopToken, run_case  # noqa: E402
+from gsmpc.study.scenarios import Scenario  # noqa: E402
 from gsmpc.sweep import dataset  # noqa: E402
 from gsmpc.sweep.cli import main  # noqa: E402
 from gsmpc.sweep.engine import WORKER_CACHE, plan, row_of, run_batch, run_sweep  # noqa: E402
-from gsmpc.sweep.spec import SweepFileError, load_sweep, shipped_sweeps  # noqa: E402
+from gsmpc.sweep.spec import load_sweep  # noqa: E402
+
+
+STIFF = PARAMS.replace(eta=1e12)  # eta / M = 1e12 1/s: RK4 at 1 ms diverges in its first step
+
+TILTED = Scenario("tilted", 0.0, cases=("A",), duration=2.0, initial=(0.0, 0.0, 0.3, 0.0))
+
+
+@pytest.fixture(scope="module")
+def controller():
+    return Controller(ControllerConfig())  # the shipped tuning
+
 
 ROOT = Path(__file__).resolve().parents[2]
+
 
 # 2 s runs: short, but long enough for a tilted start to either settle or fall.
 SMALL = """
@@ -269,68 +286,6 @@ def test_sigterm_exits_128_plus_15_and_keeps_the_rows(tmp_path):
     assert not list(root.rglob("*.tmp"))
 
 
-# -- bad sweep files: exit 2, the key named ---------------------------------------------------------
-
-@pytest.mark.parametrize("change, named", [
-    (("plant.eta", "plant.etaa"), "plant.etaa"),
-    (("values = [5.0, 10.0]", "values = [5.0, -1.0]"), "plant.eta"),
-    (("initial.theta\"\ngrid = { start = -0.3, stop = 0.3", "initial.theta\"\ngrid = { start = -0.3, stop = 1.8"),
-     "initial.theta"),
-    (('controllers = ["gsmpc", "single"]', 'controllers = ["gsmpc", "nope"]'), "sweep.controllers"),
-    (('case = "A"', 'case = "E"'), "sweep.case"),
-    (('scenario = "pulse_xd1"', 'scenario = "pulse_xd2"'), "sweep.scenario"),
-    (('num = 3 }', 'num = 3, stepp = 1 }'), "stepp"),
-    (('set = { duration = 2.0 }', 'set = { duration = -2.0 }'), "duration"),
-    (('name = "small"', 'name = "small"\ncolour = 1'), "sweep.colour"),
-    (("values = [5.0, 10.0]", 'random = { distribution = "gamma", n = 3, seed = 1 }'), "distribution"),
-])
-def test_a_bad_sweep_file_exits_2_naming_the_key(tmp_path, capsys, change, named):
-    old, new = change
-    assert old in SMALL
-    spec = write(tmp_path, SMALL.replace(old, new))
-    assert main([str(spec), "--out", str(tmp_path / "out")]) == 2
-    err = capsys.readouterr().err
-    assert named in err and "Traceback" not in err, err
-    assert not (tmp_path / "out").exists(), "nothing may be written for a bad file"
-
-
-def test_malformed_and_missing_files_exit_2(tmp_path, capsys):
-    assert main([str(write(tmp_path, "[sweep\n"))]) == 2
-    assert "malformed TOML" in capsys.readouterr().err
-    assert main([str(tmp_path / "nope.toml")]) == 2
-    assert "cannot read" in capsys.readouterr().err
-
-
-def test_axes_grids_random_zip_and_set(tmp_path):
-    text = """
-[sweep]
-name = "mc"
-scenario = "gauss_xd20"
-case = "D"
-controllers = ["gsmpc"]
-combine = "zip"
-set = { duration = 2.0, plant = { M = 1.5 } }
-
-[[sweep.axis]]
-key = "seed"
-grid = { start = 0, stop = 9, num = 10 }
-
-[[sweep.axis]]
-key = "plant.eta"
-random = { distribution = "uniform", low = 5.0, high = 20.0, n = 10, seed = 3 }
-"""
-    spec = load_sweep(write(tmp_path, text))
-    assert len(spec.points) == 10 and [p[0] for p in spec.points] == list(range(10))
-    assert all(isinstance(p[0], int) for p in spec.points)
-    assert all(5.0 <= p[1] <= 20.0 for p in spec.points)
-    assert spec.points == load_sweep(write(tmp_path, text, "again.toml")).points  # seeded: repeatable
-    sc = spec.scenarios[4]
-    assert sc.seed == 4 and sc.duration == 2.0 and sc.plant_params.M == 1.5
-    assert sc.plant_params.eta == spec.points[4][1]
-    with pytest.raises(SweepFileError, match="one length"):
-        load_sweep(write(tmp_path, text.replace("n = 10", "n = 9")))
-
-
 def test_a_batch_builds_each_plant_and_controller_once(tmp_path):
     spec = load_sweep(write(tmp_path, SMALL.replace("duration = 2.0", "duration = 0.2")))
     (batch,) = plan(spec, size=SMALL_ROWS)
@@ -347,13 +302,6 @@ def test_a_batch_builds_each_plant_and_controller_once(tmp_path):
     assert 0 < out["busy"] <= out["wall"]
 
 
-def test_shipped_sweeps_parse():
-    for name in shipped_sweeps():
-        spec = load_sweep(name)
-        assert spec.runs > 0 and "gsmpc" in spec.controllers
-        assert name == "horizon" or "single" in spec.controllers  # the maps compare the paper's baseline
-
-
 def test_plot_draws_every_kind_and_refuses_a_bad_axis(local_run, tmp_path, capsys):
     _, root, _ = local_run
     for kind in ("heatmap", "roa", "cdf", "line"):
@@ -364,3 +312,13 @@ def test_plot_draws_every_kind_and_refuses_a_bad_axis(local_run, tmp_path, capsy
     assert main(["plot", str(root), "--x", "plant.M"]) == 2
     assert "plant.M" in capsys.readouterr().err
     assert main(["plot", str(tmp_path / "none.parquet")]) == 2
+
+
+def test_the_sweeps_row_of_a_diverged_run_never_passes(controller):
+    pytest.importorskip("pyarrow")
+    from gsmpc.sweep.engine import row_of
+
+    res = run_case(TILTED, "A", MujocoPlant(STIFF), controller)
+    row = row_of(res, ("plant.eta",), (1e12,), "none")
+    assert row["passed"] is False and row["diverged"] == pytest.approx(0.02)
+    assert math.isnan(row["settle_time"]) and math.isnan(row["peak_theta"])  # one row: no figures
