@@ -10,23 +10,9 @@ import pytest
 import scipy.linalg as sla
 
 from gsmpc.control import Controller
-from gsmpc.control.estimator import (
-    DEFAULT_ESTIMATOR,
-    ESTIMATE_FIELDS,
-    ESTIMATORS,
-    EXPM_TERMS,
-    MEASURE_FIELDS,
-    Estimate,
-    Estimator,
-    EstimatorSettings,
-    ExactState,
-    ExtendedKalman,
-    ScheduledKalman,
-    augmented,
-    make_estimator,
-    steady_state_gain,
-    taylor_expm,
-)
+from gsmpc.control.estimator import (DEFAULT_ESTIMATOR, ESTIMATE_FIELDS, ESTIMATORS, EXPM_TERMS, MEASURE_FIELDS,
+                                     Estimate, Estimator, EstimatorSettings, ExactState, ExtendedKalman,
+                                     ScheduledKalman, augmented, make_estimator, steady_state_gain, taylor_expm)
 from gsmpc.control.mpc import DISTURBANCE_COLUMNS, dlqr
 from gsmpc.model.dynamics import f, jacobians
 from gsmpc.model.linearize import OPERATING_ANGLES, linearize

@@ -10,14 +10,7 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from gsmpc.control.mpc import (
-    DISTURBANCE_COLUMNS,
-    LinearMPC,
-    MPCSettings,
-    MPCSettingsError,
-    Terminal,
-    dlqr,
-)
+from gsmpc.control.mpc import DISTURBANCE_COLUMNS, LinearMPC, MPCSettings, MPCSettingsError, Terminal, dlqr
 from gsmpc.model.linearize import linearize
 from gsmpc.model.params import PARAMS
 from gsmpc.plant.ode import OdePlant

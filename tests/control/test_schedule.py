@@ -6,12 +6,7 @@ import numpy as np
 import pytest
 
 from gsmpc.control.mpc import LinearMPC, MPCSettings
-from gsmpc.control.schedule import (
-    GainSchedule,
-    build_gsmpc,
-    build_single,
-    nearest_index,
-)
+from gsmpc.control.schedule import GainSchedule, build_gsmpc, build_single, nearest_index
 from gsmpc.model.linearize import OPERATING_ANGLES, ModelKind, linearize
 from gsmpc.model.params import Params
 from gsmpc.plant.ode import OdePlant
