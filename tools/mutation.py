@@ -4,13 +4,23 @@ Two parts per module:
 
 1. mutmut (function and method bodies), configured by ``[tool.mutmut]`` in pyproject.toml; this
    tool runs it in a scratch copy of the checkout with ``only_mutate`` set to the module and the
-   test selection set to the module's own test files (``MODULES`` below), so a module's score
-   says what *its* tests catch, not what the whole suite catches by accident.
+   test selection set to the module's own test files (below), so a module's score says what
+   *its* tests catch, not what the whole suite catches by accident.
 2. A harness for what mutmut does not mutate: module-level constants, class attributes and
    dataclass defaults. Each named value is perturbed in turn (its first numeric literal moved:
    an int by +1, a float x to 1.5 x, 0.0 to 1.0; else a bool flipped or a string changed) by an
    AST rewrite into the scratch copy, and the module's tests are run: the value is "killed" when
    they fail.
+
+A module's own tests are found by the layout of tests/ (docs/testing.md), not listed here: the
+tests of ``gsmpc/<pkg>/<mod>.py`` are ``tests/<pkg>/test_<mod>.py``, of a package's
+``gsmpc/<pkg>/__init__.py`` ``tests/<pkg>/test_<pkg>.py``, of ``gsmpc/<mod>.py``
+``tests/test_<mod>.py`` (``test_file``). Every module with that file can be named; ``--all`` runs
+the core (``CORE``), smallest source first. Where a module's code is also tested through another
+module's file, the small ``ALSO`` table adds that file to the module's selection (the controllers'
+base and the paper's controller, dlqr in its users, the plant interface and the two plants, the
+three parts of scenario reading, a case's disturbances built by its scenario): those selections
+are what the module's tests were before the tests were laid out by module.
 
 Usage (from the checkout's root; slow, CPU-heavy, not in CI)::
 
@@ -40,42 +50,87 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: module -> (source file, its own test files). Smallest first: the order of --all.
-MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
-    "governor": ("gsmpc/control/governor.py", ("tests/control/test_governor.py",)),
-    "registry": ("gsmpc/registry.py", ("tests/test_registry.py",)),
-    "metrics": ("gsmpc/study/metrics.py", ("tests/study/test_metrics.py",)),
-    "params": ("gsmpc/model/params.py", ("tests/model/test_params.py", "tests/model/test_params_general.py")),
-    "ode": ("gsmpc/plant/ode.py", ("tests/plant/test_plant.py", "tests/model/test_params_general.py")),
-    "plant": ("gsmpc/plant/__init__.py", ("tests/plant/test_plant.py", "tests/model/test_params_general.py")),
-    "gsmpc": ("gsmpc/control/gsmpc.py", ("tests/control/test_base.py", "tests/control/test_governor.py")),
-    "dynamics": ("gsmpc/model/dynamics.py", ("tests/model/test_dynamics.py", "tests/model/test_params_general.py")),
-    "mujoco": ("gsmpc/plant/mujoco.py", ("tests/plant/test_plant.py", "tests/model/test_params_general.py",
-                                         "tests/model/test_dynamics.py")),
-    "linearize": ("gsmpc/model/linearize.py", ("tests/model/test_linearize.py", "tests/model/test_params_general.py")),
-    "schedule": ("gsmpc/control/schedule.py", ("tests/control/test_schedule.py", "tests/control/test_schedule_memory.py")),
-    "base": ("gsmpc/control/base.py", ("tests/control/test_base.py",)),
-    "disturbances": ("gsmpc/study/disturbances.py", ("tests/study/test_disturbances.py",
-                                                     "tests/study/test_disturbance_timing.py")),
-    "scenario_rules": ("gsmpc/study/scenario_rules.py", ("tests/study/test_scenario_file.py", "tests/study/test_scenario_edges.py",
-                                                         "tests/study/test_scenarios.py", "tests/plant/test_sensor_edges.py")),
-    "scenario_file": ("gsmpc/study/scenario_file.py", ("tests/study/test_scenario_file.py", "tests/study/test_scenario_edges.py",
-                                                       "tests/plant/test_sensors.py", "tests/plant/test_sensor_edges.py")),
-    "scenarios": ("gsmpc/study/scenarios.py", ("tests/study/test_scenarios.py", "tests/study/test_scenario_file.py",
-                                               "tests/study/test_disturbance_timing.py", "tests/study/test_scenario_edges.py",
-                                               "tests/plant/test_sensors.py", "tests/plant/test_sensor_edges.py")),
-    "mpc": ("gsmpc/control/mpc.py", ("tests/control/test_mpc.py", "tests/control/test_mpc_edges.py")),
-    "sensors": ("gsmpc/plant/sensors.py", ("tests/plant/test_sensors.py", "tests/plant/test_sensor_edges.py")),
-    "mjcf": ("gsmpc/model/mjcf.py", ("tests/model/test_mjcf.py",)),
-    "qp": ("gsmpc/control/qp.py", ("tests/control/test_qp.py",)),
-    "lqr": ("gsmpc/control/lqr.py", ("tests/control/test_lqr.py",)),
-    "riccati": ("gsmpc/control/riccati.py", ("tests/control/test_mpc_edges.py", "tests/control/test_lqr.py")),
-    "fields": ("gsmpc/model/fields.py", ("tests/model/test_fields.py",)),
-    "estimator": ("gsmpc/control/estimator.py", ("tests/control/test_estimator_units.py", "tests/control/test_estimator.py")),
-    "trajectory": ("gsmpc/control/trajectory.py", ("tests/control/test_trajectory.py",)),
-    "tracking": ("gsmpc/control/tracking.py", ("tests/control/test_tracking.py",)),
-    "nmpc": ("gsmpc/control/nmpc.py", ("tests/control/test_nmpc.py",)),
+PACKAGE = ROOT / "gsmpc"
+TESTS = ROOT / "tests"
+
+#: The core, what --all mutates: every module with its own test file in these packages, and these
+#: modules elsewhere (paths under gsmpc/). It is the paper's loop and the study: the model, the
+#: plants, the controllers and their parts, and the study's scenarios, disturbances and metrics.
+#: The other modules with tests can be named on the command line (the logs, the sweeps, the study's
+#: loop and runner, the command lines: their tests are mostly whole runs).
+CORE = ("control", "model", "plant", "registry.py", "study/metrics.py", "study/disturbances.py",
+        "study/scenarios.py", "study/scenario_file.py", "study/scenario_rules.py")
+#: In a core package but not mutated by --all: the policy controller runs a user's function, and
+#: its tests run the command line.
+NOT_CORE = ("control/policy.py",)
+
+#: module -> the other test files that also test it (their tests call its code on purpose).
+ALSO: dict[str, tuple[str, ...]] = {
+    # the base class's decide and configuration through the paper's controller, and every
+    # registered controller (gsmpc and single among them) through the base's checks
+    "control/base": ("tests/control/test_gsmpc.py",),
+    "control/gsmpc": ("tests/control/test_base.py",),
+    # dlqr in the LQR's gain and in the MPC's prestabilising gain and terminal cost
+    "control/riccati": ("tests/control/test_lqr.py", "tests/control/test_mpc.py"),
+    # make_plant with other parameters; what every plant must do (both plants, parametrized)
+    "plant": ("tests/plant/test_ode.py", "tests/plant/test_mujoco.py"),
+    "plant/ode": ("tests/plant/test_plant.py",),
+    "plant/mujoco": ("tests/plant/test_plant.py",),
+    # a case's disturbances, built from their specs by its scenario
+    "study/disturbances": ("tests/study/test_scenarios.py",),
+    # the rules, the file parser and the Scenario are one reader: a rule is reached only through
+    # the parser or the Scenario's validation
+    "study/scenario_rules": ("tests/study/test_scenario_file.py", "tests/study/test_scenarios.py"),
+    "study/scenario_file": ("tests/study/test_scenario_rules.py", "tests/study/test_scenarios.py"),
+    "study/scenarios": ("tests/study/test_scenario_rules.py", "tests/study/test_scenario_file.py"),
 }
+
+
+def test_file(source: Path) -> Path:
+    """The mirrored path of a module's own tests: gsmpc/<pkg>/<mod>.py -> tests/<pkg>/test_<mod>.py,
+    gsmpc/<pkg>/__init__.py -> tests/<pkg>/test_<pkg>.py, gsmpc/<mod>.py -> tests/test_<mod>.py."""
+    rel = source.relative_to(PACKAGE)
+    name = (rel.parent.name or PACKAGE.name) if rel.name == "__init__.py" else rel.stem
+    return TESTS / rel.parent / f"test_{name}.py"
+
+
+def qualified(source: Path) -> str:
+    """A module's name by its path under gsmpc/: 'control/mpc'; a package by its folder: 'plant'."""
+    rel = source.relative_to(PACKAGE)
+    return (rel.parent.as_posix() if rel.name == "__init__.py" else rel.with_suffix("").as_posix()) or PACKAGE.name
+
+
+def is_core(source: Path) -> bool:
+    rel = source.relative_to(PACKAGE).as_posix()
+    return rel not in NOT_CORE and any(rel == c or rel.startswith(c + "/") for c in CORE)
+
+
+def derive_modules() -> dict[str, tuple[str, tuple[str, ...], bool]]:
+    """name -> (source file, its test files, core?) for every module of gsmpc/ with its own test
+    file, the core smallest source first (the order of --all), then the others. A name is the
+    module's file name without .py ('mpc'), a package's folder name ('plant'), or the qualified
+    name where two modules share one ('logs/files', 'files')."""
+    found = []
+    for source in sorted(PACKAGE.rglob("*.py")):
+        if "__pycache__" in source.parts or not test_file(source).is_file():
+            continue
+        q = qualified(source)
+        tests = (test_file(source), *(ROOT / t for t in ALSO.get(q, ())))
+        found.append((q, source, tests))
+    short = [q.rsplit("/", 1)[-1] for q, _, _ in found]
+    found.sort(key=lambda f: (not is_core(f[1]), f[1].stat().st_size, f[0]))
+    out = {}
+    for q, source, tests in found:
+        name = q.rsplit("/", 1)[-1]
+        name = name if short.count(name) == 1 else q
+        out[name] = (source.relative_to(ROOT).as_posix(), tuple(t.relative_to(ROOT).as_posix() for t in tests),
+                     is_core(source))
+    return out
+
+
+#: name -> (source file, its test files, core?), derived from the layout (``derive_modules``).
+MODULES = derive_modules()
+
 
 #: What the scratch copy needs: the package, the MJCF, the tests and the configuration.
 COPY = ("gsmpc", "models", "tests", "pyproject.toml")
@@ -263,8 +318,7 @@ def run_constants(work: Path, source: str, tests: tuple[str, ...], res: Result) 
 # -- main ---------------------------------------------------------------------------------------------
 
 def run_module(module: str, jobs: int, do_mutmut: bool, do_constants: bool, keep: Path | None) -> Result:
-    source, tests = MODULES[module]
-    tests = tuple(t for t in tests if (ROOT / t).exists())
+    source, tests, _ = MODULES[module]
     res = Result(module)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix=f"mutation-{module}-") as tmp:
@@ -299,7 +353,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("modules", nargs="*", help=f"any of: {', '.join(MODULES)}")
     ap.add_argument("--all", action="store_true", help="every core module, smallest first")
-    ap.add_argument("--list", action="store_true", help="list the modules and their tests")
+    ap.add_argument("--list", action="store_true", help="list the modules and their tests (the core first)")
     ap.add_argument("--jobs", type=int, default=1, help="mutmut worker processes (default 1: the machine is shared)")
     ap.add_argument("--constants-only", action="store_true")
     ap.add_argument("--no-constants", action="store_true")
@@ -307,10 +361,10 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", type=Path, help="keep each module's scratch copy (mutmut's mutants/) here")
     a = ap.parse_args(argv)
     if a.list:
-        for m, (src, tests) in MODULES.items():
-            print(f"{m:14s} {src:32s} {' '.join(tests)}")
+        for m, (src, tests, core) in MODULES.items():
+            print(f"{m:18s} {'core' if core else '    '} {src:32s} {' '.join(tests)}")
         return 0
-    mods = list(MODULES) if a.all else a.modules
+    mods = [m for m, (_, _, core) in MODULES.items() if core] if a.all else a.modules
     bad = [m for m in mods if m not in MODULES]
     if bad or not mods:
         ap.error(f"unknown module(s) {bad}; valid: {', '.join(MODULES)}" if bad else "name a module or --all")

@@ -1,4 +1,5 @@
-"""tools/mutation.py's constants harness: which named values it finds and how it moves them."""
+"""tools/mutation.py: its constants harness (which named values it finds and how it moves them) and
+its map of modules to test files, derived from the layout of tests/ (docs/testing.md)."""
 
 import ast
 import importlib.util
@@ -59,7 +60,61 @@ def test_nothing_to_move_is_reported(tool):
     assert tool.perturb(dict(tool.named_values(tree))["E"]) is None
 
 
-def test_every_module_and_test_file_exists(tool):
-    for name, (source, tests) in tool.MODULES.items():
+#: The modules mutated by --all before the map was derived from the layout of tests/.
+CORE_BEFORE = ("governor", "registry", "metrics", "params", "ode", "plant", "gsmpc", "dynamics", "mujoco", "linearize",
+               "schedule", "base", "disturbances", "scenario_rules", "scenario_file", "scenarios", "mpc", "sensors",
+               "mjcf", "qp", "lqr", "riccati", "fields", "estimator", "trajectory", "tracking", "nmpc")
+
+
+def test_every_module_with_its_test_file_is_in_the_map(tool):
+    sources = {source for source, _, _ in tool.MODULES.values()}
+    for source in sorted((ROOT / "gsmpc").rglob("*.py")):
+        if tool.test_file(source).is_file():
+            assert source.relative_to(ROOT).as_posix() in sources, source
+
+
+def test_every_listed_file_exists_and_the_own_file_comes_first(tool):
+    for name, (source, tests, _) in tool.MODULES.items():
         assert (ROOT / source).is_file(), name
         assert all((ROOT / t).is_file() for t in tests), name
+        assert ROOT / tests[0] == tool.test_file(ROOT / source), name
+        assert len(set(tests)) == len(tests), name
+
+
+def test_the_mirrored_paths(tool):
+    tests = ROOT / "tests"
+    assert tool.test_file(ROOT / "gsmpc" / "control" / "mpc.py") == tests / "control" / "test_mpc.py"
+    assert tool.test_file(ROOT / "gsmpc" / "plant" / "__init__.py") == tests / "plant" / "test_plant.py"
+    assert tool.test_file(ROOT / "gsmpc" / "cli.py") == tests / "test_cli.py"
+    assert tool.qualified(ROOT / "gsmpc" / "plant" / "__init__.py") == "plant"
+    assert tool.qualified(ROOT / "gsmpc" / "logs" / "files.py") == "logs/files"
+
+
+def test_every_test_file_outside_system_and_tools_is_a_modules_own(tool):
+    """The layout rule, both ways: a test file in a mirrored folder names a module that exists."""
+    for path in sorted((ROOT / "tests").rglob("test_*.py")):
+        rel = path.relative_to(ROOT / "tests")
+        if rel.parts[0] in ("system", "tools"):
+            continue
+        folder, name = rel.parent, rel.stem.removeprefix("test_")
+        module = ROOT / "gsmpc" / folder / f"{name}.py"
+        package = ROOT / "gsmpc" / folder / "__init__.py"
+        assert module.is_file() or (folder.name == name and package.is_file()), rel
+    for path in sorted((ROOT / "tests" / "tools").glob("test_*.py")):
+        assert (ROOT / "tools" / f"{path.stem.removeprefix('test_')}.py").is_file(), path
+
+
+def test_the_also_table_names_modules_with_their_own_file(tool):
+    by_name = {tool.qualified(ROOT / source): tests for source, tests, _ in tool.MODULES.values()}
+    for name, files in tool.ALSO.items():
+        assert name in by_name, name
+        assert by_name[name][1:] == files, name
+
+
+def test_all_runs_the_core_smallest_source_first(tool):
+    core = [name for name, (_, _, is_core) in tool.MODULES.items() if is_core]
+    assert set(CORE_BEFORE) <= set(core)
+    assert "policy" in tool.MODULES and "policy" not in core  # NOT_CORE
+    sizes = [(ROOT / tool.MODULES[name][0]).stat().st_size for name in core]
+    assert sizes == sorted(sizes)
+    assert list(tool.MODULES)[:len(core)] == core  # the core first in --list
