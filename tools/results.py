@@ -13,7 +13,7 @@ Each block sits between ``<!-- results:NAME -->`` and ``<!-- /results:NAME -->``
 
 The tables of docs/comparison.md and docs/tuning.md have their own generators (``tools/baselines.py``,
 ``tools/compare.py``, ``tools/tune.py``). The figures are printed at the CLI's rounding (settle
-times to 0.01 s), which is also what ``tests/test_docs_results.py`` compares.
+times to 0.01 s), which is also what ``tests/system/test_docs_results.py`` compares.
 """
 
 from __future__ import annotations

@@ -93,7 +93,7 @@ class MPCSettings:
     Why: Ts, horizon, w_du are the values of the tuning study (tools/tune.py, docs/tuning.md);
     the weights on outputs are the paper's. OSQP at eps 1e-5 was off by 9e-4 N in u on a closed
     loop with the bound active (by 1e-2 N elsewhere); at eps 1e-8 without polishing u matches
-    DAQP and a dense KKT solve to < 1e-6 N (tests/test_mpc.py). Polishing is off by default:
+    DAQP and a dense KKT solve to < 1e-6 N (tests/control/test_mpc.py). Polishing is off by default:
     OSQP 1.1 prints an unguarded line on every solve it skips polishing for (osqp/osqp#785) and
     its acceptance test can take a worse point (osqp/osqp#790); the tight eps makes it unneeded.
     prestab_r only conditions the QP: with control_horizon = p it leaves the optimum unchanged.

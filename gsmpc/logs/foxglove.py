@@ -100,8 +100,8 @@ class FrameTransformsLayout:
     varints (padded with continuation bits, which every protobuf parser reads as the same value),
     so each message has the same length and the variable bytes the same offsets: the messages of
     a whole case are a numpy array filled a column at a time. ``encode`` gives what protobuf's
-    own SerializeToString gives after parsing (tests/test_mcap_log.py decodes them with it, and
-    tests/test_viewers.py with protobufjs).
+    own SerializeToString gives after parsing (tests/logs/test_mcap_sink.py decodes them with it, and
+    tests/system/test_viewers.py with protobufjs).
     """
 
     def __init__(self, frames: tuple[tuple[str, str], ...]) -> None:

@@ -33,7 +33,7 @@ class McapFileWriter:
     The mcap package's Writer builds a record object per message (about 7 us per message here);
     this one packs a message's record header with one ``struct.pack``. The records follow the
     MCAP specification, and the mcap package's reader and the official TypeScript reader read
-    the files (tests/test_mcap_log.py, tests/test_viewers.py). ``register_schema`` and
+    the files (tests/logs/test_mcap_sink.py, tests/system/test_viewers.py). ``register_schema`` and
     ``register_channel`` have the signatures of mcap's Writer, so ``mcap_protobuf``'s
     ``register_schema(writer, cls)`` works with it.
     """

@@ -66,7 +66,7 @@ def zoh(A, B, Ts: float) -> tuple[np.ndarray, np.ndarray]:
 
 #: Terms of the series in ``zoh_series``: at Ts = 0.02 s, 12 terms already reach the rounding
 #: floor (within 3e-16 of ``zoh``) at the plans' and the EKF's states, where ||A Ts|| is up to
-#: 1.34 (tests/test_linearize.py); 14 keeps two in reserve.
+#: 1.34 (tests/model/test_linearize.py); 14 keeps two in reserve.
 ZOH_TERMS = 14
 
 

@@ -2,7 +2,7 @@
 
 Read from the file itself with the standard XML parser (no MuJoCo import), so that the physics
 step of the ODE plant and the geometry drawn by the MCAP and Rerun logs have one home: the MJCF.
-``tests/test_mjcf.py`` checks these against the compiled ``MjModel``.
+``tests/model/test_mjcf.py`` checks these against the compiled ``MjModel``.
 """
 
 from __future__ import annotations

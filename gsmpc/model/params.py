@@ -27,7 +27,7 @@ class Params:
     =========  =====================================================  ======  =======
 
     The pole is a point mass: its inertia about the pivot is m*l**2 (paper eq. 2).
-    ``models/cips.xml`` encodes the same numbers; ``tests/test_params.py`` proves they agree.
+    ``models/cips.xml`` encodes the same numbers; ``tests/model/test_params.py`` proves they agree.
     """
 
     M: float = 1.0  # [kg]

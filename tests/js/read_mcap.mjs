@@ -1,5 +1,5 @@
 // Reads MCAP files with Foxglove's official TypeScript reader (@mcap/core's McapIndexedReader) and
-// prints, as JSON, what tests/test_viewers.py compares with the Python side: per file the
+// prints, as JSON, what tests/system/test_viewers.py compares with the Python side: per file the
 // statistics, the message count per topic (counted by reading every message), the first and last
 // log_time, the metadata records, the schemas, and the first /scene and /tf messages decoded by
 // protobufjs from the file's own FileDescriptorSet.
