@@ -83,11 +83,11 @@ values = [-0.2, 0.2]
 def report_folder(tmp_path_factory):
     """A short run of pulse_xd1 with every output (the video where it can be drawn), the GSMPC
     and the LQR policy, and a tiny sweep with its plots: then the report."""
-    from test_viewers import _video_works
+    from viewer_util import video_works
 
     out = tmp_path_factory.mktemp("report") / "runs"
     out.mkdir()
-    video = _video_works()
+    video = video_works()
     for extra in (["--scenario", "pulse_xd1", *(["--video"] if video else [])],
                   ["--scenario", "gauss_xd1", "--controller", "policy", "--policy", "gsmpc.control.policy:lqr_policy"]):
         r = subprocess.run([sys.executable, "-m", "gsmpc.sim", *extra, "--duration", "4", "--out", str(out), "--quiet"],
@@ -116,10 +116,10 @@ def report_folder(tmp_path_factory):
 def test_the_report_in_chromium(report_folder, tmp_path):
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
-    from test_viewers import CHROMIUM_FLAGS, _chromium
+    from viewer_util import CHROMIUM_FLAGS, chromium
 
     out, video, sweep = report_folder
-    browser, driver_path = _chromium()
+    browser, driver_path = chromium()
     options = webdriver.ChromeOptions()
     options.binary_location = browser
     for flag in CHROMIUM_FLAGS + (f"--user-data-dir={tempfile.mkdtemp(dir=tmp_path)}", "--allow-file-access-from-files"):

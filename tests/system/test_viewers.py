@@ -27,15 +27,12 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 from rerun_util import free_port, rerun_exe
+from viewer_util import CHROMIUM_FLAGS, chromium, video_works
 
 pytestmark = pytest.mark.viewer
 
 JS_DIR = Path(__file__).resolve().parents[1] / "js"
 SCENARIO, DURATION = "pulse_xd1", "4"
-#: Chromium's flags: headless with software WebGL (SwiftShader), nothing fetched in the background.
-CHROMIUM_FLAGS = ("--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-                  "--disable-gpu-sandbox", "--disable-background-networking", "--disable-component-update",
-                  "--disable-sync", "--no-first-run", "--disable-dev-shm-usage", "--window-size=1280,800")
 #: How long the web viewer may take to load and draw the recording [s] (software rendering on a
 #: loaded 2-core machine takes minutes; an idle one well under one).
 VIEWER_TIMEOUT = 300.0
@@ -52,21 +49,11 @@ def stop_group(proc: subprocess.Popen) -> None:
         proc.wait(10)
 
 
-def _video_works() -> bool:
-    from gsmpc.logs.video import FrameRenderer, VideoError
-
-    try:
-        FrameRenderer(0.5, (64, 64)).close()
-        return True
-    except VideoError:
-        return False
-
-
 @pytest.fixture(scope="module")
 def short_run(tmp_path_factory):
     """pulse_xd1, its four cases for 4 s, every log on (the video too where it can be drawn)."""
     out = tmp_path_factory.mktemp("run")
-    video = _video_works()
+    video = video_works()
     cmd = [sys.executable, "-m", "gsmpc.sim", "--scenario", SCENARIO, "--duration", DURATION, "--out", str(out),
            "--quiet", "--no-figure", *(["--video"] if video else [])]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
@@ -182,14 +169,6 @@ def test_the_official_typescript_reader_reads_every_mcap(short_run, tmp_path_fac
 # -- Rerun's web viewer in Chromium -----------------------------------------------------------------
 
 
-def _chromium() -> tuple[str, str]:
-    browser = shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
-    driver = shutil.which("chromedriver")
-    if browser is None or driver is None:
-        pytest.skip("Chromium and its driver are not installed (Debian: apt-get install chromium chromium-driver)")
-    return browser, driver
-
-
 @contextlib.contextmanager
 def _web_viewer(rrd: Path):
     """`rerun --web-viewer FILE` on free ports; yields the page's URL. Stopped with its children."""
@@ -256,7 +235,7 @@ def test_the_rrd_in_rerun_web_viewer(short_run, tmp_path):
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
 
-    browser, driver_path = _chromium()
+    browser, driver_path = chromium()
     run, _ = short_run
     rrd = run / f"{SCENARIO}.rrd"
     options = webdriver.ChromeOptions()
