@@ -15,12 +15,14 @@ Two parts per module:
 A module's own tests are found by the layout of tests/ (docs/testing.md), not listed here: the
 tests of ``gsmpc/<pkg>/<mod>.py`` are ``tests/<pkg>/test_<mod>.py``, of a package's
 ``gsmpc/<pkg>/__init__.py`` ``tests/<pkg>/test_<pkg>.py``, of ``gsmpc/<mod>.py``
-``tests/test_<mod>.py`` (``test_file``). Every module with that file can be named; ``--all`` runs
+``tests/test_<mod>.py`` (``own_test_file``). Every module with that file can be named; ``--all`` runs
 the core (``CORE``), smallest source first. Where a module's code is also tested through another
 module's file, the small ``ALSO`` table adds that file to the module's selection (the controllers'
 base and the paper's controller, dlqr in its users, the plant interface and the two plants, the
-three parts of scenario reading, a case's disturbances built by its scenario): those selections
-are what the module's tests were before the tests were laid out by module.
+three parts of scenario reading, a case's disturbances built by its scenario). With it, a test
+that calls a module's code on purpose and was in the module's selection before the tests were
+laid out by module still is; what left a selection is other modules' tests (eq. 14 against the
+Lagrangian, once in the selections of params and of both plants).
 
 Usage (from the checkout's root; slow, CPU-heavy, not in CI)::
 
@@ -86,7 +88,7 @@ ALSO: dict[str, tuple[str, ...]] = {
 }
 
 
-def test_file(source: Path) -> Path:
+def own_test_file(source: Path) -> Path:
     """The mirrored path of a module's own tests: gsmpc/<pkg>/<mod>.py -> tests/<pkg>/test_<mod>.py,
     gsmpc/<pkg>/__init__.py -> tests/<pkg>/test_<pkg>.py, gsmpc/<mod>.py -> tests/test_<mod>.py."""
     rel = source.relative_to(PACKAGE)
@@ -112,10 +114,10 @@ def derive_modules() -> dict[str, tuple[str, tuple[str, ...], bool]]:
     name where two modules share one ('logs/files', 'files')."""
     found = []
     for source in sorted(PACKAGE.rglob("*.py")):
-        if "__pycache__" in source.parts or not test_file(source).is_file():
+        if "__pycache__" in source.parts or not own_test_file(source).is_file():
             continue
         q = qualified(source)
-        tests = (test_file(source), *(ROOT / t for t in ALSO.get(q, ())))
+        tests = (own_test_file(source), *(ROOT / t for t in ALSO.get(q, ())))
         found.append((q, source, tests))
     short = [q.rsplit("/", 1)[-1] for q, _, _ in found]
     found.sort(key=lambda f: (not is_core(f[1]), f[1].stat().st_size, f[0]))

@@ -69,7 +69,7 @@ CORE_BEFORE = ("governor", "registry", "metrics", "params", "ode", "plant", "gsm
 def test_every_module_with_its_test_file_is_in_the_map(tool):
     sources = {source for source, _, _ in tool.MODULES.values()}
     for source in sorted((ROOT / "gsmpc").rglob("*.py")):
-        if tool.test_file(source).is_file():
+        if tool.own_test_file(source).is_file():
             assert source.relative_to(ROOT).as_posix() in sources, source
 
 
@@ -77,15 +77,15 @@ def test_every_listed_file_exists_and_the_own_file_comes_first(tool):
     for name, (source, tests, _) in tool.MODULES.items():
         assert (ROOT / source).is_file(), name
         assert all((ROOT / t).is_file() for t in tests), name
-        assert ROOT / tests[0] == tool.test_file(ROOT / source), name
+        assert ROOT / tests[0] == tool.own_test_file(ROOT / source), name
         assert len(set(tests)) == len(tests), name
 
 
 def test_the_mirrored_paths(tool):
     tests = ROOT / "tests"
-    assert tool.test_file(ROOT / "gsmpc" / "control" / "mpc.py") == tests / "control" / "test_mpc.py"
-    assert tool.test_file(ROOT / "gsmpc" / "plant" / "__init__.py") == tests / "plant" / "test_plant.py"
-    assert tool.test_file(ROOT / "gsmpc" / "cli.py") == tests / "test_cli.py"
+    assert tool.own_test_file(ROOT / "gsmpc" / "control" / "mpc.py") == tests / "control" / "test_mpc.py"
+    assert tool.own_test_file(ROOT / "gsmpc" / "plant" / "__init__.py") == tests / "plant" / "test_plant.py"
+    assert tool.own_test_file(ROOT / "gsmpc" / "cli.py") == tests / "test_cli.py"
     assert tool.qualified(ROOT / "gsmpc" / "plant" / "__init__.py") == "plant"
     assert tool.qualified(ROOT / "gsmpc" / "logs" / "files.py") == "logs/files"
 
