@@ -26,10 +26,10 @@ Lagrangian, once in the selections of params and of both plants).
 
 Usage (from the checkout's root; slow, CPU-heavy, not in CI)::
 
-    python tools/mutation.py metrics disturbances     # named modules, in the order given
-    python tools/mutation.py --all                     # every core module, smallest first
-    python tools/mutation.py schedule --constants-only # only the constants harness
-    python tools/mutation.py --list                    # the modules and their test files
+    python -m tools.mutation metrics disturbances     # named modules, in the order given
+    python -m tools.mutation --all                     # every core module, smallest first
+    python -m tools.mutation schedule --constants-only # only the constants harness
+    python -m tools.mutation --list                    # the modules and their test files
 
 Results print as a table and go to ``mutation-results.json`` (``--out``); docs/testing.md keeps the
 dated scores and the surviving mutants judged equivalent. Re-run after each change to a core module.
@@ -61,8 +61,8 @@ TESTS = ROOT / "tests"
 #: plants, the controllers and their parts, and the study's scenarios, disturbances and metrics.
 #: The other modules with tests can be named on the command line (the logs, the sweeps, the study's
 #: loop and runner, the command lines: their tests are mostly whole runs).
-CORE = ("control", "model", "plant", "registry.py", "study/metrics.py", "study/disturbances.py",
-        "study/scenarios.py", "study/scenario_file.py", "study/scenario_rules.py")
+CORE = ("control", "model", "plant", "sweep", "registry.py", "settings.py", "command.py", "study/metrics.py",
+        "study/disturbances.py", "study/scenarios.py", "study/scenario_file.py", "study/scenario_rules.py")
 #: In a core package but not mutated by --all: the policy controller runs a user's function, and
 #: its tests run the command line.
 NOT_CORE = ("control/policy.py",)
