@@ -37,7 +37,8 @@ from ..model.params import PARAMS, Params
 from ..plant.sensors import SensorSettings
 from ..registry import Entry, Registry
 from .mpc import DISTURBANCE_COLUMNS
-from .schedule import nearest_index
+from .affine import affine_function, correction_function
+from .schedule import NearestPoint, nearest_index
 
 __all__ = ["Estimate", "EstimatorSettings", "Estimator", "ExactState", "ScheduledKalman", "ExtendedKalman",
            "ESTIMATORS", "DEFAULT_ESTIMATOR", "make_estimator", "MEASURE_FIELDS", "ESTIMATE_FIELDS",
@@ -179,7 +180,8 @@ class Estimator:
         self.idx = list(sensor.indices)
         self.C = np.eye(N_AUG)[self.idx]
         self.R = settings.R(sensor)
-        self.fields = (() if sensor.exact else MEASURE_FIELDS) + ESTIMATE_FIELDS
+        self.exact = sensor.exact  # once: the property compares against a new SensorSettings
+        self.fields = (() if self.exact else MEASURE_FIELDS) + ESTIMATE_FIELDS
         self._theta = sensor.measure.index("theta")  # where theta is in a reading
         self.reset()
 
@@ -214,7 +216,7 @@ class Estimator:
 
     def row(self, y, est: Estimate) -> dict:
         """This step's logged values (``fields``)."""
-        out = {} if self.sensor.exact else {"x_meas": y[0], "theta_meas": y[self._theta]}
+        out = {} if self.exact else {"x_meas": y[0], "theta_meas": y[self._theta]}
         X, d = est.X, est.d
         out.update(x_hat=X[0], x_dot_hat=X[1], theta_hat=X[2], theta_dot_hat=X[3], d_cart_hat=d[0], d_pole_hat=d[1])
         return out
@@ -236,7 +238,8 @@ class ExactState(Estimator):
                              f"this sensor measures only {list(sensor.measure)}: use an estimator "
                              f"({', '.join(k for k in ESTIMATORS if k != 'none')})")
         self.sensor, self.Ts, self.settings = sensor, float(Ts), settings
-        self.fields = () if sensor.exact else MEASURE_FIELDS
+        self.exact = sensor.exact
+        self.fields = () if self.exact else MEASURE_FIELDS
 
     def reset(self) -> None:
         pass
@@ -245,7 +248,7 @@ class ExactState(Estimator):
         return Estimate(y, None)
 
     def row(self, y, est: Estimate) -> dict:
-        return {} if self.sensor.exact else {"x_meas": y[0], "theta_meas": y[2]}
+        return {} if self.exact else {"x_meas": y[0], "theta_meas": y[2]}
 
     def info(self) -> dict:
         return {} if self.sensor.exact else {"estimator.sensor": self.sensor.as_dict()}
@@ -253,7 +256,12 @@ class ExactState(Estimator):
 
 class ScheduledKalman(Estimator):
     """Kalman filter on the controller's scheduled models, each with its steady-state gain; the
-    model and gain of the operating angle nearest the estimated theta predict and correct."""
+    model and gain of the operating angle nearest the estimated theta predict and correct.
+
+    The step runs on Python floats through maps generated once at construction
+    (``gsmpc.control.affine``): the prediction [Aa | Ba] [z; u] + ca and the correction
+    z + L (y - C z) of each operating point. ``models`` and ``gains`` keep the
+    matrices they are made of."""
 
     def __init__(self, sensor: SensorSettings, Ts: float, settings: EstimatorSettings = EstimatorSettings(),
                  params: Params = PARAMS, model: ModelKind | str = ModelKind.AFFINE, angles=OPERATING_ANGLES):
@@ -263,18 +271,46 @@ class ScheduledKalman(Estimator):
         self.models = [augmented(m.Ad, m.Bd, m.cd) for m in bank]
         self.Qs = [settings.Q(m.Bd[:, DISTURBANCE_COLUMNS]) for m in bank]
         self.gains = [steady_state_gain(Aa, self.C, Q, self.R) for (Aa, _, _), Q in zip(self.models, self.Qs)]
+        self.nearest = NearestPoint(self.points)
+        self._predictions = [affine_function(np.column_stack([Aa, Ba]), ca, "predict") for Aa, Ba, ca in self.models]
+        self._corrections = [correction_function(L, self.idx) for L, _ in self.gains]
 
     def active(self, z) -> int:
         return nearest_index(z[2], self.points)
 
+    def _predict(self, z, u: float) -> tuple:
+        return self._predictions[self.nearest(z[2])](*z, u)
+
+    def _filter(self, z, y, u: float) -> tuple:
+        zp = self._predict(z, u)
+        return self._corrections[self.nearest(zp[2])](*zp, *y)
+
     def predict(self, z, u) -> np.ndarray:
-        Aa, Ba, ca = self.models[self.active(z)]
-        return Aa @ z + Ba * u + ca
+        return np.array(self._predict(_floats(z), float(u)))
 
     def filter(self, z, y, u) -> np.ndarray:
-        z = self.predict(z, u)
-        L, _ = self.gains[self.active(z)]
-        return z + L @ (y - z[self.idx])
+        return np.array(self._filter(_floats(z), _floats(y), float(u)))
+
+    def update(self, y, u_last: float) -> Estimate:
+        if self.n_delay or self.z is None:  # the delay line and the first reading: the general path
+            return super().update(y, u_last)
+        zl = self._zl = self._filter(self._zl, _floats(y), float(u_last))
+        z = self._z = np.array(zl)
+        return Estimate(z[:4], z[4:])
+
+    @property
+    def z(self):
+        return self._z
+
+    @z.setter
+    def z(self, value) -> None:
+        self._z = value
+        self._zl = None if value is None else _floats(value)
+
+
+def _floats(v) -> list[float]:
+    """A vector as a list of Python floats (NumPy scalars make the generated maps 3x slower)."""
+    return v.tolist() if isinstance(v, np.ndarray) else [float(a) for a in v]
 
 
 class ExtendedKalman(Estimator):

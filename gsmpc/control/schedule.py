@@ -13,7 +13,7 @@ from ..model.linearize import OPERATING_ANGLES, ModelKind, model_bank
 from ..model.params import PARAMS, Params
 from .mpc import LinearMPC, MPCResult, MPCSettings
 
-__all__ = ["nearest_index", "GainSchedule", "build_gsmpc", "build_single"]
+__all__ = ["nearest_index", "NearestPoint", "GainSchedule", "build_gsmpc", "build_single"]
 
 
 def nearest_index(theta: float, points) -> int:
@@ -21,6 +21,33 @@ def nearest_index(theta: float, points) -> int:
     if not np.isfinite(theta):
         raise ValueError(f"scheduling angle theta must be finite, got {theta!r}")
     return int(np.argmin(np.abs(theta - np.asarray(points))))  # argmin returns the first minimum
+
+
+class NearestPoint:
+    """``nearest_index`` for sorted points, on Python floats: a bisection among the midpoints,
+    then the first minimum of |theta - theta_i| among the two or three neighbours found, which
+    is eq. 26's answer exactly, ties included (the distances grow away from theta, rounding and
+    all). About 0.5 us against NumPy's 5 us, for the per-step hot path."""
+
+    def __init__(self, points):
+        pts = [float(p) for p in points]
+        if not pts or any(b <= a for a, b in zip(pts, pts[1:])):
+            raise ValueError(f"NearestPoint needs strictly increasing points, got {pts}")
+        self.points = pts
+        self.mids = [(a + b) / 2 for a, b in zip(pts, pts[1:])]
+        self.last = len(pts) - 1
+
+    def __call__(self, theta: float) -> int:
+        if not math.isfinite(theta):
+            raise ValueError(f"scheduling angle theta must be finite, got {theta!r}")
+        i = bisect.bisect_left(self.mids, theta)
+        pts = self.points
+        d = abs(theta - pts[i])
+        if i and abs(theta - pts[i - 1]) <= d:  # a rounded midpoint: the lower neighbour (ties go low)
+            return i - 1
+        if i < self.last and abs(theta - pts[i + 1]) < d:
+            return i + 1
+        return i
 
 
 @dataclass
