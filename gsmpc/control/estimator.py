@@ -192,6 +192,9 @@ class Estimator:
 
     def update(self, y, u_last: float) -> Estimate:
         """The estimate now, from this step's reading y and the input held over the last period."""
+        if not self.n_delay and self.z is not None:  # no delay line: one period of the filter
+            z = self.z = self.filter(self.z, y, u_last)
+            return Estimate(z[:4], z[4:])
         inputs = self._inputs
         inputs.append(float(u_last))
         if self.z is None:  # the first reading: positions (and velocities if read), d = 0
@@ -293,7 +296,7 @@ class ScheduledKalman(Estimator):
 
     def update(self, y, u_last: float) -> Estimate:
         if self.n_delay or self.z is None:  # the delay line and the first reading: the general path
-            return super().update(y, u_last)
+            return Estimator.update(self, y, u_last)
         zl = self._zl = self._filter(self._zl, _floats(y), float(u_last))
         z = self._z = np.array(zl)
         return Estimate(z[:4], z[4:])
@@ -314,12 +317,23 @@ def _floats(v) -> list[float]:
 
 
 class ExtendedKalman(Estimator):
-    """Extended Kalman filter on eq. 14 with the constant input disturbances as states."""
+    """Extended Kalman filter on eq. 14 with the constant input disturbances as states.
+
+    ``compiled`` (default: when Numba is installed, the ``fast`` extra) runs the step as one
+    compiled function (``gsmpc.control.ekf_kernel``); else, and as the reference, the NumPy
+    path below. The two agree to rounding."""
 
     def __init__(self, sensor: SensorSettings, Ts: float, settings: EstimatorSettings = EstimatorSettings(),
-                 params: Params = PARAMS, **_):
+                 params: Params = PARAMS, compiled: bool | None = None, **_):
+        from . import ekf_kernel
+
         self.params = params
+        self.compiled = ekf_kernel.available() if compiled is None else bool(compiled)
+        if self.compiled and not ekf_kernel.available():
+            raise ValueError("the compiled EKF needs Numba: pip install \".[fast]\"")
+        self._kernel = ekf_kernel.ekf_step if self.compiled else None
         super().__init__(sensor, Ts, settings)
+        self._idx = np.asarray(self.idx, dtype=np.int64)
         # The initial covariance: the steady state of the linear filter at theta = 0.
         (m0,) = model_bank(Ts, ModelKind.AFFINE, [0.0], params)
         self.Q = settings.Q(m0.Bd[:, DISTURBANCE_COLUMNS])  # the white forces as at theta = 0
@@ -352,6 +366,12 @@ class ExtendedKalman(Estimator):
         return taylor_expm(Ac * self.Ts)
 
     def filter(self, z, y, u) -> np.ndarray:
+        if self._kernel is not None:
+            p = self.params
+            z, self.P = self._kernel(np.asarray(z, dtype=float), self.P, np.asarray(y, dtype=float), float(u),
+                                     self._idx, self.Q, self.R, p.M, p.m, p.l, p.eta, p.g, self.Ts,
+                                     self.settings.ekf_substeps, EXPM_TERMS)
+            return z
         F = self.transition(z, u)
         z = self.predict(z, u)
         P = F @ self.P @ F.T + self.Q
