@@ -5,7 +5,7 @@ Usage::
 
     python -m tools.bench                       # full run, some minutes
     python -m tools.bench --quick               # smoke run: short loops, one repeat
-    python -m tools.bench --only latency,main   # some sections: latency, methods, throughput, main, paper, scaling, jobs
+    python -m tools.bench --only latency,main   # some sections: latency, methods, estimators, throughput, main, paper, scaling, jobs
     python -m tools.bench --baseline ../old     # also run an older checkout's tools/bench.py, side by side
     python -m tools.bench --profile             # also cProfile the OSQP step at p = 40
 """
@@ -25,7 +25,7 @@ from .common import loadavg, optional, stage
 from ..machine import machine
 from .report import goals, report
 
-SECTIONS = ("latency", "methods", "throughput", "main", "paper", "scaling", "jobs")
+SECTIONS = ("latency", "methods", "estimators", "throughput", "main", "paper", "scaling", "jobs")
 
 
 @dataclass
@@ -51,7 +51,7 @@ FULL = Plan(False, 9.0, 3, 1, 20, 2, 2, 2, None, False, 6.0, 2)
 
 
 def run(plan: Plan, sections, profile: bool, baseline: Path | None, scaling_png: Path | None) -> dict:
-    from . import endtoend, jobs, latency, methods, scaling, throughput
+    from . import endtoend, estimators, jobs, latency, methods, scaling, throughput
 
     doc = {"machine": machine(), "plan": asdict(plan), "sections": list(sections), "latency": {}, "methods": {},
            "breakdown": {}}
@@ -77,6 +77,9 @@ def run(plan: Plan, sections, profile: bool, baseline: Path | None, scaling_png:
                 doc["breakdown"][label] = methods.step_breakdown(rec, max(1, plan.passes // 2))
         if profile:
             doc["profile"] = methods.profile_step(recs[latency.MAIN], max(1, plan.passes // 2))
+    if "estimators" in sections:
+        stage("estimators: the filters' update + row on a recorded closed loop")
+        doc["estimators"] = estimators.estimators(plan.passes, 10.0 if plan.quick else None)
     if "throughput" in sections:
         stage("throughput")
         floor = throughput.make_floor()

@@ -63,6 +63,14 @@ def goals(doc) -> list[dict]:
     dm = _med(doc, MAIN, DoMpc.name)
     if dm and step:
         add("p=40: >= 90x faster than do-mpc", dm / step, 90, dm / step >= 90, f"do-mpc {dm:.0f} us vs step {step:.1f} us")
+    est = doc.get("estimators", {})
+    for name, limit in (("kalman", 5.0), ("ekf (compiled)", 20.0)):
+        r = est.get(name)
+        if isinstance(r, dict) and r.get("n"):
+            add(f"#22.1 {name.split()[0]} update + row <= {limit:g} us (median)", r["median_us"], limit,
+                r["median_us"] <= limit, f"p90 {r['p90_us']:.1f} us over {r['n']} steps")
+        elif isinstance(r, dict):
+            add(f"#22.1 {name.split()[0]} update + row <= {limit:g} us (median)", None, limit, None, r.get("missing", ""))
     for solver in ("osqp", "daqp"):
         t = doc.get("throughput", {}).get(solver)
         if not isinstance(t, dict):
@@ -138,6 +146,18 @@ def report(doc) -> str:
         out.append(f"  where the OSQP step's time goes, {label} (medians of each part) [us]: " +
                    ", ".join(f"{k} {v:.1f}" for k, v in b.items()))
     out.append("")
+    est = doc.get("estimators")
+    if est:
+        out.append(f"2b. The estimators: update + row per control step [us], {est['steps']} steps of pulse_xd20 D "
+                   f"replayed {est['passes']}x (Numba {'installed' if est['numba'] else 'not installed'})")
+        rows = [[name, _f(r.get("median_us")), _f(r.get("p90_us")), _f(r.get("p99_us")), r.get("n", 0), r.get("missing", "")]
+                for name, r in est.items() if isinstance(r, dict) and "n" in r]
+        out.append(fmt_table(["filter", "median", "p90", "p99", "n", "note"], rows))
+        fc = est.get("ekf first call")
+        if fc:
+            out.append(f"   the compiled EKF in a fresh process: import + build {fc['import_and_build_s']:.2f} s, first two "
+                       f"steps {fc['first_steps_s']:.2f} s (Numba's disk cache; the first run after an install compiles)")
+        out.append("")
     t_all = doc.get("throughput", {})
     if t_all:
         out.append("3. Throughput: pulse_xd20 case D, 30 s, shipped controller, against the same physics (Plant.hold "
