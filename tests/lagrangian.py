@@ -40,3 +40,15 @@ def fd_jacobians(X, U, p, h=1e-6):
         e[k] = h
         B[:, k] = (lagrange(X, U + e, p) - lagrange(X, U - e, p)) / (2 * h)
     return A, B
+
+
+#: The box of states random_points draws from: [m, m/s, rad, rad/s].
+LO = np.array([-50.0, -15.0, -np.pi, -20.0])
+HI = -LO
+
+
+def random_points(rng, n):
+    """n states X in [LO, HI] and inputs U = [u, f_m, f_M] (|u| <= 100 N, |f| <= 10 N)."""
+    X = rng.uniform(LO, HI, size=(n, 4))
+    U = np.column_stack([rng.uniform(-100, 100, n), rng.uniform(-10, 10, n), rng.uniform(-10, 10, n)])
+    return X, U

@@ -19,31 +19,10 @@ from gsmpc.control.gsmpc import SCHEDULE_FIELDS
 from gsmpc.logs.records import csv_columns, record_fields
 from gsmpc.study.scenarios import get_scenario
 
+from scenario_util import GOOD, write
+
 
 NAMES = ["pulse_xd1", "pulse_xd20", "pulse_xd40", "gauss_xd1", "gauss_xd20", "gauss_xd40"]
-
-GOOD = """
-[[scenario]]
-name = "my-push_1"
-x_d = 2.0
-duration = 4.0
-cases = ["A", "C"]
-seed = 11
-settle_by = 3.5
-f_M = { kind = "step", value = 3.0, t_start = 1.0 }
-[scenario.plant]
-M = 1.2
-eta = 9.0
-[scenario.initial]
-theta = 0.1
-x_dot = -0.5
-"""
-
-
-def write(tmp_path, text, name="s.toml"):
-    p = tmp_path / name
-    p.write_text(text)
-    return p
 
 
 SCENARIO = """

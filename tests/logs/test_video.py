@@ -12,7 +12,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from fakes import EVENTS, TS, fake_info, fake_rows
+from fakes import EVENTS, fake_info, fake_rows
 
 pytestmark = pytest.mark.viewer
 

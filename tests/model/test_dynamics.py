@@ -10,17 +10,9 @@ import pytest
 from gsmpc.model.dynamics import f, jacobians, rest_angle
 from gsmpc.model.params import PARAMS
 
-from lagrangian import P, fd_jacobians, lagrange, points
+from lagrangian import P, fd_jacobians, lagrange, points, random_points
 
 
-LO = np.array([-50.0, -15.0, -np.pi, -20.0])
-HI = -LO
-
-
-def random_points(rng, n):
-    X = rng.uniform(LO, HI, size=(n, 4))
-    U = np.column_stack([rng.uniform(-100, 100, n), rng.uniform(-10, 10, n), rng.uniform(-10, 10, n)])
-    return X, U
 
 
 def test_upright_and_hanging_are_equilibria():

@@ -13,7 +13,7 @@ from gsmpc.plant import make_plant
 from gsmpc.plant.mujoco import MujocoPlant
 from gsmpc.study.loop import DIVERGED_STATE
 
-from lagrangian import P, lagrange, points
+from lagrangian import P, lagrange, points, random_points
 
 
 def test_disturbances_reach_the_named_bodies():
@@ -49,14 +49,6 @@ def test_mujoco_with_changed_parameters_follows_eq14_with_them(changes, rng):
 
 STIFF = PARAMS.replace(eta=1e12)  # eta / M = 1e12 1/s: RK4 at 1 ms diverges in its first step
 
-LO = np.array([-50.0, -15.0, -np.pi, -20.0])
-HI = -LO
-
-
-def random_points(rng, n):
-    X = rng.uniform(LO, HI, size=(n, 4))
-    U = np.column_stack([rng.uniform(-100, 100, n), rng.uniform(-10, 10, n), rng.uniform(-10, 10, n)])
-    return X, U
 
 
 def test_mujoco_qacc_matches_eq14(mujoco_plant, rng):

@@ -522,7 +522,7 @@ def test_a_noisy_sensor_judges_the_mean_of_the_last_second():
     m = case_metrics(trace(theta=noisy_end(0.0, amp)), 1.0)
     assert m["final_theta"] == pytest.approx(amp)
     assert m["final_mean_theta"] == pytest.approx(0.0, abs=1e-12)
-    assert check_case(m, "B", False, None) == [f"final |theta| 0.400 deg > 0.25 deg"]  # the last sample
+    assert check_case(m, "B", False, None) == ["final |theta| 0.400 deg > 0.25 deg"]  # the last sample
     assert check_case(m, "B", False, None, sensor_noise=True) == []  # the mean
 
 

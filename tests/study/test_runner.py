@@ -12,29 +12,7 @@ from gsmpc.model.params import PARAMS
 from gsmpc.study.disturbances import TriangularPulse
 from gsmpc.study.scenarios import load_scenarios
 
-
-GOOD = """
-[[scenario]]
-name = "my-push_1"
-x_d = 2.0
-duration = 4.0
-cases = ["A", "C"]
-seed = 11
-settle_by = 3.5
-f_M = { kind = "step", value = 3.0, t_start = 1.0 }
-[scenario.plant]
-M = 1.2
-eta = 9.0
-[scenario.initial]
-theta = 0.1
-x_dot = -0.5
-"""
-
-
-def write(tmp_path, text, name="s.toml"):
-    p = tmp_path / name
-    p.write_text(text)
-    return p
+from scenario_util import GOOD, write
 
 
 # -- [scenario.estimator] ---------------------------------------------------------------------------

@@ -15,42 +15,7 @@ from gsmpc.study.disturbances import HeldGaussian, Step
 from gsmpc.study.metrics import settle_deadline
 from gsmpc.study.scenarios import ScenarioFileError, load_scenarios, parse_scenarios, shipped_scenarios
 
-
-def parse(**table):
-    (only,) = parse_scenarios({"scenario": [{"name": "s", "x_d": 1.0, **table}]}, "f.toml").values()
-    return only
-
-
-def refused(needle, doc=None, **table):
-    with pytest.raises(ScenarioFileError) as e:
-        parse_scenarios(doc if doc is not None else {"scenario": [{"name": "s", "x_d": 1.0, **table}]}, "f.toml")
-    msg = str(e.value)
-    assert msg.startswith("f.toml: ") and needle in msg, msg
-    return msg
-
-
-GOOD = """
-[[scenario]]
-name = "my-push_1"
-x_d = 2.0
-duration = 4.0
-cases = ["A", "C"]
-seed = 11
-settle_by = 3.5
-f_M = { kind = "step", value = 3.0, t_start = 1.0 }
-[scenario.plant]
-M = 1.2
-eta = 9.0
-[scenario.initial]
-theta = 0.1
-x_dot = -0.5
-"""
-
-
-def write(tmp_path, text, name="s.toml"):
-    p = tmp_path / name
-    p.write_text(text)
-    return p
+from scenario_util import GOOD, parse, refused, write
 
 
 def test_a_good_file_parses_into_its_values(tmp_path):

@@ -7,20 +7,9 @@ import math
 import pytest
 
 from gsmpc.study.scenarios import (CASES, DEFAULT_DURATION, INITIAL_KEYS, MAX_DURATION, MIN_DURATION, PLANT_KEYS,
-                                   SCENARIO_KEYS, SHIPPED_FILES, ScenarioFileError, parse_scenarios)
+                                   SCENARIO_KEYS, SHIPPED_FILES)
 
-
-def parse(**table):
-    (only,) = parse_scenarios({"scenario": [{"name": "s", "x_d": 1.0, **table}]}, "f.toml").values()
-    return only
-
-
-def refused(needle, doc=None, **table):
-    with pytest.raises(ScenarioFileError) as e:
-        parse_scenarios(doc if doc is not None else {"scenario": [{"name": "s", "x_d": 1.0, **table}]}, "f.toml")
-    msg = str(e.value)
-    assert msg.startswith("f.toml: ") and needle in msg, msg
-    return msg
+from scenario_util import parse, refused
 
 
 def test_constants_are_the_documented_ones():

@@ -16,17 +16,14 @@ from gsmpc.study.disturbances import PULSE_F_CART, PULSE_F_M, DisturbanceSpec, H
 from gsmpc.study.metrics import settle_deadline
 from gsmpc.study.scenarios import (CASES, MAX_NAME, MAX_PLANT_RATE, MIN_DURATION, SCENARIOS, SHIPPED_FILES, Scenario,
                                    ScenarioFileError, UnknownScenario, all_shipped, get_scenario, load_scenarios,
-                                   parse_scenarios, shipped_scenarios)
+                                   shipped_scenarios)
+
+from scenario_util import parse
 
 
 DT = 0.001  # [s] the physics step
 
 T30 = np.arange(30000) * DT  # every physics step of a 30 s case, computed as the loop does
-
-
-def parse(**table):
-    (only,) = parse_scenarios({"scenario": [{"name": "s", "x_d": 1.0, **table}]}, "f.toml").values()
-    return only
 
 
 NAMES = ["pulse_xd1", "pulse_xd20", "pulse_xd40", "gauss_xd1", "gauss_xd20", "gauss_xd40"]
