@@ -25,7 +25,7 @@ from gsmpc.study.scenarios import MAX_NAME, MIN_DURATION, SCENARIOS, ScenarioFil
     (dict(name="all"), "name must not be 'all'"),
     (dict(x_d=1e9), "x_d must be finite, |x_d| <= 1e4"),
     (dict(x_d=math.nan), "x_d must be finite"),
-    (dict(initial=(0.0, 0.0, 3.0, 0.0)), "initial.theta must be in (-pi/2, pi/2)"),
+    (dict(initial=(0.0, 0.0, math.nan, 0.0)), "initial.theta must be finite"),
     (dict(initial=(0.0, 0.0)), "initial must be the four numbers"),
     (dict(settle_by=-1.0), "settle_by must be > 0"),
     (dict(cases=("E",)), "cases has unknown case(s) ['E']"),

@@ -126,8 +126,8 @@ def test_edge_values_are_accepted(table):
     (dict(plant={"M": 0}), "plant.M must be > 0"), (dict(plant={"m": -1}), "plant.m must be > 0"),
     (dict(plant={"l": 0}), "plant.l must be > 0"), (dict(plant={"eta": -0.1}), "plant.eta must be >= 0"),
     (dict(plant=3), "plant must be a table"),
-    (dict(initial={"theta": math.pi / 2}), "initial.theta must be in (-pi/2, pi/2)"),
-    (dict(initial={"theta": -math.pi / 2}), "initial.theta must be in"),
+    (dict(initial={"theta": math.nan}), "initial.theta must be finite, |theta| <= 1e4 (any angle"),
+    (dict(initial={"theta": -1e4 - 1}), "initial.theta must be finite"),
     (dict(initial={"x": 1e4 + 1}), "initial.x must be finite, |x| <= 1e4"),
     (dict(initial={"x_dot": math.nan}), "initial.x_dot must be finite"),
     (dict(initial={"y": 0}), "initial.y is not a key of [initial]"),
@@ -175,7 +175,8 @@ def test_files_are_read_and_bad_files_named(tmp_path):
 
 
 def test_every_documented_key_is_in_the_table():
-    assert list(SCENARIO_KEYS) == ["name", "x_d", "duration", "cases", "seed", "settle_by", "figure", "description"]
+    assert list(SCENARIO_KEYS) == ["name", "x_d", "duration", "cases", "seed", "settle_by", "allow_fall",
+                                 "cart_bound", "figure", "description"]
     assert all(unit in ("", "m", "s") for _, unit, _ in SCENARIO_KEYS.values())
 
 

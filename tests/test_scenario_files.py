@@ -109,7 +109,7 @@ def test_derived_settle_deadline_uses_the_move_not_the_exact_target(tmp_path):
     ('[[scenario]]\nname = "a"\nx_d = 1.0\n[scenario.plant]\nM = 0\n', "plant.M must be > 0"),
     ('[[scenario]]\nname = "a"\nx_d = 1.0\n[scenario.plant]\nm = true\n', "plant.m must be a number"),
     ('[[scenario]]\nname = "a"\nx_d = 1.0\n[scenario.plant]\neta = -1\n', "plant.eta must be >= 0"),
-    ('[[scenario]]\nname = "a"\nx_d = 1.0\n[scenario.initial]\ntheta = 2.0\n', "initial.theta must be in (-pi/2, pi/2)"),
+    ('[[scenario]]\nname = "a"\nx_d = 1.0\n[scenario.initial]\ntheta = inf\n', "initial.theta must be finite"),
     ('[[scenario]]\nname = "a"\nx_d = 1.0\n[scenario.initial]\nphi = 0\n', "initial.phi is not a key of [initial]"),
     ('[[scenario]]\nname = "a"\nx_d = 1.0\n[[scenario]]\nname = "a"\nx_d = 2.0\n', "'a' is defined twice"),
     ('[scenarios]\nname = "a"\n', "unknown top-level key 'scenarios'"),

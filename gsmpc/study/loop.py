@@ -18,6 +18,7 @@ from ..control.base import Controller
 from ..control.estimator import Estimator, ExactState
 from ..logs.files import WriteError
 from ..logs.records import CaseInfo, CaseSink, Field, record_fields
+from ..model.angles import wrap_angle
 from ..model.dynamics import rest_angle
 from ..plant import Plant, constant_runs
 from ..plant.sensors import Sensor
@@ -164,7 +165,7 @@ def closed_loop(plant: Plant, controller: Controller, x_d: float, f_m: Disturban
                 on_event(t, d.event)
         if on_row is not None:
             on_row(row)
-        if stop_on_fall and abs(X[2]) >= fall:
+        if stop_on_fall and abs(wrap_angle(X[2])) >= fall:  # the pole's position: theta + 2 pi is theta
             break
     else:  # the last period's physics, never read by a control step
         X = plant.state
@@ -204,7 +205,8 @@ def run_case(scenario: Scenario, case: str, plant: Plant, controller: Controller
     """One case of one scenario, judged by the study's criteria. Sinks see every row and event;
     ``info`` (needed when there are sinks) identifies the case in their metadata. The scenario's
     sensor reads the plant; ``estimator`` (built for that sensor; None: none) feeds the
-    controller. A stopped run returns its rows with ``interrupted`` set."""
+    controller. A stopped run returns its rows with ``interrupted`` set. A scenario that allows
+    falls (``Scenario.allow_fall``: a swing-up) is never stopped at a fall."""
     duration = scenario.duration if duration is None else duration
     if case not in scenario.cases:
         raise ValueError(f"case {case!r} is not one of scenario {scenario.name!r}'s cases ({', '.join(scenario.cases)})")
@@ -243,8 +245,8 @@ def run_case(scenario: Scenario, case: str, plant: Plant, controller: Controller
             s.begin(info)
             started.append(s)
         closed_loop(plant, controller, scenario.x_d, f_m, f_M, duration, trace, X0=scenario.initial, stop=stop,
-                    on_row=on_row if (sinks or progress) else None, on_event=on_event, stop_on_fall=stop_on_fall,
-                    sensor=sensor, estimator=estimator)
+                    on_row=on_row if (sinks or progress) else None, on_event=on_event,
+                    stop_on_fall=stop_on_fall and not scenario.allow_fall, sensor=sensor, estimator=estimator)
     except BaseException:
         for s in started:
             s.abort()
@@ -263,7 +265,8 @@ def run_case(scenario: Scenario, case: str, plant: Plant, controller: Controller
     else:
         deadline = settle_deadline(scenario) if "A" == case else None
         failures = check_case(metrics, case, scenario.noisy, deadline, min_duration=scenario.duration,
-                              sensor_noise=scenario.sensor.noisy)
+                              sensor_noise=scenario.sensor.noisy, allow_fall=scenario.allow_fall,
+                              cart_bound=scenario.cart_bound)
     result = CaseResult(scenario.name, case, arrays, metrics, failures, wall, trace.stopped, events, info)
     finish_sinks(sinks, result)
     return result

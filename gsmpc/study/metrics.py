@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..model.angles import wrap_angles
 from ..model.params import PARAMS
 
 __all__ = ["Criteria", "CRITERIA", "case_metrics", "check_case", "diverged_text", "in_band", "settle_deadline"]
@@ -16,7 +17,8 @@ __all__ = ["Criteria", "CRITERIA", "case_metrics", "check_case", "diverged_text"
 class Criteria:
     """The acceptance criteria of the 24-case study (all named; units in brackets).
 
-    fall_angle           |theta| must never reach this [rad] (90 deg)
+    fall_angle           |theta| (wrapped into [-pi, pi]: the pole's position) must never reach
+                         this [rad] (90 deg), unless the scenario allows falls (a swing-up)
     min_duration         each run lasts at least this long [s] (a scenario file's own duration
                          replaces it: the run must cover the scenario)
     band_x_frac          "settled": |x - x_d| <= band_x_frac * max(1, x_d) ...
@@ -74,7 +76,8 @@ def settle_deadline(scenario, c: Criteria = CRITERIA) -> float:
 
 
 def in_band(x, theta, x_d: float, c: Criteria = CRITERIA) -> np.ndarray:
-    return (np.abs(x - x_d) <= c.band_x_frac * max(1.0, abs(x_d))) & (np.abs(theta) <= c.band_theta)
+    """The settle band; theta is a pole position (theta and theta + 2 pi are the same pole)."""
+    return (np.abs(x - x_d) <= c.band_x_frac * max(1.0, abs(x_d))) & (np.abs(wrap_angles(theta)) <= c.band_theta)
 
 
 def _enter_for_good(t, ok, t0: float, t1: float) -> float:
@@ -99,8 +102,14 @@ def case_metrics(trace: dict, x_d: float, pulses: list[tuple[float, float]] = ()
     rest_theta: the angle [rad] the pole must rest at under the disturbances at the end
     (``gsmpc.model.dynamics.rest_angle``; 0 but for a constant pole push): the final and RMS
     figures of theta are measured from it.
+    Angles: the trace's theta is the continuous angle; the band, the fall, the final and RMS
+    figures and iae_theta take it as a position, wrapped into [-pi, pi] (``wrap_angles``: the same
+    numbers for a pole that stays within half a turn of upright). peak_theta is of the continuous
+    angle: how far the pole turned (a pole that turned over once has 360 deg). max_x_err is the
+    largest |x - x_d| over the run.
     """
-    t, x, th, u = (np.asarray(trace[k], dtype=float) for k in ("t", "x", "theta", "u"))
+    t, x, th_cont, u = (np.asarray(trace[k], dtype=float) for k in ("t", "x", "theta", "u"))
+    th = wrap_angles(th_cont)
     xdot = np.asarray(trace["x_dot"], dtype=float)
     Ts = float(t[1] - t[0]) if len(t) > 1 else 0.0
     t_end = float(t[-1] + Ts)
@@ -130,8 +139,9 @@ def case_metrics(trace: dict, x_d: float, pulses: list[tuple[float, float]] = ()
         "recovery": recoveries,
         "overshoot": float(max(0.0, np.max(sgn * e))),  # [m] beyond x_d
         "undershoot": float(max(0.0, np.max(-sgn * x))),  # [m] the non-minimum-phase start
-        "peak_theta": float(np.max(np.abs(th))),
+        "peak_theta": float(np.max(np.abs(th_cont))),
         "peak_u": float(np.max(np.abs(u))),
+        "max_x_err": float(np.max(np.abs(e))),
         "iae_x": float(np.sum(np.abs(e)) * Ts),
         "iae_theta": float(np.sum(np.abs(th)) * Ts),
         "final_x_err": float(abs(e[-1])),
@@ -162,7 +172,8 @@ def diverged_text(t: float) -> str:
 
 
 def check_case(m: dict, case: str, noisy: bool, settle_by: float | None, c: Criteria = CRITERIA,
-               min_duration: float | None = None, sensor_noise: bool = False) -> list[str]:
+               min_duration: float | None = None, sensor_noise: bool = False, allow_fall: bool = False,
+               cart_bound: float | None = None) -> list[str]:
     """The criteria a case fails (empty: it passes).
 
     noisy: the scenario's disturbances are noise, judged by RMS over the last ``rms_window``;
@@ -171,14 +182,18 @@ def check_case(m: dict, case: str, noisy: bool, settle_by: float | None, c: Crit
     last this long [s] (the scenario's own duration; default ``c.min_duration``, the paper's 30 s).
     sensor_noise: the sensor's readings are noisy (``SensorSettings.noisy``), so the loop never
     rests: the state at the end is the mean over the last ``final_window``, and the RMS limits
-    apply as well.
+    apply as well. allow_fall: the pole may pass the fall angle (a swing-up: the scenario's
+    ``allow_fall``); cart_bound: |x - x_d| must stay within this for the whole run [m] (the
+    scenario's ``cart_bound``; None: no bound).
     """
     min_duration = c.min_duration if min_duration is None else min_duration
     fails = []
     if m.get("diverged") is not None:
         fails.append(diverged_text(m["diverged"]))
-    if m["fell"]:
+    if m["fell"] and not allow_fall:
         fails.append(f"fell: peak |theta| {math.degrees(m['peak_theta']):.1f} deg")
+    if cart_bound is not None and not m["max_x_err"] <= cart_bound:
+        fails.append(f"the cart went {m['max_x_err']:.2f} m from x_d (> {cart_bound:g} m)")
     if m["peak_u"] > c.u_max + 1e-9:
         fails.append(f"|u| reached {m['peak_u']:.3f} N")
     if m["duration"] < min_duration - 1e-9:

@@ -17,7 +17,7 @@ from ..plant.sensors import ENCODERS, FULL_STATE, MAX_DELAY
 from ..settings import SettingsError
 from .disturbances import DEFAULT_SEED
 
-__all__ = ["DEFAULT_DURATION", "MIN_DURATION", "MAX_NAME", "MAX_DURATION", "CASES", "PLANT_KEYS", "INITIAL_KEYS",
+__all__ = ["MAX_INITIAL_THETA", "DEFAULT_DURATION", "MIN_DURATION", "MAX_NAME", "MAX_DURATION", "CASES", "PLANT_KEYS", "INITIAL_KEYS",
            "NAME_RE", "OWN_ESTIMATOR", "ESTIMATOR_KINDS", "SCENARIO_KEYS", "check_controller"]
 
 #: Simulated time per case [s]. The paper's figures are not labelled with a length; 30 s covers
@@ -37,6 +37,10 @@ MAX_NAME = 100
 #: Longest simulated case [s]. One hour is 180 000 control steps at Ts = 0.02 s (a trace of about
 #: 25 MB); beyond it a typo (an extra zero or two) would silently ask for gigabytes.
 MAX_DURATION = 3600.0  # [s]
+
+#: Largest |initial.theta| [rad]. Any angle is a pole position (pi is hanging, theta + 2 pi is
+#: theta); the bound only keeps the wrap exact: at 1e4 rad a double resolves 2e-12 rad.
+MAX_INITIAL_THETA = 1e4  # [rad]
 
 #: Case letter -> (f_m on, f_M on), paper section 4: A nominal, B f_m, C f_M, D both.
 CASES: dict[str, tuple[bool, bool]] = {"A": (False, False), "B": (True, False), "C": (False, True), "D": (True, True)}
@@ -96,6 +100,10 @@ def _seed(v):
     return None
 
 
+def _bool(v):
+    return None if isinstance(v, bool) else f"must be true or false, got {v!r}"
+
+
 def _cases(v):
     if not isinstance(v, list) or not v or not all(isinstance(c, str) for c in v):
         return f"must be a non-empty list of case letters from {list(CASES)}, got {v!r}"
@@ -116,6 +124,10 @@ SCENARIO_KEYS: dict[str, tuple[Callable[[Any], str | None], str, str]] = {
     "cases": (_cases, "", "cases to run (default [\"A\",\"B\",\"C\",\"D\"])"),
     "seed": (_seed, "", f"noise seed (default {DEFAULT_SEED})"),
     "settle_by": (_Number(lambda v: v > 0, "> 0"), "s", "case A's settle deadline (default: derived)"),
+    "allow_fall": (_bool, "", "true: the pole may pass 90 deg (a swing-up); the run is not stopped at a fall and a "
+                   "fall is no failure (default false)"),
+    "cart_bound": (_Number(lambda v: v > 0, "> 0"), "m", "|x - x_d| must stay within this for the whole run "
+                   "(default: no bound)"),
     "figure": (_string, "", "the figure this scenario reproduces (for the description)"),
     "description": (_string, "", "one line of text (default: generated from the keys)"),
 }
@@ -129,7 +141,9 @@ _PLANT_RULES = {
 _INITIAL_RULES = {
     "x": _Number(lambda v: abs(v) <= 1e4, "finite, |x| <= 1e4"),
     "x_dot": _Number(lambda v: True, "finite"),
-    "theta": _Number(lambda v: abs(v) < math.pi / 2, "in (-pi/2, pi/2): the pole above the cart"),
+    "theta": _Number(lambda v: abs(v) <= MAX_INITIAL_THETA,
+                     "finite, |theta| <= 1e4 (any angle: 0 upright, pi hanging; theta and theta + 2 pi "
+                     "are the same pole)"),
     "theta_dot": _Number(lambda v: True, "finite"),
 }
 

@@ -62,7 +62,9 @@ class Scenario:
     ``estimator_for``); estimator_settings: the filter's settings that differ from
     ``EstimatorSettings``' defaults; controller: the controller's kind and settings
     (``ControllerConfig.with_settings`` keys) that the scenario asks for, over the run's (the
-    command line's ``--controller`` and ``--set`` override them in turn).
+    command line's ``--controller`` and ``--set`` override them in turn); allow_fall: the pole
+    may pass 90 deg without failing the case or stopping a run (a swing-up); cart_bound: |x - x_d|
+    must stay within this for the whole run [m] (None: no bound).
     """
 
     name: str
@@ -79,6 +81,8 @@ class Scenario:
     estimator: str | None = None  # a name in ESTIMATOR_KINDS; None: estimator_for's default
     estimator_settings: tuple[tuple[str, Any], ...] = ()  # (dotted key of EstimatorSettings, value)
     controller: tuple[tuple[str, Any], ...] = ()  # ("kind" or a dotted key of ControllerConfig, value)
+    allow_fall: bool = False
+    cart_bound: float | None = None  # [m]
     figure: str = ""
     text: str = ""  # the file's description, if it gives one
     source: str = field(default="", compare=False)  # the file it came from
@@ -130,6 +134,10 @@ class Scenario:
             extra.append("plant " + ", ".join(f"{k} = {v:g}" for k, v in self.plant))
         if any(self.initial):
             extra.append("X0 = [" + ", ".join(f"{v:g}" for v in self.initial) + "]")
+        if self.allow_fall:
+            extra.append("falls allowed")
+        if self.cart_bound is not None:
+            extra.append(f"cart within {self.cart_bound:g} m of x_d")
         if not self.sensor.exact:
             extra.append(_sensor_text(self.sensor))
         if self.estimator is not None:
@@ -200,6 +208,9 @@ def validate(sc: "Scenario") -> None:
     object.__setattr__(sc, "cases", tuple(sc.cases))
     if sc.settle_by is not None:
         check("settle_by", SCENARIO_KEYS["settle_by"][0], sc.settle_by)
+    check("allow_fall", SCENARIO_KEYS["allow_fall"][0], sc.allow_fall)
+    if sc.cart_bound is not None:
+        check("cart_bound", SCENARIO_KEYS["cart_bound"][0], sc.cart_bound)
     for key in ("figure", "text"):
         check(key, _string, getattr(sc, key))
     plant = sc.plant

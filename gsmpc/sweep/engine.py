@@ -108,6 +108,7 @@ def row_of(result: CaseResult, keys: Sequence[str], values: Sequence[Any], estim
         "diverged": num("diverged"),
         "step_time_median": num("step_time_median"),
         "estimator": estimator,
+        "max_x_err": num("max_x_err"),
     })
     return row
 
@@ -212,6 +213,9 @@ def _scenario_doc(sc: Scenario) -> dict:
     d = dataclasses.asdict(sc)
     for k in ("source", "text", "figure"):
         d.pop(k, None)
+    for k, default in (("allow_fall", False), ("cart_bound", None)):  # keys newer than the fingerprint:
+        if d.get(k) == default:  # at their defaults they are left out, so that older datasets still resume
+            d.pop(k)
     return d
 
 
