@@ -44,6 +44,8 @@ def changed(v):
         return 10
     if v == "osqp":
         return "daqp"
+    if v == "gsmpc":  # the swing-up's catcher
+        return "lqr"
     if v == "gsmpc.control.policy:lqr_policy":
         return "gsmpc.control.policy:lqr_policy.__call__"  # another path to a callable
     raise AssertionError(f"no changed value for {v!r}")

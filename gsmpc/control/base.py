@@ -36,6 +36,7 @@ CONTROLLERS: Registry[Entry] = Registry("controller", {
     "tracking": Entry("gsmpc.control.tracking:Tracking", "a near-time-optimal plan tracked by a TV-LQR, then GSMPC"),
     "nmpc": Entry("gsmpc.control.nmpc:NMPC", "a nonlinear MPC on eq. 14 (CasADi + IPOPT)"),
     "policy": Entry("gsmpc.control.policy:Policy", "any callable u = f(X, x_d), named by --policy module:callable"),
+    "swingup": Entry("gsmpc.control.swingup:SwingUp", "an energy pump (or a planned swing-up) from any state, caught by GSMPC"),
 })
 
 
