@@ -108,7 +108,7 @@ class SwingUpSettings:
     - funnel_r = LQR_R with the MPC's w_x, w_theta: the cost-to-go of the LQR baseline's own law.
     - catch_level 10: at rest that is |theta| <= 20 deg, half of GSMPC's 38 deg region at rest
       (docs/robustness.md). With 10 the bank catches every pole it is handed over the grid (no
-      release); with 30 (35 deg) it dropped 115 and the cart passed 3 m twice.
+      release); with 30 (35 deg; and a 0.5 J margin) it dropped 115 and the cart passed 3 m twice.
     - release_level 1000, release_angle 90 deg: the paper's 24 cases reach V = 370 (the 20 m move
       at 7.5 m/s with the pole at 48 deg), so they never release; 90 deg is the study's fall line.
     - planned, plan.force_reserve 10 N (SWINGUP_FORCE_RESERVE), q, r: the tracking controller's
