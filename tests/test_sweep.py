@@ -350,8 +350,8 @@ def test_a_batch_builds_each_plant_and_controller_once(tmp_path):
 def test_shipped_sweeps_parse():
     for name in shipped_sweeps():
         spec = load_sweep(name)
-        assert spec.runs > 0 and "gsmpc" in spec.controllers
-        assert name == "horizon" or "single" in spec.controllers  # the maps compare the paper's baseline
+        assert spec.runs > 0 and ("gsmpc" in spec.controllers or name == "roa_circle_lqr")  # that one: the catcher
+        assert name in ("horizon", "roa_circle_lqr") or "single" in spec.controllers  # the maps compare the paper's baseline
 
 
 def test_plot_draws_every_kind_and_refuses_a_bad_axis(local_run, tmp_path, capsys):

@@ -57,6 +57,8 @@ METRICS: dict[str, tuple[str, str, str]] = {
                          "it depends on the machine and its load)"),
     "estimator": ("string", "", "the estimator between the sensor and the controller, as the CLI picks it "
                   "(none for the exact sensor unless the scenario names one; gsmpc.study.runner.estimator_name)"),
+    "max_x_err": ("float64", "m", "max |x - x_d| over the run: how far the cart went from the target (a swing-up "
+                  "that lets the pole spin and catches it far away is no recovery)"),
 }
 
 #: The partition column: one folder per controller.

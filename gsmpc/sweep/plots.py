@@ -29,8 +29,10 @@ CDF_METRICS: dict[str, str] = {
 DEGREES = ("rms_theta", "peak_theta", "final_theta", "initial.theta")
 #: The axes of a region of attraction.
 ROA_KEYS = ("initial.theta", "initial.theta_dot")
-#: Outcome of a run -> colour: settled (in the band for good), up but not settled, fell.
-OUTCOME_COLOURS = {"settled": "#4caf50", "up, not settled": "#ffc107", "fell": "#d32f2f"}
+#: Outcome of a run -> colour: settled (in the band for good), up but not settled, fell, and (a
+#: sweep with a ``cart_bound``) settled after the cart went beyond the bound: no recovery.
+OUTCOME_COLOURS = {"settled": "#4caf50", "up, not settled": "#ffc107", "fell": "#d32f2f",
+                   "settled, cart beyond the bound": "#7b1fa2"}
 
 
 class PlotError(ValueError):
@@ -169,11 +171,26 @@ def heatmap(res: Results, x: str | None = None, y: str | None = None, out: Path 
     return _save(fig, (out or res.root.parent) / f"{res.name}-heatmap.png")
 
 
-def outcome(r: dict[str, np.ndarray]) -> np.ndarray:
-    """0 settled, 1 up but not settled, 2 fell (OUTCOME_COLOURS order)."""
+def outcome(r: dict[str, np.ndarray], allow_fall: bool = False, cart_bound: float | None = None) -> np.ndarray:
+    """0 settled, 1 up but not settled, 2 fell, 3 settled with the cart beyond ``cart_bound``
+    (OUTCOME_COLOURS order). With ``allow_fall`` (a swing-up sweep) a run that settles counts as
+    settled whatever the pole did before, and one that does not is "fell" if it ever fell."""
     fell = r["fell"].astype(bool)
-    settled = np.isfinite(r["settle_time"].astype(float)) & ~fell
-    return np.where(fell, 2, np.where(settled, 0, 1))
+    settled = np.isfinite(r["settle_time"].astype(float))
+    if not allow_fall:
+        settled &= ~fell
+    far = np.zeros_like(settled)
+    if cart_bound is not None and "max_x_err" in r:
+        far = settled & ~(r["max_x_err"].astype(float) <= cart_bound)
+    return np.where(far, 3, np.where(settled, 0, np.where(fell, 2, 1)))
+
+
+def judged_by(res: "Results") -> tuple[bool, float | None]:
+    """(allow_fall, cart_bound) the sweep's ``set`` gives its scenarios (the base scenario's own
+    otherwise unknown here: false, none)."""
+    st = res.meta.get("sweep_file", {}).get("sweep", {}).get("set", {}) or {}
+    bound = st.get("cart_bound")
+    return bool(st.get("allow_fall", False)), (float(bound) if isinstance(bound, (int, float)) else None)
 
 
 def region_of_attraction(res: Results, x: str | None = None, y: str | None = None, out: Path | None = None) -> Path:
@@ -183,6 +200,7 @@ def region_of_attraction(res: Results, x: str | None = None, y: str | None = Non
     from matplotlib.patches import Patch
 
     x, y = _check_axes(res, x or ROA_KEYS[0], y or ROA_KEYS[1])
+    allow_fall, bound = judged_by(res)
     plt = _pyplot()
     n = len(res.controllers)
     fig, axs = plt.subplots(1, n + 1, figsize=(3.6 * (n + 1), 3.9), squeeze=False, constrained_layout=True)
@@ -192,11 +210,17 @@ def region_of_attraction(res: Results, x: str | None = None, y: str | None = Non
     over = axs[0, n]
     handles = []
     for k, c in enumerate(res.controllers):
-        xs, ys, Z = _grid(res, x, y, c, "outcome", lambda r, s: float(np.max(outcome({k_: v[s] for k_, v in r.items()}))))
+        xs, ys, Z = _grid(res, x, y, c, "outcome", lambda r, s: float(np.max(outcome(
+            {k_: v[s] for k_, v in r.items()}, allow_fall, bound))))
         ax = axs[0, k]
-        ax.imshow(Z, origin="lower", cmap=cmap, vmin=-0.5, vmax=2.5, aspect="auto", interpolation="nearest")
+        ax.imshow(Z, origin="lower", cmap=cmap, vmin=-0.5, vmax=len(OUTCOME_COLOURS) - 0.5, aspect="auto",
+                  interpolation="nearest")
         ok = int(np.sum(Z == 0))
-        ax.set_title(f"{c}: settled {ok}/{Z.size}")
+        title = f"{c}: settled {ok}/{Z.size}"
+        if bound is not None and "max_x_err" in res.cols:
+            r = res.rows(c)
+            title += f"\nmax |x - x_d| {np.nanmax(r['max_x_err'].astype(float)):.2f} m"
+        ax.set_title(title, fontsize=10)
         _ticks(ax, xs, ys, x, y)
         col = line_colours[k % len(line_colours)]
         if np.any(Z == 0):  # padded, so that a region touching the edge is closed
@@ -208,8 +232,9 @@ def region_of_attraction(res: Results, x: str | None = None, y: str | None = Non
     _ticks(over, xs, ys, x, y)
     over.set_title("settled region, outlined")
     over.legend(handles=handles, loc="upper right", fontsize=8)
-    fig.legend(handles=[Patch(color=v, label=k) for k, v in OUTCOME_COLOURS.items()], loc="lower center",
-               ncol=3, bbox_to_anchor=(0.5, -0.08))
+    shown = {k: v for i, (k, v) in enumerate(OUTCOME_COLOURS.items()) if i < 3 or bound is not None}
+    fig.legend(handles=[Patch(color=v, label=k) for k, v in shown.items()], loc="lower center",
+               ncol=len(shown), bbox_to_anchor=(0.5, -0.08))
     fig.suptitle(res.description or res.name)
     return _save(fig, (out or res.root.parent) / f"{res.name}-roa.png")
 
