@@ -209,7 +209,10 @@ class SwingUp(Controller):
         model = linearize(0.0, mpc.Ts, self.config.model, p)
         _, P = dlqr(model.Ad, model.Bu, np.diag([mpc.w_x, 0.0, mpc.w_theta, 0.0]), s.funnel_r)
         self.P = P[1:, 1:].copy()  # the x_dot, theta, theta_dot block: e_x = 0
-        self._P = self.P.tolist()
+        (a, b, c), (_, d_, e), (_, _, f) = self.P.tolist()
+        self._P = (a, 2 * b, 2 * c, d_, 2 * e, f)  # the quadratic form's six coefficients
+        # the catcher's own step, behind no second argument check (this step checked them)
+        self._catch_step = getattr(type(self.catcher).step, "__wrapped__", type(self.catcher).step)
         self._mgl, self._ml2, self._ml, self._mg = p.m * p.g * p.l, p.m * p.l * p.l, p.m * p.l, p.m * p.g
         self._gains: dict[float, object] = {}  # |distance| -> TrackingGains of the planned swing-up
         self.plan_times: list[tuple[float, float]] = []  # (distance, wall time [s]) of each plan made
@@ -229,14 +232,14 @@ class SwingUp(Controller):
 
     def funnel(self, x_dot: float, phi: float, theta_dot: float) -> float:
         """V = e' P e, e = [x_dot, phi, theta_dot] (phi wrapped)."""
-        P = self._P
-        e = (x_dot, phi, theta_dot)
-        return sum(P[i][j] * e[i] * e[j] for i in range(3) for j in range(3))
+        a, b, c, d, e, f = self._P
+        return a * x_dot * x_dot + b * x_dot * phi + c * x_dot * theta_dot + d * phi * phi + e * phi * theta_dot \
+            + f * theta_dot * theta_dot
 
     def pump(self, X, x_d: float) -> tuple[float, float]:
         """(u [N], E [J]) of the energy pump with the cart term."""
         s, p = self.settings, self.params
-        x, xd, th, thd = float(X[0]), float(X[1]), float(X[2]), float(X[3])
+        x, xd, th, thd = X.tolist() if type(X) is np.ndarray else map(float, X)
         sn, cs = math.sin(th), math.cos(th)
         E = 0.5 * self._ml2 * thd * thd + self._mgl * (cs - 1.0)
         w = thd * cs
@@ -304,9 +307,9 @@ class SwingUp(Controller):
     def step(self, X, x_d: float, d=None) -> Decision:
         t0 = time.perf_counter()
         s = self.settings
-        th = float(X[2])
+        _, xd, th, thd = X.tolist() if type(X) is np.ndarray else map(float, X)
         phi = wrap_angle(th)
-        V = self.funnel(float(X[1]), phi, float(X[3]))
+        V = self.funnel(xd, phi, thd)
         events = []
         mode = self.mode
         u = None
@@ -339,8 +342,8 @@ class SwingUp(Controller):
         self.mode = mode
         if mode == "catch":
             Xc = X if phi == th else np.array([X[0], X[1], phi, X[3]], dtype=float)
-            dec = self.catcher.step(Xc, x_d, d) if (d is not None and self.catcher.USES_DISTURBANCE) \
-                else self.catcher.step(Xc, x_d)
+            dec = self._catch_step(self.catcher, Xc, x_d, d) if (d is not None and self.catcher.USES_DISTURBANCE) \
+                else self._catch_step(self.catcher, Xc, x_d)
             g = dec.diagnostics
             u = dec.u
             diag = {"controller": 2 + g["controller"], "mode": "catch", "x_target": g["x_target"],
@@ -356,8 +359,9 @@ class SwingUp(Controller):
             diag = {"controller": PUMP, "mode": "pump", "x_target": float(x_d), "theta_i": math.nan,
                     "qp_status": "pump", "qp_iter": 0, "fallback": False}
         self.u_prev = u
-        diag.update(energy=pole_energy(th, float(X[3]), self.params), funnel=V,
-                    solve_time=time.perf_counter() - t0)
+        diag["energy"] = 0.5 * self._ml2 * thd * thd + self._mgl * (math.cos(th) - 1.0)
+        diag["funnel"] = V
+        diag["solve_time"] = time.perf_counter() - t0
         return Decision(u, diag, "; ".join(events) if events else None)
 
     def info(self) -> dict:
