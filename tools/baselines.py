@@ -1,9 +1,9 @@
-"""The 24 cases for every controller of the registry's study (GSMPC, single MPC, LQR, NMPC, tracking)
+"""The 24 cases for every controller of the registry's study (GSMPC, single MPC, LQR, NMPC, tracking, swingup)
 beside the time-optimal limit: the table of docs/comparison.md and docs/comparison_xd20.png.
 
 Usage (from the repository root)::
 
-    PYTHONPATH=$PWD python tools/baselines.py --jobs 2            # all five controllers
+    PYTHONPATH=$PWD python tools/baselines.py --jobs 2            # all six controllers
     PYTHONPATH=$PWD python tools/baselines.py --only nmpc --jobs 1  # one of them (the rest from the JSON)
     PYTHONPATH=$PWD python tools/baselines.py --render             # table and figure from the JSON only
 
@@ -48,6 +48,7 @@ CONTROLLERS = {
     "lqr": ("saturated LQR at θ = 0", "lqr"),
     "nmpc": ("nonlinear MPC (IPOPT)", "nmpc"),
     "tracking": ("planned move + TV-LQR, then GSMPC", "tracking"),
+    "swingup": ("swing-up (energy pump or planned), caught by GSMPC", "swingup"),
 }
 SOLVER = "daqp"
 FIGURE_CASE = ("pulse_xd20", "A")
