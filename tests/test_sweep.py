@@ -274,7 +274,7 @@ def test_sigterm_exits_128_plus_15_and_keeps_the_rows(tmp_path):
 @pytest.mark.parametrize("change, named", [
     (("plant.eta", "plant.etaa"), "plant.etaa"),
     (("values = [5.0, 10.0]", "values = [5.0, -1.0]"), "plant.eta"),
-    (("initial.theta\"\ngrid = { start = -0.3, stop = 0.3", "initial.theta\"\ngrid = { start = -0.3, stop = 1.8"),
+    (("initial.theta\"\ngrid = { start = -0.3, stop = 0.3", "initial.theta\"\ngrid = { start = -0.3, stop = 2e4"),
      "initial.theta"),
     (('controllers = ["gsmpc", "single"]', 'controllers = ["gsmpc", "nope"]'), "sweep.controllers"),
     (('case = "A"', 'case = "E"'), "sweep.case"),
