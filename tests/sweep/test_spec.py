@@ -41,7 +41,7 @@ def write(tmp_path, text, name="s.toml"):
 @pytest.mark.parametrize("change, named", [
     (("plant.eta", "plant.etaa"), "plant.etaa"),
     (("values = [5.0, 10.0]", "values = [5.0, -1.0]"), "plant.eta"),
-    (("initial.theta\"\ngrid = { start = -0.3, stop = 0.3", "initial.theta\"\ngrid = { start = -0.3, stop = 1.8"),
+    (("initial.theta\"\ngrid = { start = -0.3, stop = 0.3", "initial.theta\"\ngrid = { start = -0.3, stop = 2e4"),
      "initial.theta"),
     (('controllers = ["gsmpc", "single"]', 'controllers = ["gsmpc", "nope"]'), "sweep.controllers"),
     (('case = "A"', 'case = "E"'), "sweep.case"),
@@ -101,8 +101,8 @@ random = { distribution = "uniform", low = 5.0, high = 20.0, n = 10, seed = 3 }
 def test_shipped_sweeps_parse():
     for name in shipped_sweeps():
         spec = load_sweep(name)
-        assert spec.runs > 0 and "gsmpc" in spec.controllers
-        assert name == "horizon" or "single" in spec.controllers  # the maps compare the paper's baseline
+        assert spec.runs > 0 and ("gsmpc" in spec.controllers or name == "roa_circle_lqr")  # that one: the catcher
+        assert name in ("horizon", "roa_circle_lqr") or "single" in spec.controllers  # the maps compare the paper's baseline
 
 
 def test_a_sweep_refuses_list_valued_axes_and_bad_points(tmp_path):
