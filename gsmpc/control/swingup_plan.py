@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.params import PARAMS, Params
-from .trajectory import Plan, PlanError, _ipopt, _rk4, casadi_dynamics
+from .trajectory import Plan, PlanError, use_ipopt, rk4, casadi_dynamics
 
 __all__ = ["HANGING", "GUESSES", "SwingUpPlanSettings", "SwingUpOptimum", "time_optimal_swingup", "plan_swingup",
            "SWINGUP_FORCE_RESERVE"]
@@ -131,7 +131,7 @@ def _free_time(F, distance: float | None, u_lim: float, N: int, tol: float, u0: 
     opti.set_initial(Xs[0, :], np.linspace(0.0, distance or 0.0, N + 1))
     opti.set_initial(Xs[2, :], np.linspace(math.pi, end_theta, N + 1))
     opti.set_initial(Us, u0)
-    _ipopt(opti, tol)
+    use_ipopt(opti, tol)
     sol = opti.solve()
     return float(sol.value(T)), np.asarray(sol.value(Xs)).T, np.atleast_1d(sol.value(Us))
 
@@ -155,7 +155,7 @@ def time_optimal_swingup(distance: float | None = 0.0, p: Params = PARAMS, force
     if distance is not None and not math.isfinite(distance):
         raise ValueError(f"swing-up distance must be finite [m] or None, got {distance!r}")
     t0 = time.perf_counter()
-    F = _rk4(casadi_dynamics(p), substeps)
+    F = rk4(casadi_dynamics(p), substeps)
     u_lim = p.u_max - force_reserve
     best = None
     errors = []
@@ -190,7 +190,7 @@ def _on_grid(F, distance: float, n: int, opt: SwingUpOptimum, s: SwingUpPlanSett
     for i in range(4):
         opti.set_initial(Xs[i, :], np.interp(tg, opt.t, opt.X[:, i]))
     opti.set_initial(Us, np.interp(tg[:-1], opt.t[:-1], opt.u))
-    _ipopt(opti, s.tol)
+    use_ipopt(opti, s.tol)
     sol = opti.solve()
     return np.asarray(sol.value(Xs)).T, np.atleast_1d(sol.value(Us))
 
@@ -219,7 +219,7 @@ def plan_swingup(distance: float = 0.0, p: Params = PARAMS, settings: SwingUpPla
             raise
         opt = time_optimal_swingup(distance, p, s.force_reserve, s.free_intervals, s.substeps, s.tol,
                                    GUESSES[s.starts:])
-    F = _rk4(casadi_dynamics(p), s.substeps)
+    F = rk4(casadi_dynamics(p), s.substeps)
     n0 = max(1, math.ceil(opt.T / s.Ts - 1e-6))
     last: Exception | None = None
     for n in range(n0, n0 + GRID_RETRIES + 1):

@@ -47,7 +47,7 @@ from ..files import atomic_write
 from ..model.params import PARAMS, Params
 
 __all__ = ["FORCE_RESERVE", "THETA_LIMIT", "PlanSettings", "Plan", "PlanError", "plan_move", "get_plan",
-           "plan_key", "cache_dir", "CODE_VERSION", "CACHE_ENV", "casadi_dynamics", "PlanCache"]
+           "plan_key", "cache_dir", "CODE_VERSION", "CACHE_ENV", "casadi_dynamics", "PlanCache", "rk4", "use_ipopt"]
 
 #: Force held back from the bound [N]: the plan uses |u| <= u_max - FORCE_RESERVE, so the
 #: tracking feedback has this much authority left at the plan's saturated arcs. 10 N covers a
@@ -169,7 +169,7 @@ def casadi_dynamics(p: Params = PARAMS):
     return ca.Function("f", [X, u], [ca.vertcat(xd, xdd, thd, thdd)])
 
 
-def _rk4(f, substeps: int):
+def rk4(f, substeps: int):
     import casadi as ca
 
     X = ca.MX.sym("X", 4)
@@ -185,7 +185,7 @@ def _rk4(f, substeps: int):
     return ca.Function("F", [X, u, h], [Xk])
 
 
-def _ipopt(opti, tol: float) -> None:
+def use_ipopt(opti, tol: float) -> None:
     opti.solver("ipopt", {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
                           "ipopt.tol": tol, "ipopt.max_iter": 3000})
 
@@ -215,7 +215,7 @@ def _free_time(F, distance: float, s: PlanSettings, p: Params):
     opti.set_initial(T, T0)
     opti.set_initial(Xs[0, :], np.linspace(0.0, distance, N + 1))
     opti.set_initial(Xs[1, :], distance / T0)
-    _ipopt(opti, s.tol)
+    use_ipopt(opti, s.tol)
     sol = opti.solve()
     return float(sol.value(T)), np.asarray(sol.value(Xs)).T, np.atleast_1d(sol.value(Us))
 
@@ -234,7 +234,7 @@ def _on_grid(F, distance: float, n: int, guess_t, guess_X, guess_u, s: PlanSetti
     for i in range(4):
         opti.set_initial(Xs[i, :], np.interp(tg, guess_t, guess_X[:, i]))
     opti.set_initial(Us, np.interp(tg[:-1], guess_t[:-1], guess_u))
-    _ipopt(opti, s.tol)
+    use_ipopt(opti, s.tol)
     sol = opti.solve()
     return np.asarray(sol.value(Xs)).T, np.atleast_1d(sol.value(Us))
 
@@ -256,7 +256,7 @@ def plan_move(distance: float, p: Params = PARAMS, settings: PlanSettings = Plan
     s = settings
     if abs(distance) < 1e-9:  # nothing to do: stay at rest
         return Plan(0.0, s.Ts, np.zeros((1, 4)), np.zeros(0), 0.0, time.perf_counter() - t0)
-    F = _rk4(casadi_dynamics(p), s.substeps)
+    F = rk4(casadi_dynamics(p), s.substeps)
     try:
         T, X1, u1 = _free_time(F, distance, s, p)
     except RuntimeError as e:

@@ -19,8 +19,8 @@ from ..control.estimator import EstimatorSettings
 from ..plant.sensors import SensorSettings
 from ..settings import SettingsError, apply
 from .disturbances import DISTURBANCES, MIN_HOLD, DisturbanceSpec
-from .scenario_rules import (_INITIAL_RULES, _PLANT_RULES, _SENSOR_RULES, ESTIMATOR_KINDS, INITIAL_KEYS, PLANT_KEYS,
-                             SCENARIO_KEYS, _dotted, _frozen, _is_number, _Number, check_controller)
+from .scenario_rules import (INITIAL_RULES, PLANT_RULES, SENSOR_RULES, ESTIMATOR_KINDS, INITIAL_KEYS, PLANT_KEYS,
+                             SCENARIO_KEYS, dotted_keys, frozen_value, is_number, NumberRule, check_controller)
 
 if TYPE_CHECKING:
     from .scenarios import Scenario
@@ -52,13 +52,13 @@ def _keys(table: Mapping, rules: Mapping, key: str, err) -> dict[str, Any]:
         msg = rules[k](v)
         if msg:
             raise err(f"{key}.{k}", msg)
-        out[k] = float(v) if _is_number(v) else v
+        out[k] = float(v) if is_number(v) else v
     return out
 
 
 def _time_or_force(unit: str):
     """Times [s] must be >= 0; forces [N] finite."""
-    return _Number(lambda x: x >= 0, ">= 0") if unit == "s" else _Number(lambda x: True, "finite")
+    return NumberRule(lambda x: x >= 0, ">= 0") if unit == "s" else NumberRule(lambda x: True, "finite")
 
 
 def _disturbance(key: str, v, err) -> dict[str, Any]:
@@ -70,8 +70,8 @@ def _disturbance(key: str, v, err) -> dict[str, Any]:
     cls = DISTURBANCES.load(kind)
     rules = {k: _time_or_force(unit) for k, (unit, _) in cls.KEYS.items()}
     if kind == "gauss":
-        rules["sigma"] = _Number(lambda x: x >= 0, ">= 0")
-        rules["hold"] = _Number(lambda x: x >= MIN_HOLD, f">= {MIN_HOLD:g} (the physics step)")
+        rules["sigma"] = NumberRule(lambda x: x >= 0, ">= 0")
+        rules["hold"] = NumberRule(lambda x: x >= MIN_HOLD, f">= {MIN_HOLD:g} (the physics step)")
     values = _keys(table, rules, key, err)
     missing = [k for k, (_, default) in cls.KEYS.items() if default is None and k not in values]
     if missing:
@@ -85,18 +85,18 @@ def _disturbance(key: str, v, err) -> dict[str, Any]:
 
 
 def _sensor(v, err):
-    values = _keys(_table(v, "sensor", err), _SENSOR_RULES, "sensor", err)
+    values = _keys(_table(v, "sensor", err), SENSOR_RULES, "sensor", err)
     return {"sensor": SensorSettings(**values)}  # it makes ``measure`` a tuple
 
 
 def _controller(v, err):
     """[scenario.controller]: kind and that kind's settings, by name (``ControllerConfig.settings_keys``)."""
-    values = _dotted(_table(v, "controller", err))
+    values = dotted_keys(_table(v, "controller", err))
     try:
         check_controller(values)
     except SettingsError as e:
         raise err(*str(e).split(" ", 1)) from None
-    return {"controller": tuple((k, _frozen(x)) for k, x in values.items())}
+    return {"controller": tuple((k, frozen_value(x)) for k, x in values.items())}
 
 
 def _estimator_kind(v):
@@ -107,7 +107,7 @@ def _estimator_kind(v):
 
 def _estimator(v, err):
     """[scenario.estimator]: kind, and the filter's settings by name (``EstimatorSettings``)."""
-    table = _dotted(_table(v, "estimator", err))
+    table = dotted_keys(_table(v, "estimator", err))
     if "kind" in table:  # else the default rule (``Scenario.estimator_for``), with these settings
         msg = _estimator_kind(table["kind"])
         if msg:
@@ -118,16 +118,16 @@ def _estimator(v, err):
     except SettingsError as e:
         text = str(e).replace("valid keys: ", "valid keys: kind, ", 1)
         raise err(*text.split(" ", 1)) from None
-    return {"estimator": table.get("kind"), "estimator_settings": tuple((k, _frozen(x)) for k, x in rest.items())}
+    return {"estimator": table.get("kind"), "estimator_settings": tuple((k, frozen_value(x)) for k, x in rest.items())}
 
 
 def _plant(v, err):
-    values = _keys(_table(v, "plant", err), _PLANT_RULES, "plant", err)
+    values = _keys(_table(v, "plant", err), PLANT_RULES, "plant", err)
     return {"plant": tuple((k, values[k]) for k in PLANT_KEYS if k in values)}
 
 
 def _initial(v, err):
-    values = _keys(_table(v, "initial", err), _INITIAL_RULES, "initial", err)
+    values = _keys(_table(v, "initial", err), INITIAL_RULES, "initial", err)
     return {"initial": tuple(values.get(k, 0.0) for k in INITIAL_KEYS)}
 
 
@@ -163,7 +163,7 @@ def parse_scenarios(doc: Mapping[str, Any], source: str) -> dict[str, Scenario]:
                 msg = SCENARIO_KEYS[k][0](v)
                 if msg:
                     raise err(k, msg)
-                kw[k] = float(v) if _is_number(v) and k not in ("seed",) else v
+                kw[k] = float(v) if is_number(v) and k not in ("seed",) else v
             else:
                 valid = ", ".join(list(SCENARIO_KEYS) + [f"[{s}]" for s in SUBTABLES])
                 raise err(k, f"is not a scenario key; valid keys: {valid}")

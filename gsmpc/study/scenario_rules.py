@@ -18,7 +18,9 @@ from ..settings import SettingsError
 from .disturbances import DEFAULT_SEED
 
 __all__ = ["MAX_INITIAL_THETA", "DEFAULT_DURATION", "MIN_DURATION", "MAX_NAME", "MAX_DURATION", "CASES", "PLANT_KEYS", "INITIAL_KEYS",
-           "NAME_RE", "OWN_ESTIMATOR", "ESTIMATOR_KINDS", "SCENARIO_KEYS", "check_controller"]
+           "NAME_RE", "OWN_ESTIMATOR", "ESTIMATOR_KINDS", "SCENARIO_KEYS", "check_controller", "PLANT_RULES",
+           "INITIAL_RULES", "SENSOR_RULES", "NumberRule", "is_number", "string_rule", "cases_rule", "frozen_value",
+           "dotted_keys"]
 
 #: Simulated time per case [s]. The paper's figures are not labelled with a length; 30 s covers
 #: both pulses (8-9 s, 15-16 s), 5 s of recovery after each and the settling of x_d = 40 by 15 s,
@@ -60,11 +62,11 @@ ESTIMATOR_KINDS = (*ESTIMATORS, OWN_ESTIMATOR)
 
 
 
-def _is_number(v: Any) -> bool:
+def is_number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
-class _Number:
+class NumberRule:
     """A check of one numeric key: a finite number for which ``rule`` holds, ``text`` saying the
     rule in messages. (A class, not a closure: the check runs at call time, where mutation
     testing can switch its variants on.)"""
@@ -73,14 +75,14 @@ class _Number:
         self.rule, self.text = rule, text
 
     def __call__(self, v) -> str | None:
-        if not _is_number(v):
+        if not is_number(v):
             return f"must be a number ({self.text}), got {v!r}"
         if not math.isfinite(v) or not self.rule(v):
             return f"must be {self.text}, got {v!r}"
         return None
 
 
-def _string(v):
+def string_rule(v):
     return None if isinstance(v, str) else f"must be a string, got {v!r}"
 
 
@@ -104,7 +106,7 @@ def _bool(v):
     return None if isinstance(v, bool) else f"must be true or false, got {v!r}"
 
 
-def _cases(v):
+def cases_rule(v):
     if not isinstance(v, list) or not v or not all(isinstance(c, str) for c in v):
         return f"must be a non-empty list of case letters from {list(CASES)}, got {v!r}"
     bad = [c for c in v if c not in CASES]
@@ -118,33 +120,33 @@ def _cases(v):
 #: Top-level keys of a [[scenario]] table -> (check, unit, meaning). Sub-tables are below.
 SCENARIO_KEYS: dict[str, tuple[Callable[[Any], str | None], str, str]] = {
     "name": (_name, "", "required; lowercase letters, digits, '_' and '-'"),
-    "x_d": (_Number(lambda v: abs(v) <= 1e4, "finite, |x_d| <= 1e4"), "m", "required; the target cart position"),
-    "duration": (_Number(lambda v: MIN_DURATION <= v <= MAX_DURATION, f">= {MIN_DURATION:g} and <= {MAX_DURATION:g}"), "s",
+    "x_d": (NumberRule(lambda v: abs(v) <= 1e4, "finite, |x_d| <= 1e4"), "m", "required; the target cart position"),
+    "duration": (NumberRule(lambda v: MIN_DURATION <= v <= MAX_DURATION, f">= {MIN_DURATION:g} and <= {MAX_DURATION:g}"), "s",
                  f"simulated time per case (default {DEFAULT_DURATION:g})"),
-    "cases": (_cases, "", "cases to run (default [\"A\",\"B\",\"C\",\"D\"])"),
+    "cases": (cases_rule, "", "cases to run (default [\"A\",\"B\",\"C\",\"D\"])"),
     "seed": (_seed, "", f"noise seed (default {DEFAULT_SEED})"),
-    "settle_by": (_Number(lambda v: v > 0, "> 0"), "s", "case A's settle deadline (default: derived)"),
+    "settle_by": (NumberRule(lambda v: v > 0, "> 0"), "s", "case A's settle deadline (default: derived)"),
     "allow_fall": (_bool, "", "true: the pole may pass 90 deg (a swing-up); the run is not stopped at a fall and a "
                    "fall is no failure (default false)"),
-    "cart_bound": (_Number(lambda v: v > 0, "> 0"), "m", "|x - x_d| must stay within this for the whole run "
+    "cart_bound": (NumberRule(lambda v: v > 0, "> 0"), "m", "|x - x_d| must stay within this for the whole run "
                    "(default: no bound)"),
-    "figure": (_string, "", "the figure this scenario reproduces (for the description)"),
-    "description": (_string, "", "one line of text (default: generated from the keys)"),
+    "figure": (string_rule, "", "the figure this scenario reproduces (for the description)"),
+    "description": (string_rule, "", "one line of text (default: generated from the keys)"),
 }
 
-_PLANT_RULES = {
-    "M": _Number(lambda v: v > 0, "> 0"),
-    "m": _Number(lambda v: v > 0, "> 0"),
-    "l": _Number(lambda v: v > 0, "> 0"),
-    "eta": _Number(lambda v: v >= 0, ">= 0"),
+PLANT_RULES = {
+    "M": NumberRule(lambda v: v > 0, "> 0"),
+    "m": NumberRule(lambda v: v > 0, "> 0"),
+    "l": NumberRule(lambda v: v > 0, "> 0"),
+    "eta": NumberRule(lambda v: v >= 0, ">= 0"),
 }
-_INITIAL_RULES = {
-    "x": _Number(lambda v: abs(v) <= 1e4, "finite, |x| <= 1e4"),
-    "x_dot": _Number(lambda v: True, "finite"),
-    "theta": _Number(lambda v: abs(v) <= MAX_INITIAL_THETA,
+INITIAL_RULES = {
+    "x": NumberRule(lambda v: abs(v) <= 1e4, "finite, |x| <= 1e4"),
+    "x_dot": NumberRule(lambda v: True, "finite"),
+    "theta": NumberRule(lambda v: abs(v) <= MAX_INITIAL_THETA,
                      "finite, |theta| <= 1e4 (any angle: 0 upright, pi hanging; theta and theta + 2 pi "
                      "are the same pole)"),
-    "theta_dot": _Number(lambda v: True, "finite"),
+    "theta_dot": NumberRule(lambda v: True, "finite"),
 }
 
 def _measure(v):
@@ -153,27 +155,27 @@ def _measure(v):
     return None
 
 
-_SENSOR_RULES = {
+SENSOR_RULES = {
     "measure": _measure,
-    "x_resolution": _Number(lambda v: 0 <= v <= 1, ">= 0 and <= 1 (an encoder count, in m)"),
-    "theta_resolution": _Number(lambda v: 0 <= v <= 0.1, ">= 0 and <= 0.1 (an encoder count, in rad)"),
-    "x_sigma": _Number(lambda v: 0 <= v <= 1, ">= 0 and <= 1 (in m)"),
-    "theta_sigma": _Number(lambda v: 0 <= v <= 0.1, ">= 0 and <= 0.1 (in rad)"),
-    "delay": _Number(lambda v: 0 <= v <= MAX_DELAY, f">= 0 and <= {MAX_DELAY:g} (in s, whole control periods)"),
+    "x_resolution": NumberRule(lambda v: 0 <= v <= 1, ">= 0 and <= 1 (an encoder count, in m)"),
+    "theta_resolution": NumberRule(lambda v: 0 <= v <= 0.1, ">= 0 and <= 0.1 (an encoder count, in rad)"),
+    "x_sigma": NumberRule(lambda v: 0 <= v <= 1, ">= 0 and <= 1 (in m)"),
+    "theta_sigma": NumberRule(lambda v: 0 <= v <= 0.1, ">= 0 and <= 0.1 (in rad)"),
+    "delay": NumberRule(lambda v: 0 <= v <= MAX_DELAY, f">= 0 and <= {MAX_DELAY:g} (in s, whole control periods)"),
 }
 
 
-def _frozen(v):
+def frozen_value(v):
     """A setting's value as a Scenario holds it (hashable: lists become tuples)."""
-    return tuple(_frozen(x) for x in v) if isinstance(v, (list, tuple)) else v
+    return tuple(frozen_value(x) for x in v) if isinstance(v, (list, tuple)) else v
 
 
-def _dotted(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+def dotted_keys(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     """A TOML table with sub-tables as dotted keys: {"plan": {"force_reserve": 5}} -> {"plan.force_reserve": 5}."""
     out: dict[str, Any] = {}
     for k, v in table.items():
         if isinstance(v, dict):
-            out.update(_dotted(v, f"{prefix}{k}."))
+            out.update(dotted_keys(v, f"{prefix}{k}."))
         else:
             out[prefix + k] = v
     return out

@@ -22,9 +22,9 @@ from ..model.params import PARAMS, Params
 from ..plant.sensors import ENCODERS, SensorSettings
 from .disturbances import DEFAULT_SEED, DISTURBANCES, Disturbance, DisturbanceSpec
 from .scenario_file import MAX_FILE_BYTES, ScenarioFileError, load_scenarios, parse_scenarios, read_toml  # noqa: F401
-from .scenario_rules import (_INITIAL_RULES, _PLANT_RULES, CASES, DEFAULT_DURATION, ESTIMATOR_KINDS,  # noqa: F401
+from .scenario_rules import (INITIAL_RULES, PLANT_RULES, CASES, DEFAULT_DURATION, ESTIMATOR_KINDS,  # noqa: F401
                              INITIAL_KEYS, MAX_DURATION, MAX_NAME, MIN_DURATION, OWN_ESTIMATOR, PLANT_KEYS,
-                             SCENARIO_KEYS, _cases, _frozen, _string, check_controller)
+                             SCENARIO_KEYS, cases_rule, frozen_value, string_rule, check_controller)
 
 __all__ = ["CASES", "Scenario", "SCENARIOS", "SHIPPED_FILES", "get_scenario", "load_scenarios",
            "parse_scenarios", "shipped_scenarios", "all_shipped", "DEFAULT_DURATION", "MAX_DURATION", "UnknownScenario",
@@ -204,7 +204,7 @@ def validate(sc: "Scenario") -> None:
         check(key, SCENARIO_KEYS[key][0], getattr(sc, key))
     if not isinstance(sc.cases, (list, tuple)):
         raise ValueError(f"cases must be a list of case letters from {list(CASES)}, got {sc.cases!r}")
-    check("cases", _cases, list(sc.cases))
+    check("cases", cases_rule, list(sc.cases))
     object.__setattr__(sc, "cases", tuple(sc.cases))
     if sc.settle_by is not None:
         check("settle_by", SCENARIO_KEYS["settle_by"][0], sc.settle_by)
@@ -212,7 +212,7 @@ def validate(sc: "Scenario") -> None:
     if sc.cart_bound is not None:
         check("cart_bound", SCENARIO_KEYS["cart_bound"][0], sc.cart_bound)
     for key in ("figure", "text"):
-        check(key, _string, getattr(sc, key))
+        check(key, string_rule, getattr(sc, key))
     plant = sc.plant
     if not isinstance(plant, tuple) or not all(isinstance(kv, tuple) and len(kv) == 2 for kv in plant):
         raise ValueError(f"plant must be (key, value) pairs of {', '.join(PLANT_KEYS)}, got {plant!r}")
@@ -220,14 +220,14 @@ def validate(sc: "Scenario") -> None:
     if len(set(keys)) != len(keys):
         raise ValueError(f"plant sets a key twice: {keys}")
     for k, v in plant:
-        if k not in _PLANT_RULES:
+        if k not in PLANT_RULES:
             raise ValueError(f"plant.{k} is not a plant key; valid keys: {', '.join(PLANT_KEYS)}")
-        check(f"plant.{k}", _PLANT_RULES[k], v)
+        check(f"plant.{k}", PLANT_RULES[k], v)
     initial = tuple(sc.initial) if isinstance(sc.initial, (list, tuple)) else sc.initial
     if not isinstance(initial, tuple) or len(initial) != len(INITIAL_KEYS):
         raise ValueError(f"initial must be the four numbers [{', '.join(INITIAL_KEYS)}], got {sc.initial!r}")
     for k, v in zip(INITIAL_KEYS, initial):
-        check(f"initial.{k}", _INITIAL_RULES[k], v)
+        check(f"initial.{k}", INITIAL_RULES[k], v)
     object.__setattr__(sc, "initial", tuple(float(v) for v in initial))
     for key in ("f_m", "f_M"):
         spec = getattr(sc, key)
@@ -243,7 +243,7 @@ def validate(sc: "Scenario") -> None:
         pairs = getattr(sc, key)
         if not isinstance(pairs, tuple) or not all(isinstance(kv, tuple) and len(kv) == 2 for kv in pairs):
             raise ValueError(f"{key} must be (key, value) pairs, got {pairs!r}")
-        object.__setattr__(sc, key, tuple((k, _frozen(v)) for k, v in pairs))
+        object.__setattr__(sc, key, tuple((k, frozen_value(v)) for k, v in pairs))
     check_controller(dict(sc.controller))
     apply(EstimatorSettings(), dict(sc.estimator_settings), "estimator.")
     if not isinstance(sc.sensor, SensorSettings):

@@ -54,3 +54,23 @@ def test_part_stays_below(part):
 
 def test_files_module_imports_nothing_of_gsmpc():
     assert imported(PKG / "files.py") == set()
+
+
+def private_imports(path: Path) -> list[str]:
+    """``from gsmpc... import _name`` in ``path``: a private name taken from another module."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.ImportFrom) and (node.level or (node.module or "").startswith("gsmpc")):
+            out += [a.name for a in node.names if a.name.startswith("_") and not a.name.startswith("__")]
+    return out
+
+
+def test_private_imports_finds_them(tmp_path):
+    f = tmp_path / "m.py"
+    f.write_text("from .a import b, _c\nfrom gsmpc.x import _d as e\nfrom os import _exit\nfrom . import __version__\n")
+    assert private_imports(f) == ["_c", "_d"]
+
+
+def test_no_module_takes_another_modules_private_names():
+    bad = {str(f.relative_to(PKG.parent)): names for f in sorted(PKG.rglob("*.py")) if (names := private_imports(f))}
+    assert bad == {}
