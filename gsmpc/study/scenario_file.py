@@ -1,10 +1,13 @@
 """Scenario files: the TOML reader and parser of ``[[scenario]]`` tables.
 
-``load_scenarios(path)`` reads a user's file (``read_toml``: a bounded, regular UTF-8 file) and
-``parse_scenarios`` turns the document into ``Scenario`` objects: each top-level key by its rule
-(``scenario_rules.SCENARIO_KEYS``), each sub-table by its parser (``SUBTABLES``). A bad file
-raises ``ScenarioFileError`` naming the file, the scenario, the key and what is allowed; the rules
-that tie keys together are ``Scenario``'s own (``gsmpc.study.scenarios.validate``).
+``read_scenario_file(path, build)`` reads a user's file (``read_toml``: a bounded, regular UTF-8
+file) and ``parse_scenario_tables(doc, source, build)`` turns the document into scenarios: each
+top-level key by its rule (``scenario_rules.SCENARIO_KEYS``), each sub-table by its parser
+(``SUBTABLES``), then ``build(**keys, source=source)``. ``gsmpc.study.scenarios`` passes its
+``Scenario`` as ``build`` (its ``parse_scenarios`` and ``load_scenarios``), so this module
+stands below it. A bad file raises ``ScenarioFileError`` naming the file, the scenario, the key and
+what is allowed; the rules that tie keys together are ``Scenario``'s own
+(``gsmpc.study.scenarios.validate``), and a ValueError of ``build`` is reported the same way.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ import stat
 import tomllib
 from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Mapping
+from typing import Any, Callable, Mapping, TypeVar
 
 from ..control.estimator import EstimatorSettings
 from ..plant.sensors import SensorSettings
@@ -22,10 +25,9 @@ from .disturbances import DISTURBANCES, MIN_HOLD, DisturbanceSpec
 from .scenario_rules import (INITIAL_RULES, PLANT_RULES, SENSOR_RULES, ESTIMATOR_KINDS, INITIAL_KEYS, PLANT_KEYS,
                              SCENARIO_KEYS, dotted_keys, frozen_value, is_number, NumberRule, check_controller)
 
-if TYPE_CHECKING:
-    from .scenarios import Scenario
+S = TypeVar("S")
 
-__all__ = ["ScenarioFileError", "SUBTABLES", "parse_scenarios", "load_scenarios", "read_toml", "MAX_FILE_BYTES"]
+__all__ = ["ScenarioFileError", "SUBTABLES", "parse_scenario_tables", "read_scenario_file", "read_toml", "MAX_FILE_BYTES"]
 
 
 class ScenarioFileError(ValueError):
@@ -135,8 +137,9 @@ SUBTABLES.update({"f_m": partial(_disturbance, "f_m"), "f_M": partial(_disturban
                   "initial": _initial, "sensor": _sensor, "estimator": _estimator, "controller": _controller})
 
 
-def parse_scenarios(doc: Mapping[str, Any], source: str) -> dict[str, Scenario]:
-    """Scenarios from a parsed TOML document; ``source`` names the file in messages."""
+def parse_scenario_tables(doc: Mapping[str, Any], source: str, build: Callable[..., S]) -> dict[str, S]:
+    """Scenarios from a parsed TOML document, each made by ``build``; ``source`` names the file in
+    messages."""
     if set(doc) - {"scenario"}:
         extra = sorted(set(doc) - {"scenario"})[0]
         raise ScenarioFileError(f"{source}: unknown top-level key {extra!r}; a scenario file holds "
@@ -144,7 +147,7 @@ def parse_scenarios(doc: Mapping[str, Any], source: str) -> dict[str, Scenario]:
     tables = doc.get("scenario")
     if not isinstance(tables, list) or not tables:
         raise ScenarioFileError(f"{source}: no [[scenario]] tables")
-    out: dict[str, Scenario] = {}
+    out: dict[str, S] = {}
     for i, t in enumerate(tables, 1):
         label = f"scenario #{i}"
         if isinstance(t, dict) and isinstance(t.get("name"), str):
@@ -176,10 +179,8 @@ def parse_scenarios(doc: Mapping[str, Any], source: str) -> dict[str, Scenario]:
             kw["cases"] = tuple(kw["cases"])
         if "description" in kw:
             kw["text"] = kw.pop("description")
-        try:  # the rules that tie keys together live in Scenario itself
-            from .scenarios import Scenario  # here: scenarios imports this module
-
-            out[kw["name"]] = Scenario(**kw, source=source)
+        try:  # the rules that tie keys together live in the scenario type itself
+            out[kw["name"]] = build(**kw, source=source)
         except ValueError as e:
             raise ScenarioFileError(f"{source}: {label}: {e}") from None
     return out
@@ -212,8 +213,8 @@ def read_toml(path) -> dict[str, Any]:
         raise ValueError(f"malformed TOML: {e}") from None
 
 
-def load_scenarios(path) -> dict[str, Scenario]:
-    """The scenarios of a TOML file, by name, in file order."""
+def read_scenario_file(path, build: Callable[..., S]) -> dict[str, S]:
+    """The scenarios of a TOML file, by name, in file order, each made by ``build``."""
     path = Path(path)
     try:
         doc = read_toml(path)
@@ -221,4 +222,4 @@ def load_scenarios(path) -> dict[str, Scenario]:
         raise ScenarioFileError(f"{path}: cannot read the scenario file ({e.strerror or e})") from None
     except ValueError as e:
         raise ScenarioFileError(f"{path}: {e}") from None
-    return parse_scenarios(doc, str(path))
+    return parse_scenario_tables(doc, str(path), build)

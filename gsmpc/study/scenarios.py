@@ -21,7 +21,7 @@ from ..settings import apply
 from ..model.params import PARAMS, Params
 from ..plant.sensors import ENCODERS, SensorSettings
 from .disturbances import DEFAULT_SEED, DISTURBANCES, Disturbance, DisturbanceSpec
-from .scenario_file import MAX_FILE_BYTES, ScenarioFileError, load_scenarios, parse_scenarios, read_toml  # noqa: F401
+from .scenario_file import MAX_FILE_BYTES, ScenarioFileError, parse_scenario_tables, read_scenario_file, read_toml  # noqa: F401
 from .scenario_rules import (INITIAL_RULES, PLANT_RULES, CASES, DEFAULT_DURATION, ESTIMATOR_KINDS,  # noqa: F401
                              INITIAL_KEYS, MAX_DURATION, MAX_NAME, MIN_DURATION, OWN_ESTIMATOR, PLANT_KEYS,
                              SCENARIO_KEYS, cases_rule, frozen_value, string_rule, check_controller)
@@ -252,6 +252,17 @@ def validate(sc: "Scenario") -> None:
         sc.sensor.delay_steps(DEFAULT_TS)
     except ValueError as e:
         raise ValueError(f"sensor.delay: {e}") from None
+
+
+def parse_scenarios(doc: Mapping[str, Any], source: str) -> dict[str, Scenario]:
+    """Scenarios from a parsed TOML document (``[[scenario]]`` tables); ``source`` names the file
+    in messages. Raises ScenarioFileError."""
+    return parse_scenario_tables(doc, source, Scenario)
+
+
+def load_scenarios(path) -> dict[str, Scenario]:
+    """The scenarios of a TOML file, by name, in file order. Raises ScenarioFileError."""
+    return read_scenario_file(path, Scenario)
 
 
 #: The scenario files shipped in the package: group -> file name beside this module. "paper" is

@@ -74,3 +74,60 @@ def test_private_imports_finds_them(tmp_path):
 def test_no_module_takes_another_modules_private_names():
     bad = {str(f.relative_to(PKG.parent)): names for f in sorted(PKG.rglob("*.py")) if (names := private_imports(f))}
     assert bad == {}
+
+
+def module_graph() -> dict[str, set[str]]:
+    """gsmpc's modules -> the gsmpc modules each imports (anywhere in it: a lazy import inside a
+    function is an arrow too), packages resolved to their __init__."""
+    names = {".".join(f.relative_to(PKG.parent).with_suffix("").parts).removesuffix(".__init__"): f
+             for f in PKG.rglob("*.py")}
+
+    def resolve(m: str) -> str | None:
+        while m and m not in names:  # "from gsmpc.x import name": the module gsmpc.x
+            m = m.rpartition(".")[0]
+        return m or None
+
+    return {mod: {r for m in imported(f) if (r := resolve(m)) and r != mod} for mod, f in names.items()}
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan)."""
+    index, low, stack, on, out, n = {}, {}, [], set(), [], [0]
+
+    def visit(v):
+        index[v] = low[v] = n[0]
+        n[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_cycles_finds_a_loop_and_only_loops():
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert cycles({"a": {"b"}, "b": set()}) == []
+
+
+def test_no_two_modules_import_each_other_even_lazily():
+    graph = module_graph()
+    assert "gsmpc.study.scenario_file" in graph["gsmpc.study.scenarios"]
+    assert cycles(graph) == []
