@@ -60,6 +60,7 @@ ESTIMATE_FIELDS: tuple[Field, ...] = (
     Field("d_cart_hat", "N", "number", "estimated constant disturbance on the cart (like f_M, > 0 along -x)"),
     Field("d_pole_hat", "N", "number", "estimated constant disturbance on the pole (like f_m, > 0 along -x)"),
 )
+ESTIMATE_KEYS = tuple(f.name for f in ESTIMATE_FIELDS)  # in z's order: X, then d
 
 
 class Estimate(NamedTuple):
@@ -285,8 +286,9 @@ class ScheduledKalman(Estimator):
         return self._predictions[self.nearest(z[2])](*z, u)
 
     def _filter(self, z, y, u: float) -> tuple:
-        zp = self._predict(z, u)
-        return self._corrections[self.nearest(zp[2])](*zp, *y)
+        near = self.nearest
+        zp = self._predictions[near(z[2])](*z, u)
+        return self._corrections[near(zp[2])](*zp, *y)
 
     def predict(self, z, u) -> np.ndarray:
         return np.array(self._predict(_floats(z), float(u)))
@@ -297,9 +299,17 @@ class ScheduledKalman(Estimator):
     def update(self, y, u_last: float) -> Estimate:
         if self.n_delay or self.z is None:  # the delay line and the first reading: the general path
             return Estimator.update(self, y, u_last)
-        zl = self._zl = self._filter(self._zl, _floats(y), float(u_last))
+        zl = self._zl = self._filter(self._zl, y.tolist() if type(y) is np.ndarray else _floats(y), float(u_last))
         z = self._z = np.array(zl)
-        return Estimate(z[:4], z[4:])
+        est = self._last = Estimate(z[:4], z[4:])
+        return est
+
+    def row(self, y, est: Estimate) -> dict:
+        if est is not self._last:  # not this step's: the general row
+            return Estimator.row(self, y, est)
+        out = {} if self.exact else {"x_meas": float(y[0]), "theta_meas": float(y[self._theta])}
+        out.update(zip(ESTIMATE_KEYS, self._zl))  # the same floats, without indexing the arrays
+        return out
 
     @property
     def z(self):
@@ -309,6 +319,7 @@ class ScheduledKalman(Estimator):
     def z(self, value) -> None:
         self._z = value
         self._zl = None if value is None else _floats(value)
+        self._last = None
 
 
 def _floats(v) -> list[float]:
