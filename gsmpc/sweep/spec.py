@@ -136,17 +136,18 @@ def _scenario_tables(doc: Any, source: str) -> dict[str, dict]:
     return {t["name"]: t for t in tables if isinstance(t, dict) and isinstance(t.get("name"), str)}
 
 
-def _shipped_tables() -> dict[str, dict]:
-    out: dict[str, dict] = {}
+def _shipped_tables() -> dict[str, tuple[dict, str]]:
+    """Every shipped scenario's TOML table and the file it is in (paper.toml, beyond.toml)."""
+    out: dict[str, tuple[dict, str]] = {}
     for name in SHIPPED_FILES.values():
         text = resources.files("gsmpc.study").joinpath(name).read_text(encoding="utf-8")
-        out.update(_scenario_tables(tomllib.loads(text), name))
+        out.update({k: (t, name) for k, t in _scenario_tables(tomllib.loads(text), name).items()})
     return out
 
 
 def _base_table(name: str, scenario_file: Path | None, source: str) -> tuple[dict, str]:
     """The TOML table of the base scenario and the file it came from."""
-    pool: dict[str, tuple[dict, str]] = {k: (t, "paper.toml") for k, t in _shipped_tables().items()}
+    pool: dict[str, tuple[dict, str]] = _shipped_tables()
     if scenario_file is not None:
         try:
             doc = read_toml(scenario_file)

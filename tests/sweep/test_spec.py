@@ -138,3 +138,21 @@ def test_a_large_grid_says_that_it_is_being_built(tmp_path, monkeypatch):
     assert len(spec.points) == n * n >= PROGRESS_POINTS
     assert 10 <= len(calls) <= 11 and calls[0] == (0, n * n) and all(t == n * n for _, t in calls)
     assert [d for d, _ in calls] == sorted(d for d, _ in calls)
+
+
+def test_a_bad_point_names_the_shipped_file_its_base_scenario_is_in(tmp_path):
+    """A base scenario from beyond.toml is named as beyond.toml's, not paper.toml's, in the
+    scenario parser's message, and its points' scenarios say where they were read."""
+    from gsmpc.study.scenarios import all_shipped
+
+    base = '[sweep]\nname = "s"\ncase = "A"\ncontrollers = ["gsmpc"]\n[[sweep.axis]]\nkey = "duration"\n'
+    for scenario in ("pulse_xd1", "push_xd1_encoders"):
+        source = all_shipped()[scenario].source
+        path = write(tmp_path, base.replace('case', f'scenario = "{scenario}"\ncase') + "values = [0.01]\n")
+        with pytest.raises(SweepFileError) as e:
+            load_sweep(path)
+        assert str(e.value) == (f"{path}: axis 'duration' value 0.01 gives a bad scenario: {source}: scenario "
+                                f"{scenario!r}: duration must be >= 0.1 and <= 3600, got 0.01")
+        spec = load_sweep(write(tmp_path, base.replace('case', f'scenario = "{scenario}"\ncase') + "values = [1.0]\n"))
+        assert spec.scenarios[0].source == source
+    assert all_shipped()["push_xd1_encoders"].source == "beyond.toml"
