@@ -79,7 +79,9 @@ AXIS_KEYS: dict[str, str] = {
               ", ".join(f"{k} ({', '.join(v)})" for k, v in DISTRIBUTIONS.items()),
 }
 
-NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
+NAME_RE = re.compile(r"[A-Za-z0-9_-]+")  # the whole name (fullmatch: "$" would let a final newline in)
+#: A dotted scenario key (the whole key).
+KEY_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
 
 
 class SweepFileError(ValueError):
@@ -280,7 +282,7 @@ def _axis(t: Any, i: int, source: str) -> Axis:
     if unknown:
         raise _err(source, f"{where}.{unknown[0]}", f"is not an axis key; valid keys: {', '.join(AXIS_KEYS)}")
     key = t.get("key")
-    if not isinstance(key, str) or not re.match(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$", key):
+    if not isinstance(key, str) or not KEY_RE.fullmatch(key):
         raise _err(source, f"{where}.key", f"must be a dotted scenario key such as 'plant.eta', got {key!r}")
     if key == "name":
         raise _err(source, f"{where}.key", "'name' cannot be swept (it names the base scenario)")
@@ -337,7 +339,7 @@ def parse_sweep(doc: Mapping[str, Any], source: str, base_dir: Path | None = Non
         if req not in s:
             raise _err(source, f"sweep.{req}", f"is required ({SWEEP_KEYS[req]})")
     name = s["name"]
-    if not isinstance(name, str) or not NAME_RE.match(name):
+    if not isinstance(name, str) or not NAME_RE.fullmatch(name):
         raise _err(source, "sweep.name", f"must be letters, digits, '_' and '-', got {name!r}")
     case = s["case"]
     if case not in CASES:

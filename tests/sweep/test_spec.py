@@ -156,3 +156,20 @@ def test_a_bad_point_names_the_shipped_file_its_base_scenario_is_in(tmp_path):
         spec = load_sweep(write(tmp_path, base.replace('case', f'scenario = "{scenario}"\ncase') + "values = [1.0]\n"))
         assert spec.scenarios[0].source == source
     assert all_shipped()["push_xd1_encoders"].source == "beyond.toml"
+
+
+def test_a_name_or_an_axis_key_with_a_final_newline_is_refused(tmp_path):
+    """The whole name and the whole key must match (a regex's "$" also matches before a final
+    newline: "s\\n" was a sweep name, and OUT/s\\n.parquet its dataset)."""
+    from gsmpc.sweep.spec import parse_sweep
+
+    doc = {"sweep": {"name": "s\n", "scenario": "pulse_xd1", "case": "A", "controllers": ["gsmpc"],
+                     "axis": [{"key": "seed", "values": [0]}]}}
+    with pytest.raises(SweepFileError) as e:
+        parse_sweep(doc, "s.toml")
+    assert str(e.value) == "s.toml: sweep.name must be letters, digits, '_' and '-', got 's\\n'"
+    doc["sweep"].update(name="s", axis=[{"key": "x_d\n", "values": [1.0]}])
+    with pytest.raises(SweepFileError) as e:
+        parse_sweep(doc, "s.toml")
+    assert str(e.value) == ("s.toml: sweep.axis[0].key must be a dotted scenario key such as 'plant.eta', got "
+                            "'x_d\\n'")
