@@ -127,7 +127,7 @@ def _ticks(ax, xs, ys, x: str, y: str) -> None:
 def _check_axes(res: Results, x: str | None, y: str | None, need: int = 2) -> tuple[str, str]:
     if len(res.axes) < need:
         raise PlotError(f"{res.root}: a heatmap needs two axes; this sweep has {res.axes} (try --kind cdf)")
-    x = x or res.axes[0]
+    x = x or next(a for a in res.axes if a != y)  # --y alone: x is the first other axis
     y = y or next(a for a in res.axes if a != x)
     for k, opt in ((x, "--x"), (y, "--y")):
         if k not in res.axes:
