@@ -1,22 +1,14 @@
-"""A sweep's dataset is never lost, mixed or duplicated.
+"""A sweep's dataset (sweep/dataset.py): its columns and schema, part files written atomically and
+read back, the row keys --resume skips, _sweep.json, and one writer at a time.
 
-- One writer at a time: a second sweep into the same dataset is refused at once (exit 1, the pid
-  named), also two real `python -m gsmpc.sweep` at once; each row key is then there exactly once.
-- A run that fails leaves the previous dataset byte for byte: a bad `--scheduler` (before any
-  work) and a run-time failure (a task that raises: ``run_sweep`` in-process on a LocalCluster,
-  with a spec whose last point's scenario lacks the sweep's case, so that ``run_case`` raises on
-  the worker after the first batches were written to the staging folder).
-- `--resume` goes on only in the same sweep: other points, controllers, base scenario contents,
-  settings, case or plant are refused (exit 2) naming what differs; so are a dataset of an older
-  version (no fingerprint) and one with a row twice.
-- A stopped fresh run is committed as a partial dataset marked incomplete, and `--resume`
-  completes it with no row twice.
-
-Every sweep here is tiny (0.5 s runs); the refusals are checked before any cluster starts.
+- The part files, the table pandas and pyarrow read, the row keys and counts: on parts written
+  here, no cluster (the engine's runs that write them: tests/sweep/test_engine.py).
+- One writer at a time: the lock refuses a second holder at once naming the pid, and dies with
+  its process; two real `python -m gsmpc.sweep` at once into one --out never duplicate a row (slow).
 """
 
-import dataclasses
 import json
+import math
 import os
 import signal
 import subprocess
@@ -29,99 +21,221 @@ import pytest
 pytest.importorskip("distributed", reason="the sweep extra is not installed: pip install '.[sweep]'")
 pytest.importorskip("pyarrow", reason="the sweep extra is not installed: pip install '.[sweep]'")
 
-from gsmpc.study.loop import StopToken  # noqa: E402
+import pyarrow as pa  # noqa: E402
+import pyarrow.parquet as pq  # noqa: E402
+
+from gsmpc.logs.files import WriteError  # noqa: E402
 from gsmpc.sweep import dataset  # noqa: E402
-from gsmpc.sweep.cli import main  # noqa: E402
 from gsmpc.sweep.engine import run_sweep  # noqa: E402
 from gsmpc.sweep.spec import load_sweep  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 
-BASE = """
-[[scenario]]
-name = "base"
-x_d = 1.0
-"""
-
-SPEC = """
-[sweep]
-name = "ds"
-scenario = "base"
-scenario_file = "base.toml"
-case = "A"
-controllers = ["gsmpc", "single"]
-set = { duration = 0.5 }
-
-[[sweep.axis]]
-key = "seed"
-grid = { start = 0, stop = 5, num = 6 }
-"""
-ROWS = 6 * 2
+AXES = {"plant.eta": "float64", "seed": "int64"}
 
 
-def make_spec(folder: Path, text: str = SPEC, base: str = BASE) -> Path:
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / "base.toml").write_text(base)
-    p = folder / "s.toml"
-    p.write_text(text)
-    return p
+def row(eta=5.0, seed=0, **over):
+    """A dataset row: the axis values, every metric."""
+    r = {"plant.eta": eta, "seed": seed, "fell": False, "settle_time": 1.0, "peak_theta": 0.1, "peak_u": 2.0,
+         "iae_x": 0.3, "final_x_err": 0.01, "final_theta": 0.02, "rms_x": 0.03, "rms_theta": 0.04, "wall_time": 0.5,
+         "passed": True, "sim_time": 2.0, "diverged": math.nan, "step_time_median": 1e-4, "estimator": "none"}
+    r.update(over)
+    return r
 
 
-def snapshot(out: Path) -> dict:
-    """Every file under ``out`` (the dataset, the staging folders, the lock) -> its bytes; the lock
-    file is named only (it holds the last writer's pid)."""
-    snap = {}
-    for f in sorted(out.rglob("*")):
-        if f.is_file():
-            rel = str(f.relative_to(out))
-            snap[rel] = None if f.name.endswith(".lock") else f.read_bytes()
-    return snap
+# -- columns, schema, keys ------------------------------------------------------------------------
+
+def test_the_metric_columns_are_a_contract():
+    assert list(dataset.METRICS)[:10] == ["fell", "settle_time", "peak_theta", "peak_u", "iae_x", "final_x_err",
+                                          "final_theta", "rms_x", "rms_theta", "wall_time"]
+    assert list(dataset.METRICS)[10:] == ["passed", "sim_time", "diverged", "step_time_median", "estimator"]
+    types = {k: t for k, (t, _, _) in dataset.METRICS.items()}
+    assert types["fell"] == types["passed"] == "bool" and types["estimator"] == "string"
+    assert {t for k, t in types.items() if k not in ("fell", "passed", "estimator")} == {"float64"}
+    units = {k: u for k, (_, u, _) in dataset.METRICS.items()}
+    assert (units["settle_time"], units["peak_theta"], units["peak_u"], units["iae_x"]) == ("s", "rad", "N", "m s")
+    assert (dataset.PARTITION, dataset.META_FILE) == ("controller", "_sweep.json")
 
 
-def keys_of(root: Path) -> list:
-    t = dataset.read_table(root).to_pylist()
-    return [dataset.row_key(r[dataset.PARTITION], [r["seed"]]) for r in t]
+def test_the_paths_of_a_dataset_and_its_lock(tmp_path):
+    assert dataset.dataset_path(tmp_path, "eta_M") == tmp_path / "eta_M.parquet"
+    assert dataset.dataset_path(str(tmp_path), "x") == tmp_path / "x.parquet"
+    assert dataset.lock_path(tmp_path / "eta_M.parquet") == tmp_path / ".eta_M.parquet.lock"
+    assert dataset.lock_path(str(tmp_path / "a.parquet")) == tmp_path / ".a.parquet.lock"
 
 
-def stages(out: Path) -> list:
-    return sorted(p.name for p in out.iterdir() if p.name.endswith((".tmp", ".old")))
+@pytest.mark.parametrize("values, want", [
+    ((0, 1, 2), "int64"), ((0.0, 1.0), "float64"), ((0, 1.5), "float64"), ((True, False), "float64"),
+    ((1, True), "float64"), (("a", "b"), "string"), (("a", 1), "float64"), ((), "string"),
+])
+def test_an_axis_column_type(values, want):
+    assert dataset.axis_type(values) == want
 
 
-@pytest.fixture(scope="module")
-def finished(tmp_path_factory):
-    """A finished dataset of SPEC (one LocalCluster run for the module)."""
-    tmp = tmp_path_factory.mktemp("finished")
-    spec = load_sweep(make_spec(tmp))
-    res = run_sweep(spec, tmp / "out", workers=1)
-    assert res.written == ROWS and res.complete
-    return tmp / "out"
+def test_the_schema_is_the_axes_then_the_metrics():
+    sch = dataset.schema(AXES)
+    assert sch.names == ["plant.eta", "seed", *dataset.METRICS]
+    assert sch.field("plant.eta").type == pa.float64() and sch.field("seed").type == pa.int64()
+    assert sch.field("fell").type == pa.bool_() and sch.field("passed").type == pa.bool_()
+    assert sch.field("estimator").type == pa.string() and sch.field("wall_time").type == pa.float64()
+    assert dataset.schema({"kind": "string"}).field("kind").type == pa.string()
 
 
-def copy_of(finished: Path, tmp_path: Path) -> Path:
-    import shutil
+def test_a_row_key_is_the_controller_and_the_values():
+    assert dataset.row_key("gsmpc", (5.0, 3)) == ("gsmpc", 5.0, 3)
+    assert dataset.row_key("gsmpc", [5, "a"]) == ("gsmpc", 5, "a")
+    import numpy as np
 
-    out = tmp_path / "out"
-    shutil.copytree(finished, out)
-    return out
+    key = dataset.row_key("single", (np.float64(0.1), 2))
+    assert key == ("single", 0.1, 2) and type(key[1]) is float and type(key[2]) is int
+    assert dataset.row_key("c", ()) == ("c",)
+
+
+# -- part files -------------------------------------------------------------------------------------
+
+def test_a_part_is_written_atomically_under_its_controller(tmp_path):
+    root = tmp_path / "s.parquet"
+    rows = [row(5.0, 0), row(10.0, 1, fell=True, settle_time=math.nan, extra="ignored")]
+    part = dataset.write_part(root, "gsmpc", rows, AXES)
+    assert part.parent == root / "controller=gsmpc"
+    assert part.name.startswith(f"part-{os.getpid()}-") and part.name.endswith(".parquet")
+    assert len(part.name) == len(f"part-{os.getpid()}-") + 12 + len(".parquet")  # 6 random bytes in hex
+    assert sorted(p.name for p in part.parent.iterdir()) == [part.name]  # no temporary file left
+    t = pq.read_table(part)
+    assert t.schema == dataset.schema(AXES) and t.num_rows == 2
+    got = t.to_pylist()
+    assert got[0] == row(5.0, 0) | {"diverged": got[0]["diverged"]} and math.isnan(got[0]["diverged"])
+    assert got[1]["fell"] is True and math.isnan(got[1]["settle_time"]) and "extra" not in got[1]
+    other = dataset.write_part(root, "gsmpc", rows[:1], AXES)
+    assert other != part and other.parent == part.parent  # each batch a part of its own
+
+
+def test_a_part_that_cannot_be_written_leaves_nothing(tmp_path, monkeypatch):
+    root = tmp_path / "s.parquet"
+    monkeypatch.setattr(dataset.secrets, "token_hex", lambda n: "abc")
+    tmp = root / "controller=gsmpc" / f".part-{os.getpid()}-abc.parquet.tmp"
+    tmp.mkdir(parents=True)  # the temporary name taken (by a folder): the write fails
+    with pytest.raises(WriteError) as e:
+        dataset.write_part(root, "gsmpc", [row()], AXES)
+    assert str(e.value).startswith(f"could not write {root / 'controller=gsmpc' / f'part-{os.getpid()}-abc.parquet'}: ")
+    assert not (root / "controller=gsmpc" / f"part-{os.getpid()}-abc.parquet").exists()
+    tmp.rmdir()
+
+    def interrupted(*a, **k):
+        Path(a[1]).write_bytes(b"half")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(pq, "write_table", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        dataset.write_part(root, "gsmpc", [row()], AXES)
+    assert list((root / "controller=gsmpc").iterdir()) == []  # the half-written file removed
+
+
+def test_a_part_is_read_back_before_it_takes_its_name(tmp_path, monkeypatch):
+    root = tmp_path / "s.parquet"
+    real = pq.read_metadata
+
+    class Short:
+        def __init__(self, p):
+            self.num_rows = real(p).num_rows - 1
+
+    monkeypatch.setattr(pq, "read_metadata", Short)
+    with pytest.raises(WriteError) as e:
+        dataset.write_part(root, "single", [row(), row(10.0)], AXES)
+    assert str(e.value).endswith("wrote 2 rows, read back a different count")
+    assert list((root / "controller=single").iterdir()) == []
+
+
+def parts(root, by_controller):
+    for c, rows in by_controller.items():
+        dataset.write_part(root, c, rows, AXES)
+
+
+def test_the_dataset_is_one_table_with_the_controller_a_string_column(tmp_path):
+    root = tmp_path / "s.parquet"
+    parts(root, {"gsmpc": [row(5.0, 0), row(10.0, 1)], "single": [row(5.0, 0, fell=True)]})
+    dataset.write_meta(root, {"name": "s"})  # readers skip names that start with _
+    t = dataset.read_table(root)
+    assert t.num_rows == 3 and t.schema.field("controller").type == pa.string()
+    assert sorted(t.column("controller").to_pylist()) == ["gsmpc", "gsmpc", "single"]
+    assert set(t.column_names) == {"controller", "plant.eta", "seed", *dataset.METRICS}
+    sel = dataset.read_table(root, ["controller", "fell"])
+    assert sel.column_names == ["controller", "fell"] and sel.schema.field("controller").type == pa.string()
+    assert dataset.read_table(root, ["seed"]).column_names == ["seed"]
+    assert dataset.count_rows(root) == 3
+    assert dataset.done_keys(root, ("plant.eta", "seed")) == {("gsmpc", 5.0, 0), ("gsmpc", 10.0, 1),
+                                                             ("single", 5.0, 0)}
+    assert dataset.done_keys(root, ("seed",)) == {("gsmpc", 0), ("gsmpc", 1), ("single", 0)}
+
+
+def test_pandas_reads_the_dataset_directly(tmp_path):
+    pd = pytest.importorskip("pandas")
+    root = tmp_path / "s.parquet"
+    parts(root, {"gsmpc": [row(5.0, 0), row(10.0, 1)], "single": [row(5.0, 0)]})
+    df = pd.read_parquet(root)
+    assert len(df) == 3
+    for col in ["controller", "plant.eta", "seed", *dataset.METRICS]:
+        assert col in df.columns
+    assert set(df["controller"].astype(str)) == {"gsmpc", "single"}
+    assert df["fell"].dtype == bool and df["seed"].dtype == "int64"
+
+
+def test_no_dataset_has_no_rows_and_no_keys(tmp_path):
+    root = tmp_path / "s.parquet"
+    assert dataset.done_keys(root, ("seed",)) == set() and dataset.count_rows(root) == 0
+    (root / "controller=gsmpc").mkdir(parents=True)
+    (root / "controller=gsmpc" / ".part-1-x.parquet.tmp").write_bytes(b"half")  # an unfinished part
+    (root / "notes.txt").write_text("not a part")
+    assert dataset.done_keys(root, ("seed",)) == set() and dataset.count_rows(root) == 0
+    file = tmp_path / "f.parquet"
+    file.write_text("a file")
+    assert dataset.done_keys(file, ("seed",)) == set() and dataset.count_rows(file) == 0
+
+
+def test_the_meta_file_round_trips_and_clear_removes_a_dataset(tmp_path):
+    root = tmp_path / "deep" / "s.parquet"
+    assert dataset.read_meta(root) == {}
+    p = dataset.write_meta(root, {"name": "s", "axes": {"seed": "int64"}, "x": math.nan})
+    assert p == root / "_sweep.json" and root.is_dir()
+    assert dataset.read_meta(root) == {"name": "s", "axes": {"seed": "int64"}, "x": None}
+    assert json.loads(p.read_text(encoding="utf-8"))["name"] == "s"
+    parts(root, {"gsmpc": [row()]})
+    dataset.clear(root)
+    assert not root.exists() and root.parent.is_dir()
+    dataset.clear(root)  # nothing to clear: nothing happens
+    assert not root.exists()
 
 
 # -- one writer at a time -------------------------------------------------------------------------
 
-def test_a_held_lock_refuses_a_second_run_at_once_naming_the_pid(finished, tmp_path, capsys):
-    out = copy_of(finished, tmp_path)
-    before = snapshot(out)
-    spec = make_spec(tmp_path / "spec")
-    for extra in ([], ["--resume"]):
-        with dataset.writer_lock(dataset.dataset_path(out, "ds")):
-            t0 = time.monotonic()
-            code = main([str(spec), "--out", str(out), "--workers", "1", "--quiet", *extra])
-            took = time.monotonic() - t0
-        err = capsys.readouterr().err
-        errors = [ln for ln in err.splitlines() if "error" in ln]
-        assert code == 1 and took < 5, (code, took, err)
-        assert len(errors) == 1 and f"(pid {os.getpid()})" in errors[0] and "ds.parquet" in errors[0], err
-        assert "Traceback" not in err
-    assert snapshot(out) == before
+def test_a_held_lock_refuses_a_second_holder_at_once_naming_the_pid(tmp_path):
+    root = tmp_path / "out" / "ds.parquet"
+    with dataset.writer_lock(root) as lock:
+        assert lock == tmp_path / "out" / ".ds.parquet.lock" and lock.read_text() == f"{os.getpid()}\n"
+        t0 = time.monotonic()
+        with pytest.raises(dataset.DatasetBusy) as e:
+            with dataset.writer_lock(root):
+                pass
+        assert time.monotonic() - t0 < 1
+        assert str(e.value) == (f"{root} is being written by another sweep (pid {os.getpid()}); one sweep at a time "
+                                "per dataset: wait for it to end, or give another --out")
+    with dataset.writer_lock(root):  # released at the end of the block
+        pass
+    assert dataset.lock_path(root).is_file()  # never removed
+
+
+def test_a_lock_without_a_pid_names_another_process(tmp_path):
+    root = tmp_path / "ds.parquet"
+    lock = dataset.lock_path(root)
+    with dataset.writer_lock(root):
+        lock.write_text("")  # as a writer that died before it wrote its pid left it
+        with pytest.raises(dataset.DatasetBusy, match=r"ds.parquet is being written by another sweep \(another "
+                                                      r"process\); one sweep"):
+            with dataset.writer_lock(root):
+                pass
+    lock.write_text("12345 old\n")
+    with dataset.writer_lock(root):
+        assert lock.read_text() == f"{os.getpid()}\n"  # the old text replaced
 
 
 def test_the_lock_dies_with_its_process(tmp_path):
@@ -144,7 +258,30 @@ def test_the_lock_dies_with_its_process(tmp_path):
         pass
 
 
-CONCURRENT = SPEC.replace("grid = { start = 0, stop = 5, num = 6 }", "grid = { start = 0, stop = 39, num = 40 }")
+BASE = """
+[[scenario]]
+name = "base"
+x_d = 1.0
+"""
+
+CONCURRENT = """
+[sweep]
+name = "ds"
+scenario = "base"
+scenario_file = "base.toml"
+case = "A"
+controllers = ["gsmpc", "single"]
+set = { duration = 0.5 }
+
+[[sweep.axis]]
+key = "seed"
+grid = { start = 0, stop = 39, num = 40 }
+"""
+
+
+def keys_of(root: Path) -> list:
+    t = dataset.read_table(root).to_pylist()
+    return [dataset.row_key(r[dataset.PARTITION], [r["seed"]]) for r in t]
 
 
 @pytest.mark.slow  # long: in the slow suite, which CI runs too
@@ -152,7 +289,10 @@ def test_two_concurrent_sweeps_into_one_out_never_duplicate_a_row(tmp_path):
     """The red team's case: the same spec started twice at once into one --out (real
     LocalClusters, through the command line). The second (and a third with --resume) is refused
     at once; after both, and after a --resume, every row key is there exactly once."""
-    spec_path = make_spec(tmp_path / "spec", CONCURRENT)
+    (tmp_path / "spec").mkdir()
+    (tmp_path / "spec" / "base.toml").write_text(BASE)
+    spec_path = tmp_path / "spec" / "s.toml"
+    spec_path.write_text(CONCURRENT)
     spec = load_sweep(spec_path)
     out = tmp_path / "out"
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
@@ -190,114 +330,4 @@ def test_two_concurrent_sweeps_into_one_out_never_duplicate_a_row(tmp_path):
     assert (res.written, res.skipped) == (0, spec.runs) and res.complete
     keys = keys_of(root)
     assert len(keys) == len(set(keys)) == spec.runs
-    assert stages(out) == []
-
-
-# -- a failed run keeps the previous dataset --------------------------------------------------------
-
-def test_a_bad_scheduler_leaves_the_previous_dataset_byte_for_byte(finished, tmp_path, capsys):
-    out = copy_of(finished, tmp_path)
-    before = snapshot(out)
-    spec = make_spec(tmp_path / "spec")
-    code = main([str(spec), "--out", str(out), "--scheduler", "tcp://127.0.0.1:1", "--quiet"])
-    err = capsys.readouterr().err
-    assert code == 1 and "--scheduler" in err and "Traceback" not in err, err
-    assert snapshot(out) == before
-    assert stages(out) == []
-
-
-def test_a_run_that_fails_at_run_time_leaves_the_previous_dataset_byte_for_byte(finished, tmp_path):
-    """A task raises on the worker after the first batches were written to the staging folder: the
-    staging folder is removed and the previous dataset is untouched."""
-    out = copy_of(finished, tmp_path)
-    before = snapshot(out)
-    spec = load_sweep(make_spec(tmp_path / "spec"))
-    bad = dataclasses.replace(spec.scenarios[-1], cases=("B",))  # the last point lacks case A: run_case raises
-    spec = dataclasses.replace(spec, scenarios=(*spec.scenarios[:-1], bad))
-    staged = []
-
-    def on_batch(done, todo):
-        staged.append(len(list(out.glob(".ds.parquet.*.tmp/controller=*/part-*.parquet"))))
-
-    with pytest.raises(ValueError, match="is not one of scenario"):
-        run_sweep(spec, out, workers=1, batch=1, flush_seconds=0, on_batch=on_batch)
-    assert staged and max(staged) > 0, "nothing was written before the failure"
-    assert snapshot(out) == before
-    assert stages(out) == []
-
-
-# -- --resume: only the same sweep -------------------------------------------------------------------
-
-@pytest.mark.parametrize("change, named", [
-    (("stop = 5, num = 6", "stop = 6, num = 7"), "the points (6 there, 7 here)"),
-    (("stop = 5, num = 6", "stop = 15, num = 6"), "the points (6 each, but not the same values)"),
-    (('controllers = ["gsmpc", "single"]', 'controllers = ["gsmpc"]'), "the controllers (gsmpc, single there, "
-                                                                         "gsmpc here)"),
-    (("x_d = 1.0", "x_d = 3.0"), "the contents of the base scenario 'base'"),
-    (("duration = 0.5", "duration = 0.6"), "the settings sweep.set"),
-    (('case = "A"', 'case = "B"'), "case ('A' there, 'B' here)"),
-    (('case = "A"', 'case = "A"\nplant = "ode"'), "plant ('mujoco' there, 'ode' here)"),
-    (('case = "A"', 'case = "A"\nstop_on_fall = false'), "stop_on_fall (True there, False here)"),
-])
-def test_resume_refuses_another_sweep_naming_the_difference(finished, tmp_path, capsys, change, named):
-    out = copy_of(finished, tmp_path)
-    before = snapshot(out)
-    old, new = change
-    text, base = SPEC, BASE
-    if old in base:
-        base = base.replace(old, new)
-    else:
-        assert old in text
-        text = text.replace(old, new)
-    spec = make_spec(tmp_path / "spec", text, base)
-    t0 = time.monotonic()
-    code = main([str(spec), "--out", str(out), "--workers", "1", "--quiet", "--resume"])
-    err = capsys.readouterr().err
-    errors = [ln for ln in err.splitlines() if "error" in ln]
-    assert code == 2 and time.monotonic() - t0 < 10, err
-    assert len(errors) == 1 and "holds a different sweep" in errors[0] and named in errors[0], err
-    assert snapshot(out) == before, "_sweep.json or a part was rewritten"
-
-
-def test_resume_refuses_a_dataset_without_a_fingerprint_or_with_a_row_twice(finished, tmp_path, capsys):
-    import shutil
-
-    spec = make_spec(tmp_path / "spec")
-    out = copy_of(finished, tmp_path)
-    root = dataset.dataset_path(out, "ds")
-    meta = json.loads((root / dataset.META_FILE).read_text())
-    del meta["fingerprint"]  # as an older version wrote it
-    (root / dataset.META_FILE).write_text(json.dumps(meta))
-    before = snapshot(out)
-    assert main([str(spec), "--out", str(out), "--quiet", "--resume"]) == 2
-    err = capsys.readouterr().err
-    assert "written by an older gsmpc" in err and "run without --resume" in err, err
-    assert snapshot(out) == before
-
-    out2 = copy_of(finished, tmp_path / "dup")
-    root2 = dataset.dataset_path(out2, "ds")
-    part = sorted(root2.glob("controller=gsmpc/part-*.parquet"))[0]
-    shutil.copy(part, part.with_name("part-copy.parquet"))  # as two writers without the lock left it
-    assert main([str(spec), "--out", str(out2), "--quiet", "--resume"]) == 2
-    assert "row(s) twice" in capsys.readouterr().err
-
-
-# -- a stop: a partial dataset, marked incomplete, that --resume completes ---------------------------
-
-def test_a_stopped_fresh_run_is_committed_incomplete_and_resume_completes_it(finished, tmp_path):
-    out = copy_of(finished, tmp_path)
-    spec = load_sweep(make_spec(tmp_path / "spec"))
-    stop = StopToken()
-    res = run_sweep(spec, out, workers=1, stop=stop, on_batch=lambda done, todo: stop.set("test"), batch=1,
-                    flush_seconds=0)
-    root = dataset.dataset_path(out, "ds")
-    assert res.stopped and not res.complete and 0 < res.written < ROWS
-    assert dataset.read_meta(root)["complete"] is False
-    keys = keys_of(root)
-    assert len(keys) == len(set(keys)) == res.written  # the new run's rows only: the old dataset replaced whole
-    res = run_sweep(spec, out, workers=1, resume=True)
-    assert res.complete and res.written == ROWS - len(keys) and res.skipped == len(keys)
-    keys = keys_of(root)
-    assert len(keys) == len(set(keys)) == ROWS
-    assert dataset.read_meta(root)["complete"] is True
-    assert stages(out) == []
+    assert sorted(p.name for p in out.iterdir() if p.name.endswith((".tmp", ".old"))) == []

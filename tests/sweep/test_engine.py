@@ -1,11 +1,30 @@
-"""Sweeps on the real engine (sweep/engine.py): a LocalCluster of 2 workers, a `dask scheduler` with
-two `dask worker` processes, rows equal to run_case's (and to the CLI's), --resume, stops; a
-diverged run's row; the dataset as pandas reads it and the plots drawn from it (from this file's
-sweep: its LocalCluster runs once)."""
+"""The sweep engine (sweep/engine.py): the batches of a sweep and their order, a run's row, the
+fingerprint --resume compares, and run_sweep on a real Dask cluster: rows equal to run_case's (and
+to the CLI's), flushing, --resume, stops, failures, and a dataset never lost, mixed or duplicated.
 
+One cluster serves the file (``cluster``): a LocalCluster with one single-threaded worker in this
+process, given to run_sweep by its address as ``--scheduler`` gives an existing cluster. One test
+runs the command's default, a LocalCluster of worker processes that run_sweep starts and stops;
+the cluster functions themselves are tests/sweep/test_cluster.py's.
+
+- One writer at a time: run_sweep holds the dataset's lock from before its cluster starts to its
+  last write (the lock itself: tests/sweep/test_dataset.py).
+- A run that fails leaves the previous dataset byte for byte: a task that raises on the worker
+  after the first batches were written to the staging folder (a spec whose last point's scenario
+  lacks the sweep's case, so that ``run_case`` raises).
+- ``resume`` goes on only in the same sweep: other points, controllers, base scenario contents,
+  settings, case or plant are refused naming what differs; so are a dataset of an older version
+  (no fingerprint) and one with a row twice. These refusals come before any cluster.
+- A stopped fresh run is committed as a partial dataset marked incomplete, and ``resume``
+  completes it with no row twice.
+"""
+
+import dataclasses
+import json
+import logging
 import math
 import os
-import signal
+import shutil
 import socket
 import subprocess
 import sys
@@ -23,26 +42,19 @@ from gsmpc.control.base import Controller, ControllerConfig  # noqa: E402
 from gsmpc.model.params import PARAMS  # noqa: E402
 from gsmpc.plant import make_plant  # noqa: E402
 from gsmpc.plant.mujoco import MujocoPlant  # noqa: E402
-from gsmpc.study.loop import StopToken, run_case  # noqa: E402
+from gsmpc.study.loop import CaseResult, StopToken, run_case  # noqa: E402
+from gsmpc.study.runner import RunOptions, estimator_name, package_versions  # noqa: E402
 from gsmpc.study.scenarios import Scenario  # noqa: E402
-from gsmpc.sweep import dataset  # noqa: E402
-from gsmpc.sweep.cli import main  # noqa: E402
-from gsmpc.sweep.engine import WORKER_CACHE, plan, row_of, run_batch, run_sweep  # noqa: E402
-from gsmpc.sweep.spec import load_sweep  # noqa: E402
-
+from gsmpc.study.workshop import WORKSHOP, Workshop  # noqa: E402
+from gsmpc.sweep import dataset, engine  # noqa: E402
+from gsmpc.sweep.cluster import child_pids  # noqa: E402
+from gsmpc.sweep.engine import (WORKER_CACHE, Batch, Run, batch_size, options, plan, row_of, run_batch,  # noqa: E402
+                                run_one, run_sweep)
+from gsmpc.sweep.spec import load_sweep, parse_sweep  # noqa: E402
 
 STIFF = PARAMS.replace(eta=1e12)  # eta / M = 1e12 1/s: RK4 at 1 ms diverges in its first step
 
 TILTED = Scenario("tilted", 0.0, cases=("A",), duration=2.0, initial=(0.0, 0.0, 0.3, 0.0))
-
-
-@pytest.fixture(scope="module")
-def controller():
-    return Controller(ControllerConfig())  # the shipped tuning
-
-
-ROOT = Path(__file__).resolve().parents[2]
-
 
 # 2 s runs: short, but long enough for a tilted start to either settle or fall.
 SMALL = """
@@ -65,11 +77,38 @@ SMALL_ROWS = 2 * 2 * 3
 #: The dataset's wall-clock columns: they differ between two runs of the same case.
 WALL_CLOCK = ("wall_time", "step_time_median")
 
+#: A sweep on a scenario file of its own (0.5 s runs): what the dataset tests replace and resume.
+BASE = """
+[[scenario]]
+name = "base"
+x_d = 1.0
+"""
+SPEC = """
+[sweep]
+name = "ds"
+scenario = "base"
+scenario_file = "base.toml"
+case = "A"
+controllers = ["gsmpc", "single"]
+set = { duration = 0.5 }
+
+[[sweep.axis]]
+key = "seed"
+grid = { start = 0, stop = 5, num = 6 }
+"""
+ROWS = 6 * 2
+
 
 def write(tmp_path, text, name="s.toml"):
     p = tmp_path / name
     p.write_text(text)
     return p
+
+
+def make_spec(folder: Path, text: str = SPEC, base: str = BASE) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "base.toml").write_text(base)
+    return write(folder, text)
 
 
 def rows_by_key(root):
@@ -78,43 +117,305 @@ def rows_by_key(root):
     return {dataset.row_key(r[dataset.PARTITION], [r[k] for k in keys]): r for r in t}
 
 
+def keys_of(root: Path) -> list:
+    t = dataset.read_table(root).to_pylist()
+    return [dataset.row_key(r[dataset.PARTITION], [r["seed"]]) for r in t]
+
+
 def same(a, b):
     return (isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b)) or a == b
 
 
+def snapshot(out: Path) -> dict:
+    """Every file under ``out`` (the dataset, the staging folders, the lock) -> its bytes; the lock
+    file is named only (it holds the last writer's pid)."""
+    snap = {}
+    for f in sorted(out.rglob("*")):
+        if f.is_file():
+            rel = str(f.relative_to(out))
+            snap[rel] = None if f.name.endswith(".lock") else f.read_bytes()
+    return snap
+
+
+def stages(out: Path) -> list:
+    return sorted(p.name for p in out.iterdir() if p.name.endswith((".tmp", ".old")))
+
+
 @pytest.fixture(scope="module")
-def local_run(tmp_path_factory):
-    """The small sweep on a LocalCluster of 2 worker processes (run once for the module)."""
-    tmp = tmp_path_factory.mktemp("local")
-    spec = write(tmp, SMALL)
-    out = tmp / "out"
-    code = main([str(spec), "--out", str(out), "--workers", "2", "--quiet"])
-    return code, dataset.dataset_path(out, "small"), load_sweep(spec)
+def cluster():
+    """The file's Dask cluster: a LocalCluster of one single-threaded worker in this process; its
+    address, for run_sweep's ``scheduler``."""
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None,
+                      silence_logs=logging.ERROR) as c:
+        yield c.scheduler_address
 
 
-def test_local_cluster_writes_one_row_per_controller_and_point(local_run):
-    code, root, spec = local_run
-    assert code == 0
+@pytest.fixture(scope="module")
+def small(cluster, tmp_path_factory):
+    """The small sweep, run once for the module: (its result, its dataset, its spec)."""
+    tmp = tmp_path_factory.mktemp("small")
+    spec = load_sweep(write(tmp, SMALL))
+    res = run_sweep(spec, tmp / "out", scheduler=cluster)
+    return res, res.path, spec
+
+
+@pytest.fixture(scope="module")
+def finished(cluster, tmp_path_factory):
+    """A finished dataset of SPEC (its --out folder), run once for the module."""
+    tmp = tmp_path_factory.mktemp("finished")
+    spec = load_sweep(make_spec(tmp))
+    res = run_sweep(spec, tmp / "out", scheduler=cluster)
+    assert res.written == ROWS and res.complete
+    return tmp / "out"
+
+
+def copy_of(finished: Path, tmp_path: Path) -> Path:
+    out = tmp_path / "out"
+    shutil.copytree(finished, out)
+    return out
+
+
+# -- batches -----------------------------------------------------------------------------------------
+
+def test_the_documented_sizes():
+    """docs/robustness.md: a batch is about TASK_SECONDS = 4 s of compute, at least
+    BATCHES_PER_WORKER = 4 batches per worker; rows written every 10 s; 30 s of grace at a stop."""
+    assert (engine.TASK_SECONDS, engine.BATCHES_PER_WORKER, engine.SECONDS_PER_SIMULATED_SECOND) == (4.0, 4, 0.017)
+    assert (engine.FLUSH_SECONDS, engine.FLUSH_ROWS, engine.STOP_GRACE) == (10.0, 20_000, 30.0)
+    assert engine.FINGERPRINT_VERSION == 1 and engine.WORKER_CACHE is WORKSHOP  # the CLI's own workshop
+
+
+@pytest.mark.parametrize("duration, n_runs, workers, want", [
+    (30.0, 10_000, 2, 8),  # 4 s / (30 s * 0.017 s/s) = 7.8: 8 runs of 0.51 s
+    (10.0, 10_000, 2, 24),  # 4 / 0.17 = 23.5 -> 24
+    (30.0, 10, 2, 2),  # a small sweep: at least 4 batches per worker, 10 / 8 -> 2
+    (30.0, 9, 2, 2),
+    (30.0, 8, 2, 1),
+    (30.0, 64, 2, 8),  # both rules give 8
+    (30.0, 65, 2, 8),
+    (30.0, 100, 0, 8),  # no worker known: one
+    (30.0, 10, 1, 3),  # 10 / 4 -> 3
+    (0.0, 10_000, 1, 2500),  # a zero duration counts as 1 ms: 235 295 by time; 10 000 / 4 by share
+    (1e-6, 10_000_000, 1, 235_295),
+    (1000.0, 10_000, 1, 1),  # a run longer than a task: one per batch
+    (30.0, 0, 1, 1),
+])
+def test_batch_size_is_four_seconds_of_runs_but_four_batches_per_worker(duration, n_runs, workers, want):
+    assert batch_size(duration, n_runs, workers) == want
+
+
+def spec_of(*axes, **sweep):
+    doc = {"sweep": {"name": "p", "scenario": "pulse_xd1", "case": "B", "controllers": ["gsmpc", "single"],
+                     "set": {"duration": 1.0}, "axis": list(axes), **sweep}}
+    return parse_sweep(doc, "p.toml")
+
+
+def test_plan_orders_the_runs_by_plant_every_controller_at_a_point():
+    eta = {"key": "plant.eta", "values": [5.0, 10.0]}
+    seed = {"key": "seed", "values": [0, 1]}
+    spec = spec_of(seed, eta)  # points: (0, 5), (0, 10), (1, 5), (1, 10): the plants alternate
+    (batch,) = plan(spec, size=100)
+    assert [(r.controller, r.values) for r in batch.runs] == [
+        ("gsmpc", (0, 5.0)), ("single", (0, 5.0)), ("gsmpc", (1, 5.0)), ("single", (1, 5.0)),
+        ("gsmpc", (0, 10.0)), ("single", (0, 10.0)), ("gsmpc", (1, 10.0)), ("single", (1, 10.0))]
+    for r in batch.runs:
+        assert r.scenario == spec.scenarios[spec.points.index(r.values)]
+    assert (batch.plant, batch.case, batch.stop_on_fall, batch.keys, batch.stop_event) == (
+        "mujoco", "B", True, ("seed", "plant.eta"), None)
+
+
+def test_plan_cuts_the_runs_into_batches_and_skips_the_rows_done():
+    spec = spec_of({"key": "seed", "values": [0, 1, 2, 3, 4]}, plant="ode", stop_on_fall=False)
+    batches = plan(spec, size=3, stop_event="ev")
+    assert [len(b.runs) for b in batches] == [3, 3, 3, 1]
+    assert [(r.controller, r.values) for b in batches for r in b.runs] == [
+        (c, (s,)) for s in range(5) for c in ("gsmpc", "single")]
+    assert all((b.plant, b.case, b.stop_on_fall, b.keys, b.stop_event) == ("ode", "B", False, ("seed",), "ev")
+               for b in batches)
+    skip = {dataset.row_key("gsmpc", (0,)), dataset.row_key("single", (3,)), dataset.row_key("lqr", (1,))}
+    runs = [(r.controller, r.values) for b in plan(spec, skip, size=100) for r in b.runs]
+    assert len(runs) == 8 and ("gsmpc", (0,)) not in runs and ("single", (3,)) not in runs
+    assert plan(spec, {dataset.row_key(c, p) for c in spec.controllers for p in spec.points}) == []
+
+
+def test_plan_sizes_its_batches_by_the_longest_run_and_the_workers():
+    spec = spec_of({"key": "duration", "values": [1.0, 30.0]}, {"key": "seed", "grid": {"start": 0, "stop": 99,
+                                                                                       "num": 100}},
+                   set={})
+    n_runs = 2 * 100 * 2
+    assert len(plan(spec, workers=1)[0].runs) == batch_size(30.0, n_runs, 1) == 8
+    assert len(plan(spec, workers=100)[0].runs) == batch_size(30.0, n_runs, 100) == 1
+    assert len(plan(spec)[0].runs) == 8  # one worker by default
+    assert sum(len(b.runs) for b in plan(spec, workers=3)) == n_runs
+
+
+# -- one run and its row ---------------------------------------------------------------------------
+
+def test_the_options_of_a_run_are_the_clis_defaults_with_no_outputs():
+    batch = Batch("ode", "A", True, (), ())
+    assert options("single", batch) == RunOptions(plant="ode", sinks=(), set=(("controller.kind", "single"),))
+
+
+def fake_result(metrics, wall=0.25, failures=()):
+    return CaseResult("s", "A", {}, dict(metrics), list(failures), wall)
+
+
+def test_a_row_is_the_axis_values_then_every_metric():
+    m = {"fell": True, "settle_time": 1.5, "peak_theta": 0.2, "peak_u": 3.0, "iae_x": 0.4, "final_x_err": 0.01,
+         "final_theta": 0.02, "rms_x_last": 0.03, "rms_theta_last": 0.04, "duration": 2.0, "diverged": None,
+         "step_time_median": 1e-4, "rms_x": 99.0}
+    row = row_of(fake_result(m), ("plant.eta", "seed"), (5.0, 3), "kalman")
+    assert row == {"plant.eta": 5.0, "seed": 3, "fell": True, "settle_time": 1.5, "peak_theta": 0.2, "peak_u": 3.0,
+                   "iae_x": 0.4, "final_x_err": 0.01, "final_theta": 0.02, "rms_x": 0.03, "rms_theta": 0.04,
+                   "wall_time": 0.25, "passed": True, "sim_time": 2.0, "diverged": row["diverged"],
+                   "step_time_median": 1e-4, "estimator": "kalman"}
+    assert math.isnan(row["diverged"])  # None: it never diverged
+    assert list(row) == ["plant.eta", "seed", *dataset.METRICS]
+    assert all(type(row[k]) is float for k in ("settle_time", "peak_theta", "sim_time", "step_time_median"))
+
+
+def test_a_row_without_figures_is_nan_and_a_failed_case_does_not_pass():
+    row = row_of(fake_result({"peak_u": 2}, failures=["settle"]), ("seed",), (0,), "none")
+    assert row["fell"] is False and row["passed"] is False and row["peak_u"] == 2.0 and type(row["peak_u"]) is float
+    for k in ("settle_time", "peak_theta", "iae_x", "final_x_err", "final_theta", "rms_x", "rms_theta", "sim_time",
+              "diverged", "step_time_median"):
+        assert math.isnan(row[k]), k
+    stopped = CaseResult("s", "A", {}, {}, [], 0.1, interrupted=True)
+    assert row_of(stopped, (), (), "none")["passed"] is False
+    assert row_of(fake_result({"fell": 0}), (), (), "none")["fell"] is False
+
+
+def test_the_row_of_a_diverged_run_never_passes():
+    controller = Controller(ControllerConfig())
+    res = run_case(TILTED, "A", MujocoPlant(STIFF), controller)
+    row = row_of(res, ("plant.eta",), (1e12,), "none")
+    assert row["passed"] is False and row["diverged"] == pytest.approx(0.02)
+    assert math.isnan(row["settle_time"]) and math.isnan(row["peak_theta"])  # one row: no figures
+
+
+def test_run_one_runs_the_case_on_the_workshops_plant_and_controller():
+    spec = spec_of({"key": "seed", "values": [0]}, set={"duration": 0.2}, scenario="pulse_xd1_encoders")
+    (batch,) = plan(spec, size=2)
+    cache = Workshop()
+    res, estimator = run_one(batch.runs[1], batch, cache)
+    assert res.case == "B" and res.metrics["duration"] == pytest.approx(0.2, abs=1e-9)
+    assert estimator == "kalman" == estimator_name(spec.scenarios[0], options("single", batch))  # encoders: its own
+    assert [k for k, _ in cache.plants] == ["mujoco"] and [c.kind for c in cache.controllers] == ["single"]
+    built = cache.builds
+    again, _ = run_one(batch.runs[1], batch, cache)
+    assert cache.builds == built and again.metrics["peak_u"] == res.metrics["peak_u"]  # reused, and reset
+    run_one(batch.runs[0], dataclasses.replace(batch, plant="ode"), cache)
+    assert [k for k, _ in cache.plants] == ["mujoco", "ode"]
+    assert [c.kind for c in cache.controllers] == ["single", "gsmpc"]
+    exact = spec_of({"key": "seed", "values": [0]}, set={"duration": 0.2}, case="A")
+    (batch,) = plan(exact, size=2)
+    assert run_one(batch.runs[0], batch, cache)[1] == "none"  # the exact sensor
+
+
+def test_a_batch_builds_each_plant_and_controller_once(tmp_path):
+    spec = load_sweep(write(tmp_path, SMALL.replace("duration = 2.0", "duration = 0.2")))
+    (batch,) = plan(spec, size=SMALL_ROWS)
+    plants = {r.scenario.plant_params for r in batch.runs}
+    before = WORKER_CACHE.builds
+    out = run_batch(batch)
+    # at most each plant, each controller and its estimator (none: the exact sensor) once
+    assert WORKER_CACHE.builds - before <= len(plants) + 2 * len(spec.controllers)
+    built = WORKER_CACHE.builds
+    assert run_batch(batch)["rows"].keys() == out["rows"].keys() and WORKER_CACHE.builds == built  # all reused
+    assert {c: len(v) for c, v in out["rows"].items()} == {"gsmpc": 6, "single": 6}
+    assert [r["initial.theta"] for r in out["rows"]["gsmpc"]] == [-0.3, 0.0, 0.3, -0.3, 0.0, 0.3]
+    assert [r["plant.eta"] for r in out["rows"]["single"]] == [5.0, 5.0, 5.0, 10.0, 10.0, 10.0]
+    assert 0 < out["busy"] <= out["wall"] and out["cpu"] > 0 and out["pid"] == os.getpid()
+    assert set(out) == {"rows", "wall", "cpu", "busy", "pid"} and type(out["rows"]) is dict
+
+
+def test_a_batch_ends_at_its_stop_event(cluster):
+    from distributed import Client, Event
+
+    spec = spec_of({"key": "seed", "values": [0, 1]}, set={"duration": 0.2})
+    with Client(cluster):
+        (batch,) = plan(spec, size=4, stop_event="gsmpc-test-stop")
+        assert sum(map(len, run_batch(batch)["rows"].values())) == 4  # the event exists, not set
+        Event("gsmpc-test-stop").set()
+        out = run_batch(batch)
+    assert out["rows"] == {} and out["busy"] == 0.0
+
+
+# -- the fingerprint --resume compares --------------------------------------------------------------
+
+def test_the_fingerprint_is_the_sweep_not_its_order():
+    a = spec_of({"key": "seed", "values": [0, 1, 2]})
+    fp = engine._fingerprint(a)
+    assert set(fp) == {"version", "points", "n_points", "controllers", "set", "scenarios", "case", "plant",
+                       "stop_on_fall"}
+    assert (fp["version"], fp["n_points"], fp["controllers"], fp["case"], fp["plant"], fp["stop_on_fall"]) == (
+        1, 3, ["gsmpc", "single"], "B", "mujoco", True)
+    assert all(len(fp[k]) == 64 for k in ("points", "set", "scenarios"))
+    assert fp["set"] == engine._digest({"duration": 1.0})
+    same_sweep = spec_of({"key": "seed", "values": [2, 0, 1]}, controllers=["single", "gsmpc"])
+    assert engine._fingerprint(same_sweep) == fp  # the order of the points and of the controllers changes no row
+    for other, differs in [(spec_of({"key": "seed", "values": [0, 1, 3]}), {"points", "scenarios"}),
+                           (spec_of({"key": "seed", "values": [0, 1]}), {"points", "n_points", "scenarios"}),
+                           (spec_of({"key": "x_d", "values": [0, 1, 2]}), {"points", "scenarios"}),
+                           (spec_of({"key": "seed", "values": [0, 1, 2]}, controllers=["gsmpc"]), {"controllers"}),
+                           (spec_of({"key": "seed", "values": [0, 1, 2]}, set={"duration": 2.0}), {"set", "scenarios"}),
+                           (spec_of({"key": "seed", "values": [0, 1, 2]}, case="C"), {"case"}),
+                           (spec_of({"key": "seed", "values": [0, 1, 2]}, plant="ode"), {"plant"}),
+                           (spec_of({"key": "seed", "values": [0, 1, 2]}, stop_on_fall=False), {"stop_on_fall"}),
+                           (spec_of({"key": "seed", "values": [0, 1, 2]}, scenario="pulse_xd20"), {"scenarios"})]:
+        got = engine._fingerprint(other)
+        assert {k for k in fp if got[k] != fp[k]} == differs, differs
+
+
+def test_the_fingerprint_ignores_where_a_scenario_was_read_and_its_text():
+    a = spec_of({"key": "seed", "values": [0]})
+    moved = dataclasses.replace(a, scenarios=tuple(dataclasses.replace(sc, source="elsewhere.toml", text="other",
+                                                                       figure="f.png") for sc in a.scenarios))
+    assert engine._fingerprint(moved) == engine._fingerprint(a)
+    d = engine._scenario_doc(a.scenarios[0])
+    assert "source" not in d and "text" not in d and "figure" not in d and d["name"] == "pulse_xd1"
+    assert d["seed"] == 0 and d["duration"] == 1.0
+    assert engine._digest({"b": 1, "a": [1.5]}) == engine._digest({"a": [1.5], "b": 1})  # canonical JSON
+    assert engine._digest({"a": 1}) != engine._digest({"a": 2})
+
+
+def test_the_sweeps_meta_file():
+    spec = spec_of({"key": "seed", "values": [0, 1, 2]}, {"key": "x_d", "values": [1.0, 2.0]}, description="d")
+    meta = engine._meta(spec, "tcp://h:1", 3, complete=True)
+    assert meta == {"name": "p", "scenario": "pulse_xd1", "case": "B", "controllers": ["gsmpc", "single"],
+                    "axes": {"seed": "int64", "x_d": "float64"}, "points": 6, "rows": 12, "complete": True,
+                    "fingerprint": engine._fingerprint(spec), "plant": "mujoco", "stop_on_fall": True,
+                    "set": {"duration": 1.0}, "source": "p.toml", "sweep_file": spec.document, "scheduler": "tcp://h:1",
+                    "workers": 3, "versions": package_versions(), "metrics": dataset.METRICS}
+    local = engine._meta(spec, None, 0)
+    assert local["scheduler"] == "local" and local["complete"] is False and local["workers"] == 0
+
+
+# -- run_sweep on a cluster ------------------------------------------------------------------------
+
+def test_a_sweep_writes_one_row_per_controller_and_point(small):
+    res, root, spec = small
     rows = rows_by_key(root)
     assert len(rows) == SMALL_ROWS
     assert set(rows) == {dataset.row_key(c, p) for c in spec.controllers for p in spec.points}
     assert sorted(p.name for p in root.iterdir() if p.is_dir()) == ["controller=gsmpc", "controller=single"]
     assert not list(root.rglob("*.tmp")), "a temporary part file was left"
+    assert (res.written, res.skipped, res.total, res.stopped, res.complete) == (SMALL_ROWS, 0, SMALL_ROWS, False, True)
+    assert res.stop_reason is None and res.workers == 1 and res.path == root == dataset.dataset_path(
+        root.parent, "small")
+    assert res.batches == len(plan(spec, workers=1)) == 4  # at least 4 batches per worker: 3 runs each
+    assert sorted(res.parts) == sorted(root.glob("controller=*/part-*.parquet")) and len(res.parts) == 2
+    assert 0 < res.busy <= res.task_wall and res.task_cpu > 0 and 0 < res.run_wall <= res.wall
+    assert res.dashboard.endswith("/status")  # an existing cluster's: the client's link
+    meta = dataset.read_meta(root)
+    assert meta == json.loads(json.dumps(engine._meta(spec, meta["scheduler"], 0, complete=True)))
+    assert meta["scheduler"].startswith("inproc://") and stages(root.parent) == []
 
 
-def test_pandas_reads_the_dataset_directly(local_run):
-    pd = pytest.importorskip("pandas")
-    _, root, _ = local_run
-    df = pd.read_parquet(root)
-    assert len(df) == SMALL_ROWS
-    for col in ["controller", "plant.eta", "initial.theta", *list(dataset.METRICS)[:10]]:
-        assert col in df.columns
-    assert set(df["controller"].astype(str)) == {"gsmpc", "single"}
-    assert df["fell"].dtype == bool
-
-
-def test_rows_equal_run_case_for_the_same_settings(local_run):
-    _, root, spec = local_run
+def test_rows_equal_run_case_for_the_same_settings(small):
+    _, root, spec = small
     rows = rows_by_key(root)
     for ctrl in spec.controllers:
         controller = Controller(ControllerConfig(kind=ctrl))
@@ -148,15 +449,13 @@ values = [0]
     ("push_xd1", "D", "gsmpc"),  # a push with the exact sensor: the filter the scenario names
     ("push_xd1", "C", "lqr"),  # the LQR is not offset-free: both say it fails
 ])
-def test_a_sweep_cell_equals_the_cli_run_of_the_same_case(tmp_path, capsys, scenario, case, controller):
+def test_a_sweep_cell_equals_the_cli_run_of_the_same_case(cluster, tmp_path, capsys, scenario, case, controller):
     """One way to assemble and judge a case: the sweep's row and the CLI's metrics.json agree on
     every figure and on the verdict (exactly: the same code on the same numbers)."""
-    import json
-
     from gsmpc.cli import main as sim_main
 
-    spec = write(tmp_path, ONE_CELL.format(scenario=scenario, case=case, controller=controller))
-    assert main([str(spec), "--out", str(tmp_path / "sweeps"), "--workers", "1", "--quiet"]) == 0
+    spec = load_sweep(write(tmp_path, ONE_CELL.format(scenario=scenario, case=case, controller=controller)))
+    run_sweep(spec, tmp_path / "sweeps", scheduler=cluster)
     (row,) = dataset.read_table(dataset.dataset_path(tmp_path / "sweeps", "one")).to_pylist()
     assert sim_main(["--scenario", scenario, "--case", case, "--controller", controller, "--out",
                      str(tmp_path / "runs"), "--quiet", "--no-mcap", "--no-rerun", "--no-figure"]) == 0
@@ -173,15 +472,218 @@ def test_a_sweep_cell_equals_the_cli_run_of_the_same_case(tmp_path, capsys, scen
     assert f"{row['settle_time']:.2f}" in printed and f"{math.degrees(row['peak_theta']):.1f}" in printed
 
 
+def test_the_callbacks_see_the_start_and_every_batch(cluster, tmp_path):
+    spec = load_sweep(make_spec(tmp_path / "spec"))
+    starts, seen = [], []
+    res = run_sweep(spec, tmp_path / "out", scheduler=cluster, batch=5, on_start=starts.append,
+                    on_batch=lambda done, todo: seen.append((done, todo)))
+    assert starts == [{"dashboard": res.dashboard, "workers": 1, "todo": ROWS, "skipped": 0, "batches": 3,
+                       "scheduler": cluster}]
+    assert [todo for _, todo in seen] == [ROWS] * 3 and sorted(d for d, _ in seen) == [5, 10, 12]
+    assert res.batches == 3 and res.written == ROWS
+
+
+def test_the_rows_are_written_every_flush_seconds_or_at_the_end(cluster, tmp_path):
+    spec = load_sweep(make_spec(tmp_path / "spec"))
+    every = run_sweep(spec, tmp_path / "every", scheduler=cluster, batch=4, flush_seconds=0)
+    # 12 runs in batches of 4 (gsmpc and single alternate): each batch a part of each controller
+    assert len(every.parts) == 6 and len(list(every.path.glob("controller=*/part-*.parquet"))) == 6
+    assert sorted(pq.read_metadata(p).num_rows for p in every.parts) == [2] * 6
+    end = run_sweep(spec, tmp_path / "end", scheduler=cluster, batch=4, flush_seconds=3600)
+    assert len(end.parts) == 2 and sorted(pq.read_metadata(p).num_rows for p in end.parts) == [6, 6]
+    assert rows_by_key(end.path).keys() == rows_by_key(every.path).keys()
+
+
+def test_the_rows_are_written_when_flush_rows_wait(cluster, tmp_path, monkeypatch):
+    monkeypatch.setattr(engine, "FLUSH_ROWS", 4)
+    spec = load_sweep(make_spec(tmp_path / "spec"))
+    res = run_sweep(spec, tmp_path / "out", scheduler=cluster, batch=2, flush_seconds=3600)
+    # batches of 2 rows: every second batch brings 4 rows waiting, written at once (two parts)
+    assert sorted(pq.read_metadata(p).num_rows for p in res.parts) == [2] * 6
+    monkeypatch.setattr(engine, "FLUSH_ROWS", 5)
+    res = run_sweep(spec, tmp_path / "five", scheduler=cluster, batch=2, flush_seconds=3600)
+    assert sorted(pq.read_metadata(p).num_rows for p in res.parts) == [3] * 4  # 6 rows waiting, twice
+
+
+def test_resume_runs_nothing_twice(small, cluster, tmp_path):
+    _, local_root, spec = small
+    root = tmp_path / "out" / "small.parquet"
+    shutil.copytree(local_root, root)
+    before = rows_by_key(root)
+    # Nothing missing: nothing runs, nothing is written.
+    parts = sorted(root.rglob("part-*.parquet"))
+    res = run_sweep(spec, tmp_path / "out", scheduler=cluster, resume=True)
+    assert (res.written, res.skipped, res.batches, res.complete) == (0, SMALL_ROWS, 0, True)
+    assert sorted(root.rglob("part-*.parquet")) == parts
+    # One part lost: only its rows run again, the others keep their (wall-time) values.
+    lost = parts[0]
+    n_lost = pq.read_metadata(lost).num_rows
+    lost.unlink()
+    res = run_sweep(spec, tmp_path / "out", scheduler=cluster, resume=True)
+    assert res.written == n_lost and res.skipped == SMALL_ROWS - n_lost and res.complete
+    after = rows_by_key(root)
+    assert set(after) == set(before) and len(dataset.read_table(root)) == SMALL_ROWS
+    kept = [k for k in after if after[k]["wall_time"] == before[k]["wall_time"]]
+    assert len(kept) == SMALL_ROWS - n_lost
+    assert dataset.read_meta(root)["complete"] is True
+    assert all(p.parent.parent == root for p in res.parts)
+
+
+def test_resume_into_nothing_is_a_fresh_run(cluster, tmp_path):
+    spec = load_sweep(make_spec(tmp_path / "spec"))
+    res = run_sweep(spec, tmp_path / "out", scheduler=cluster, resume=True)
+    assert (res.written, res.skipped, res.complete) == (ROWS, 0, True) and stages(tmp_path / "out") == []
+
+
+def test_a_stop_keeps_the_finished_rows_and_resume_completes(cluster, tmp_path):
+    spec = load_sweep(write(tmp_path, SMALL))
+    stop = StopToken()
+    seen = []
+
+    def on_batch(done, todo):
+        seen.append(done)
+        stop.set("test")
+
+    res = run_sweep(spec, tmp_path / "out", scheduler=cluster, stop=stop, on_batch=on_batch, batch=1)
+    assert res.stopped and res.stop_reason == "test" and not res.complete
+    root = res.path
+    n = len(rows_by_key(root))
+    assert 0 < n < SMALL_ROWS and n == res.written
+    res = run_sweep(spec, tmp_path / "out", scheduler=cluster, resume=True)
+    assert res.skipped == n and res.written == SMALL_ROWS - n
+    assert len(dataset.read_table(root)) == SMALL_ROWS == len(rows_by_key(root))
+
+
+def test_a_sweep_stopped_before_it_begins_touches_nothing(tmp_path):
+    spec = spec_of({"key": "seed", "values": [0]})
+    stop = StopToken()
+    stop.set("early")
+    res = run_sweep(spec, tmp_path / "out", stop=stop)
+    assert (res.stopped, res.stop_reason, res.written, res.total) == (True, "early", 0, 2)
+    assert not (tmp_path / "out").exists()  # not even the lock
+
+
+def test_a_stopped_fresh_run_is_committed_incomplete_and_resume_completes_it(finished, cluster, tmp_path):
+    out = copy_of(finished, tmp_path)
+    spec = load_sweep(make_spec(tmp_path / "spec"))
+    stop = StopToken()
+    res = run_sweep(spec, out, scheduler=cluster, stop=stop, on_batch=lambda done, todo: stop.set("test"), batch=1,
+                    flush_seconds=0)
+    root = dataset.dataset_path(out, "ds")
+    assert res.stopped and not res.complete and 0 < res.written < ROWS
+    assert dataset.read_meta(root)["complete"] is False
+    keys = keys_of(root)
+    assert len(keys) == len(set(keys)) == res.written  # the new run's rows only: the old dataset replaced whole
+    res = run_sweep(spec, out, scheduler=cluster, resume=True)
+    assert res.complete and res.written == ROWS - len(keys) and res.skipped == len(keys)
+    keys = keys_of(root)
+    assert len(keys) == len(set(keys)) == ROWS
+    assert dataset.read_meta(root)["complete"] is True
+    assert stages(out) == []
+
+
+def test_a_fresh_run_stopped_before_a_row_keeps_the_previous_dataset(finished, cluster, tmp_path):
+    out = copy_of(finished, tmp_path)
+    before = snapshot(out)
+    spec = load_sweep(make_spec(tmp_path / "spec"))
+    stop = StopToken()
+    res = run_sweep(spec, out, scheduler=cluster, stop=stop, on_start=lambda info: stop.set("test"))
+    assert res.stopped and res.written == 0 and not res.complete
+    assert snapshot(out) == before and stages(out) == []
+
+
+def test_a_stopped_resume_keeps_its_rows_and_says_incomplete(finished, cluster, tmp_path):
+    out = copy_of(finished, tmp_path)
+    root = dataset.dataset_path(out, "ds")
+    parts = sorted(root.glob("controller=gsmpc/part-*.parquet"))
+    parts[0].unlink()
+    spec = load_sweep(make_spec(tmp_path / "spec"))
+    stop = StopToken()
+    res = run_sweep(spec, out, scheduler=cluster, resume=True, stop=stop, on_start=lambda info: stop.set("test"))
+    assert res.stopped and res.written == 0 and res.skipped == ROWS // 2
+    assert dataset.read_meta(root)["complete"] is False  # in place: the dataset says it lacks rows
+
+
+def test_a_sweep_holds_the_datasets_lock_while_it_runs(cluster, tmp_path):
+    spec = load_sweep(make_spec(tmp_path / "spec"))
+    root = dataset.dataset_path(tmp_path / "out", "ds")
+    refused = []
+
+    def on_batch(done, todo):
+        with pytest.raises(dataset.DatasetBusy) as e:
+            with dataset.writer_lock(root):
+                pass
+        refused.append(str(e.value))
+
+    run_sweep(spec, tmp_path / "out", scheduler=cluster, on_batch=on_batch, batch=6)
+    assert len(refused) == 2 and f"(pid {os.getpid()})" in refused[0]
+    with dataset.writer_lock(root):  # released at the end
+        pass
+    with dataset.writer_lock(root):
+        with pytest.raises(dataset.DatasetBusy):
+            run_sweep(spec, tmp_path / "out", scheduler=cluster)
+
+
+def test_a_bad_scheduler_leaves_the_previous_dataset_byte_for_byte(finished, tmp_path):
+    out = copy_of(finished, tmp_path)
+    before = snapshot(out)
+    spec = load_sweep(make_spec(tmp_path / "spec"))
+    with pytest.raises(engine.SchedulerError, match="tcp://127.0.0.1:1 is not a Dask scheduler that answers"):
+        run_sweep(spec, out, scheduler="tcp://127.0.0.1:1")
+    assert snapshot(out) == before
+    assert stages(out) == []
+
+
+def failing(spec):
+    """``spec`` whose last point's scenario lacks the sweep's case: run_case raises on the worker."""
+    bad = dataclasses.replace(spec.scenarios[-1], cases=("B",))
+    return dataclasses.replace(spec, scenarios=(*spec.scenarios[:-1], bad))
+
+
+def test_a_run_that_fails_at_run_time_leaves_the_previous_dataset_byte_for_byte(finished, cluster, tmp_path):
+    """A task raises on the worker after the first batches were written to the staging folder: the
+    staging folder is removed and the previous dataset is untouched."""
+    out = copy_of(finished, tmp_path)
+    before = snapshot(out)
+    spec = failing(load_sweep(make_spec(tmp_path / "spec")))
+    staged = []
+
+    def on_batch(done, todo):
+        staged.append(len(list(out.glob(".ds.parquet.*.tmp/controller=*/part-*.parquet"))))
+
+    with pytest.raises(ValueError, match="is not one of scenario"):
+        run_sweep(spec, out, scheduler=cluster, batch=1, flush_seconds=0, on_batch=on_batch)
+    assert staged and max(staged) > 0, "nothing was written before the failure"
+    assert snapshot(out) == before
+    assert stages(out) == []
+
+
+def test_a_resume_that_fails_keeps_the_rows_it_finished(finished, cluster, tmp_path):
+    out = copy_of(finished, tmp_path)
+    root = dataset.dataset_path(out, "ds")
+    for p in root.glob("controller=*/part-*.parquet"):
+        p.unlink()  # every row to run again
+    spec = failing(load_sweep(make_spec(tmp_path / "spec")))
+    dataset.write_meta(root, engine._meta(spec, None, 1))  # a dataset of this very sweep, none of its rows yet
+    with pytest.raises(ValueError, match="is not one of scenario"):
+        run_sweep(spec, out, scheduler=cluster, resume=True, batch=1, flush_seconds=3600)
+    keys = keys_of(root)
+    assert len(keys) == ROWS - 2 == len(set(keys))  # all but the last point's two rows: this sweep's, kept
+    assert dataset.read_meta(root)["complete"] is False
+
+
 def free_port():
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
 
 
+ROOT = Path(__file__).resolve().parents[2]
+
+
 @pytest.mark.slow  # long: in the slow suite, which CI runs too
-def test_a_dask_scheduler_and_two_dask_workers_give_the_same_rows(local_run, tmp_path):
-    _, local_root, _ = local_run
+def test_a_dask_scheduler_and_two_dask_workers_give_the_same_rows(small, tmp_path):
+    _, local_root, spec = small
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     port = free_port()
     addr = f"tcp://127.0.0.1:{port}"
@@ -194,9 +696,8 @@ def test_a_dask_scheduler_and_two_dask_workers_give_the_same_rows(local_run, tmp
                 [sys.executable, "-m", "distributed.cli.dask_worker", addr, "--nthreads", "1", "--nworkers", "1",
                  "--host", "127.0.0.1", "--no-dashboard"],
                 env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True))
-        spec = write(tmp_path, SMALL)
-        code = main([str(spec), "--out", str(tmp_path / "out"), "--scheduler", addr, "--workers", "2", "--quiet"])
-        assert code == 0
+        res = run_sweep(spec, tmp_path / "out", scheduler=addr, workers=2)
+        assert res.workers == 2
         root = dataset.dataset_path(tmp_path / "out", "small")
         assert dataset.read_meta(root)["scheduler"] == addr
         got, want = rows_by_key(root), rows_by_key(local_root)
@@ -215,110 +716,120 @@ def test_a_dask_scheduler_and_two_dask_workers_give_the_same_rows(local_run, tmp
                 p.kill()
 
 
-def test_resume_runs_nothing_twice(local_run, tmp_path):
-    import shutil
+# -- resume: only the same sweep (refused before any cluster) -------------------------------------
 
-    _, local_root, spec = local_run
-    root = tmp_path / "out" / "small.parquet"
-    shutil.copytree(local_root, root)
-    before = rows_by_key(root)
-    # Nothing missing: nothing runs, nothing is written.
-    parts = sorted(root.rglob("part-*.parquet"))
-    res = run_sweep(spec, tmp_path / "out", workers=1, resume=True)
-    assert (res.written, res.skipped) == (0, SMALL_ROWS)
-    assert sorted(root.rglob("part-*.parquet")) == parts
-    # One part lost: only its rows run again, the others keep their (wall-time) values.
-    lost = parts[0]
-    n_lost = pq.read_metadata(lost).num_rows
-    lost.unlink()
-    res = run_sweep(spec, tmp_path / "out", workers=2, resume=True)
-    assert res.written == n_lost and res.skipped == SMALL_ROWS - n_lost
-    after = rows_by_key(root)
-    assert set(after) == set(before) and len(dataset.read_table(root)) == SMALL_ROWS
-    kept = [k for k in after if after[k]["wall_time"] == before[k]["wall_time"]]
-    assert len(kept) == SMALL_ROWS - n_lost
-
-
-def test_a_stop_keeps_the_finished_rows_and_resume_completes(tmp_path):
-    spec = load_sweep(write(tmp_path, SMALL))
-    stop = StopToken()
-    seen = []
-
-    def on_batch(done, todo):
-        seen.append(done)
-        stop.set("test")
-
-    res = run_sweep(spec, tmp_path / "out", workers=2, stop=stop, on_batch=on_batch, batch=1)
-    assert res.stopped and res.stop_reason == "test"
-    root = res.path
-    n = len(rows_by_key(root))
-    assert 0 < n < SMALL_ROWS and n == res.written
-    res = run_sweep(spec, tmp_path / "out", workers=2, resume=True)
-    assert res.skipped == n and res.written == SMALL_ROWS - n
-    assert len(dataset.read_table(root)) == SMALL_ROWS == len(rows_by_key(root))
+@pytest.mark.parametrize("change, named", [
+    (("stop = 5, num = 6", "stop = 6, num = 7"), "the points (6 there, 7 here)"),
+    (("stop = 5, num = 6", "stop = 15, num = 6"), "the points (6 each, but not the same values)"),
+    (('controllers = ["gsmpc", "single"]', 'controllers = ["gsmpc"]'), "the controllers (gsmpc, single there, "
+                                                                         "gsmpc here)"),
+    (("x_d = 1.0", "x_d = 3.0"), "the contents of the base scenario 'base' (its scenario file was edited, or a "
+                                 "shipped scenario changed)"),
+    (("duration = 0.5", "duration = 0.6"), "the settings sweep.set ({'duration': 0.5} there, {'duration': 0.6} here)"),
+    (('case = "A"', 'case = "B"'), "case ('A' there, 'B' here)"),
+    (('case = "A"', 'case = "A"\nplant = "ode"'), "plant ('mujoco' there, 'ode' here)"),
+    (('case = "A"', 'case = "A"\nstop_on_fall = false'), "stop_on_fall (True there, False here)"),
+    (('name = "base"', 'name = "other"'), "the base scenario ('base' there, 'other' here)"),
+])
+def test_resume_refuses_another_sweep_naming_the_difference(finished, tmp_path, change, named):
+    out = copy_of(finished, tmp_path)
+    before = snapshot(out)
+    old, new = change
+    text, base = SPEC, BASE
+    if old in base:
+        base = base.replace(old, new)
+        if "name" in old:
+            text = text.replace('scenario = "base"', 'scenario = "other"')
+    else:
+        assert old in text
+        text = text.replace(old, new)
+    spec = load_sweep(make_spec(tmp_path / "spec", text, base))
+    root = dataset.dataset_path(out, "ds")
+    t0 = time.monotonic()
+    with pytest.raises(dataset.DatasetMismatch) as e:
+        run_sweep(spec, out, resume=True)
+    assert time.monotonic() - t0 < 5
+    assert str(e.value) == (f"{root} holds a different sweep: {named} differ; --resume needs the same sweep, or run "
+                            "without --resume to replace it")
+    assert snapshot(out) == before, "_sweep.json or a part was rewritten"
 
 
-def test_sigterm_exits_128_plus_15_and_keeps_the_rows(tmp_path):
-    # Many 1 s runs, one per task, so that SIGTERM lands in the middle of the sweep.
-    text = SMALL.replace("values = [5.0, 10.0]", "grid = { start = 5.0, stop = 15.0, num = 40 }") \
-        .replace("duration = 2.0", "duration = 1.0")
-    spec = write(tmp_path, text)
-    out = tmp_path / "out"
-    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    proc = subprocess.Popen([sys.executable, "-m", "gsmpc.sweep", str(spec), "--out", str(out), "--workers", "2",
-                             "--batch", "1", "--flush", "0", "--quiet"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
-    root = dataset.dataset_path(out, "small")
-    try:
-        t0 = time.monotonic()
-        # a fresh run writes into its staging folder beside the dataset until it commits
-        while not list(out.glob(".small.parquet.*.tmp/controller=*/part-*.parquet")) and time.monotonic() - t0 < 120:
-            time.sleep(0.05)
-        proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 128 + signal.SIGTERM, err
-    assert "Traceback" not in err, err
-    n = len(rows_by_key(root))
-    assert 0 < n < 2 * 40 * 3, err
-    assert not list(root.rglob("*.tmp"))
+def test_resume_names_every_difference_at_once(finished, tmp_path):
+    out = copy_of(finished, tmp_path)
+    text = SPEC.replace('case = "A"', 'case = "B"\nplant = "ode"').replace('["gsmpc", "single"]', '["gsmpc"]')
+    with pytest.raises(dataset.DatasetMismatch) as e:
+        run_sweep(load_sweep(make_spec(tmp_path / "spec", text)), out, resume=True)
+    assert ("holds a different sweep: the controllers (gsmpc, single there, gsmpc here); case ('A' there, 'B' here); "
+            "plant ('mujoco' there, 'ode' here) differ;") in str(e.value)
 
 
-def test_a_batch_builds_each_plant_and_controller_once(tmp_path):
-    spec = load_sweep(write(tmp_path, SMALL.replace("duration = 2.0", "duration = 0.2")))
-    (batch,) = plan(spec, size=SMALL_ROWS)
-    plants = {r.scenario.plant_params for r in batch.runs}
-    # runs on one plant follow each other
-    firsts = [r.scenario.plant_params for r in batch.runs]
-    assert [p for i, p in enumerate(firsts) if i == 0 or firsts[i - 1] != p] == list(dict.fromkeys(firsts))
-    before = WORKER_CACHE.builds
-    fresh = {k for k in WORKER_CACHE.plants}
-    out = run_batch(batch)
-    new_plants = len([p for p in plants if ("mujoco", p) not in fresh])
-    assert WORKER_CACHE.builds - before <= new_plants + len(spec.controllers)
-    assert sum(len(v) for v in out["rows"].values()) == SMALL_ROWS
-    assert 0 < out["busy"] <= out["wall"]
+def test_resume_refuses_other_axis_types_or_columns(finished, tmp_path):
+    out = copy_of(finished, tmp_path)
+    root = dataset.dataset_path(out, "ds")
+    spec = load_sweep(make_spec(tmp_path / "spec"))
+    meta = dataset.read_meta(root)
+    dataset.write_meta(root, {**meta, "axes": {"seed": "float64"}})
+    with pytest.raises(dataset.DatasetMismatch) as e:
+        engine._check_resumable(root, spec)
+    assert "holds a different sweep: the axes' types ({'seed': 'float64'} there, {'seed': 'int64'} here) differ" in str(
+        e.value)
+    dataset.write_meta(root, {**meta, "metrics": {"fell": 1, "settle_time": 2}})
+    with pytest.raises(dataset.DatasetMismatch) as e:
+        engine._check_resumable(root, spec)
+    assert f"the columns (fell, settle_time there, {', '.join(dataset.METRICS)} here) differ" in str(e.value)
+    dataset.write_meta(root, meta)
+    assert engine._check_resumable(root, spec) is True
+    assert engine._check_resumable(tmp_path / "none.parquet", spec) is False
 
 
-def test_plot_draws_every_kind_and_refuses_a_bad_axis(local_run, tmp_path, capsys):
-    _, root, _ = local_run
-    for kind in ("heatmap", "roa", "cdf", "line"):
-        assert main(["plot", str(root), "--kind", kind, "--x", "plant.eta", "--y", "initial.theta",
-                     "--out", str(tmp_path)]) == 0
-        png = tmp_path / f"small-{kind}.png"
-        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert main(["plot", str(root), "--x", "plant.M"]) == 2
-    assert "plant.M" in capsys.readouterr().err
-    assert main(["plot", str(tmp_path / "none.parquet")]) == 2
+def test_resume_refuses_a_dataset_it_cannot_check(finished, tmp_path):
+    spec = load_sweep(make_spec(tmp_path / "spec"))
+    out = copy_of(finished, tmp_path)
+    root = dataset.dataset_path(out, "ds")
+    again = "--resume needs the same sweep, or run without --resume to replace it"
+    meta = json.loads((root / dataset.META_FILE).read_text())
+    for fingerprint in (None, {"version": 0}, "x"):
+        doc = dict(meta)
+        if fingerprint is None:
+            del doc["fingerprint"]  # as an older version wrote it
+        else:
+            doc["fingerprint"] = fingerprint
+        (root / dataset.META_FILE).write_text(json.dumps(doc))
+        with pytest.raises(dataset.DatasetMismatch) as e:
+            run_sweep(spec, out, resume=True)
+        assert str(e.value) == (f"{root} was written by an older gsmpc, without the sweep's fingerprint in _sweep.json: "
+                                "--resume cannot check that it is the same sweep; run without --resume to replace it")
+    (root / dataset.META_FILE).write_text("{")
+    with pytest.raises(dataset.DatasetMismatch) as e:
+        run_sweep(spec, out, resume=True)
+    assert str(e.value).startswith(f"{root}: its _sweep.json cannot be read (") and str(e.value).endswith(f"); {again}")
+    (root / dataset.META_FILE).unlink()
+    with pytest.raises(dataset.DatasetMismatch) as e:
+        run_sweep(spec, out, resume=True)
+    assert str(e.value) == (f"{root} has no _sweep.json: it is not a sweep's dataset that --resume can check; {again}")
 
 
-def test_the_sweeps_row_of_a_diverged_run_never_passes(controller):
-    pytest.importorskip("pyarrow")
-    from gsmpc.sweep.engine import row_of
+def test_resume_refuses_a_dataset_with_a_row_twice(finished, tmp_path):
+    spec = load_sweep(make_spec(tmp_path / "spec"))
+    out = copy_of(finished, tmp_path)
+    root = dataset.dataset_path(out, "ds")
+    part = sorted(root.glob("controller=gsmpc/part-*.parquet"))[0]
+    shutil.copy(part, part.with_name("part-copy.parquet"))  # as two writers without the lock left it
+    with pytest.raises(dataset.DatasetMismatch) as e:
+        run_sweep(spec, out, resume=True)
+    assert str(e.value) == (f"{root} holds 6 row(s) twice (written by an older gsmpc without the writer's lock); run "
+                            "without --resume to replace it")
 
-    res = run_case(TILTED, "A", MujocoPlant(STIFF), controller)
-    row = row_of(res, ("plant.eta",), (1e12,), "none")
-    assert row["passed"] is False and row["diverged"] == pytest.approx(0.02)
-    assert math.isnan(row["settle_time"]) and math.isnan(row["peak_theta"])  # one row: no figures
+
+# -- the command's default: a LocalCluster of its own ---------------------------------------------
+
+def test_a_local_cluster_is_started_and_stopped_with_the_sweep(tmp_path):
+    spec = load_sweep(make_spec(tmp_path / "spec", SPEC.replace("num = 6", "num = 2")))
+    before = child_pids()
+    starts = []
+    res = run_sweep(spec, tmp_path / "out", workers=1, on_start=starts.append)
+    assert (res.written, res.workers, res.complete) == (4, 1, True)
+    assert dataset.read_meta(res.path)["scheduler"] == "local" and dataset.read_meta(res.path)["workers"] == 1
+    assert starts[0]["scheduler"].startswith("tcp://127.0.0.1:") and starts[0]["workers"] == 1
+    assert (res.dashboard is not None) == engine.dashboard_available()
+    assert child_pids() == before, "a worker process outlived the sweep"
