@@ -15,7 +15,9 @@ Two parts per module:
 A module's own tests are found by the layout of tests/ (docs/testing.md), not listed here: the
 tests of ``gsmpc/<pkg>/<mod>.py`` are ``tests/<pkg>/test_<mod>.py``, of a package's
 ``gsmpc/<pkg>/__init__.py`` ``tests/<pkg>/test_<pkg>.py``, of ``gsmpc/<mod>.py``
-``tests/test_<mod>.py`` (``own_test_file``). Every module with that file can be named; ``--all`` runs
+``tests/test_<mod>.py`` (``own_test_file``). Every module with that file can be named, by its file
+name ('spec') or its path under gsmpc/ ('sweep/spec'); where two such modules share a file name,
+each is named by its path ('cli' is gsmpc/cli.py, 'sweep/cli' gsmpc/sweep/cli.py). ``--all`` runs
 the core (``CORE``), smallest source first. Where a module's code is also tested through another
 module's file, the small ``ALSO`` table adds that file to the module's selection (the controllers'
 base and the paper's controller, dlqr in its users, the plant interface and the two plants, the
@@ -27,6 +29,7 @@ Lagrangian, once in the selections of params and of both plants).
 Usage (from the checkout's root; slow, CPU-heavy, not in CI)::
 
     python -m tools.mutation metrics disturbances     # named modules, in the order given
+    python -m tools.mutation sweep/spec sweep/cli      # the same by path under gsmpc/
     python -m tools.mutation --all                     # every core module, smallest first
     python -m tools.mutation schedule --constants-only # only the constants harness
     python -m tools.mutation --list                    # the modules and their test files
@@ -89,46 +92,65 @@ ALSO: dict[str, tuple[str, ...]] = {
 }
 
 
-def own_test_file(source: Path) -> Path:
+def own_test_file(source: Path, root: Path = ROOT) -> Path:
     """The mirrored path of a module's own tests: gsmpc/<pkg>/<mod>.py -> tests/<pkg>/test_<mod>.py,
     gsmpc/<pkg>/__init__.py -> tests/<pkg>/test_<pkg>.py, gsmpc/<mod>.py -> tests/test_<mod>.py."""
-    rel = source.relative_to(PACKAGE)
-    name = (rel.parent.name or PACKAGE.name) if rel.name == "__init__.py" else rel.stem
-    return TESTS / rel.parent / f"test_{name}.py"
+    package = root / PACKAGE.name
+    rel = source.relative_to(package)
+    name = (rel.parent.name or package.name) if rel.name == "__init__.py" else rel.stem
+    return root / TESTS.name / rel.parent / f"test_{name}.py"
 
 
-def qualified(source: Path) -> str:
+def qualified(source: Path, root: Path = ROOT) -> str:
     """A module's name by its path under gsmpc/: 'control/mpc'; a package by its folder: 'plant'."""
-    rel = source.relative_to(PACKAGE)
+    return _qualified(source.relative_to(root / PACKAGE.name))
+
+
+def _qualified(rel: Path) -> str:
     return (rel.parent.as_posix() if rel.name == "__init__.py" else rel.with_suffix("").as_posix()) or PACKAGE.name
 
 
-def is_core(source: Path) -> bool:
-    rel = source.relative_to(PACKAGE).as_posix()
+def is_core(source: Path, root: Path = ROOT) -> bool:
+    rel = source.relative_to(root / PACKAGE.name).as_posix()
     return rel not in NOT_CORE and any(rel == c or rel.startswith(c + "/") for c in CORE)
 
 
-def derive_modules() -> dict[str, tuple[str, tuple[str, ...], bool]]:
+def derive_modules(root: Path = ROOT) -> dict[str, tuple[str, tuple[str, ...], bool]]:
     """name -> (source file, its test files, core?) for every module of gsmpc/ with its own test
     file, the core smallest source first (the order of --all), then the others. A name is the
-    module's file name without .py ('mpc'), a package's folder name ('plant'), or the qualified
-    name where two modules share one ('logs/files', 'files')."""
+    module's file name without .py ('mpc'), a package's folder name ('plant'), or, where two
+    modules with their own test files share that name, each one's qualified name ('cli' for
+    gsmpc/cli.py, 'sweep/cli' for gsmpc/sweep/cli.py): names are unique, and ``lookup`` also
+    takes every module's qualified name ('sweep/spec', 'study/metrics')."""
     found = []
-    for source in sorted(PACKAGE.rglob("*.py")):
-        if "__pycache__" in source.parts or not own_test_file(source).is_file():
+    for source in sorted((root / PACKAGE.name).rglob("*.py")):
+        if "__pycache__" in source.parts or not own_test_file(source, root).is_file():
             continue
-        q = qualified(source)
-        tests = (own_test_file(source), *(ROOT / t for t in ALSO.get(q, ())))
+        q = qualified(source, root)
+        tests = (own_test_file(source, root), *(root / t for t in ALSO.get(q, ())))
         found.append((q, source, tests))
     short = [q.rsplit("/", 1)[-1] for q, _, _ in found]
-    found.sort(key=lambda f: (not is_core(f[1]), f[1].stat().st_size, f[0]))
+    found.sort(key=lambda f: (not is_core(f[1], root), f[1].stat().st_size, f[0]))
     out = {}
     for q, source, tests in found:
         name = q.rsplit("/", 1)[-1]
         name = name if short.count(name) == 1 else q
-        out[name] = (source.relative_to(ROOT).as_posix(), tuple(t.relative_to(ROOT).as_posix() for t in tests),
-                     is_core(source))
+        out[name] = (source.relative_to(root).as_posix(), tuple(t.relative_to(root).as_posix() for t in tests),
+                     is_core(source, root))
     return out
+
+
+def lookup(name: str, modules: dict | None = None) -> str | None:
+    """The key in ``modules`` (default MODULES) of a module named by its key ('spec') or by its
+    qualified name ('sweep/spec', also 'sweep.spec'); None when no module has that name."""
+    modules = MODULES if modules is None else modules
+    if name in modules:
+        return name
+    want = name.replace(".", "/")
+    for key, (source, _, _) in modules.items():
+        if want == _qualified(Path(source).relative_to(PACKAGE.name)):
+            return key
+    return None
 
 
 #: name -> (source file, its test files, core?), derived from the layout (``derive_modules``).
@@ -320,11 +342,16 @@ def run_constants(work: Path, source: str, tests: tuple[str, ...], res: Result) 
 
 # -- main ---------------------------------------------------------------------------------------------
 
+def scratch_prefix(module: str) -> str:
+    """The prefix of a module's scratch folder: one path component, also for 'sweep/cli'."""
+    return f"mutation-{module.replace('/', '-')}-"
+
+
 def run_module(module: str, jobs: int, do_mutmut: bool, do_constants: bool, keep: Path | None) -> Result:
     source, tests, _ = MODULES[module]
     res = Result(module)
     t0 = time.perf_counter()
-    with tempfile.TemporaryDirectory(prefix=f"mutation-{module}-") as tmp:
+    with tempfile.TemporaryDirectory(prefix=scratch_prefix(module)) as tmp:
         work = Path(tmp)
         scratch_copy(work)
         if not run_tests(work, tests):
@@ -354,7 +381,7 @@ def report(results: list[Result]) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("modules", nargs="*", help=f"any of: {', '.join(MODULES)}")
+    ap.add_argument("modules", nargs="*", help=f"any of: {', '.join(MODULES)} (or a path under gsmpc/: sweep/spec)")
     ap.add_argument("--all", action="store_true", help="every core module, smallest first")
     ap.add_argument("--list", action="store_true", help="list the modules and their tests (the core first)")
     ap.add_argument("--jobs", type=int, default=1, help="mutmut worker processes (default 1: the machine is shared)")
@@ -367,7 +394,7 @@ def main(argv=None) -> int:
         for m, (src, tests, core) in MODULES.items():
             print(f"{m:18s} {'core' if core else '    '} {src:32s} {' '.join(tests)}")
         return 0
-    mods = [m for m, (_, _, core) in MODULES.items() if core] if a.all else a.modules
+    mods = [m for m, (_, _, core) in MODULES.items() if core] if a.all else [lookup(m) or m for m in a.modules]
     bad = [m for m in mods if m not in MODULES]
     if bad or not mods:
         ap.error(f"unknown module(s) {bad}; valid: {', '.join(MODULES)}" if bad else "name a module or --all")

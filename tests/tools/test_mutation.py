@@ -118,3 +118,47 @@ def test_all_runs_the_core_smallest_source_first(tool):
     sizes = [(ROOT / tool.MODULES[name][0]).stat().st_size for name in core]
     assert sizes == sorted(sizes)
     assert list(tool.MODULES)[:len(core)] == core  # the core first in --list
+
+
+def test_modules_that_share_a_file_name_are_named_by_their_path(tool, tmp_path):
+    """gsmpc/cli.py and gsmpc/sweep/cli.py, both with their own test file: 'cli' and 'sweep/cli';
+    a file name only one module has stays short. The same rule on the real layout."""
+    for rel in ("gsmpc/cli.py", "gsmpc/sweep/cli.py", "gsmpc/sweep/spec.py", "gsmpc/logs/files.py",
+                "tests/test_cli.py", "tests/sweep/test_cli.py", "tests/sweep/test_spec.py"):
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text("x = 1\n")
+    (tmp_path / "gsmpc/files.py").write_text("x = 1\n")  # no test file: no clash with logs/files
+    modules = tool.derive_modules(tmp_path)
+    assert sorted(modules) == ["cli", "spec", "sweep/cli"]
+    assert modules["cli"] == ("gsmpc/cli.py", ("tests/test_cli.py",), False)
+    assert modules["sweep/cli"] == ("gsmpc/sweep/cli.py", ("tests/sweep/test_cli.py",), True)
+    assert modules["spec"][:2] == ("gsmpc/sweep/spec.py", ("tests/sweep/test_spec.py",))
+    assert tool.lookup("sweep.cli", modules) == tool.lookup("sweep/cli", modules) == "sweep/cli"
+    assert tool.lookup("sweep/spec", modules) == "spec" and tool.lookup("logs/files", modules) is None
+
+    real = tool.MODULES
+    assert real["cli"][0] == "gsmpc/cli.py" and real["sweep/cli"][0] == "gsmpc/sweep/cli.py"
+    for name in ("spec", "dataset", "sweep/cli", "plots", "engine", "cluster"):
+        source, tests, core = real[name]
+        assert core and source.startswith("gsmpc/sweep/") and tests[0].startswith("tests/sweep/test_"), name
+    assert tool.lookup("sweep/engine") == "engine" and tool.lookup("study/metrics") == "metrics"
+
+
+def test_a_qualified_name_makes_one_scratch_folder(tool):
+    assert tool.scratch_prefix("sweep/cli") == "mutation-sweep-cli-"
+    assert "/" not in tool.scratch_prefix("study/metrics")
+
+
+def test_list_names_every_module_once(tool, capsys):
+    assert tool.main(["--list"]) == 0
+    names = [ln.split()[0] for ln in capsys.readouterr().out.splitlines()]
+    assert names == list(tool.MODULES) and len(set(names)) == len(names)
+    assert "cli" in names and "sweep/cli" in names
+
+
+def test_an_unknown_module_is_refused_with_the_valid_names(tool, capsys):
+    with pytest.raises(SystemExit) as e:
+        tool.main(["nope"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "unknown module(s) ['nope']" in err and "sweep/cli" in err
