@@ -48,7 +48,7 @@ from gsmpc.study.scenarios import Scenario  # noqa: E402
 from gsmpc.study.workshop import WORKSHOP, Workshop  # noqa: E402
 from gsmpc.sweep import dataset, engine  # noqa: E402
 from gsmpc.sweep.cluster import child_pids  # noqa: E402
-from gsmpc.sweep.engine import (WORKER_CACHE, Batch, Run, batch_size, options, plan, row_of, run_batch,  # noqa: E402
+from gsmpc.sweep.engine import (WORKER_CACHE, Batch, batch_size, options, plan, row_of, run_batch,  # noqa: E402
                                 run_one, run_sweep)
 from gsmpc.sweep.spec import load_sweep, parse_sweep  # noqa: E402
 

@@ -629,7 +629,7 @@ def test_a_bad_scenario_file_is_refused_naming_it(tmp_path):
     p = tmp_path / "base.toml"
     d = doc(scenario="mine", scenario_file="base.toml")
     p.write_text("[[scenario]\n")
-    assert refused(d, base_dir=tmp_path).startswith(f"s.toml: sweep.scenario_file malformed TOML: ")
+    assert refused(d, base_dir=tmp_path).startswith("s.toml: sweep.scenario_file malformed TOML: ")
     assert refused(d, base_dir=tmp_path).endswith(f" ({p})")
     p.write_text('[[scenario]]\nname = "mine"\nx_d = "far"\n')
     assert refused(d, base_dir=tmp_path) == (
