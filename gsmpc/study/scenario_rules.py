@@ -46,7 +46,7 @@ PLANT_KEYS = ("M", "m", "l", "eta")
 #: The initial state's keys [m, m/s, rad, rad/s].
 INITIAL_KEYS = ("x", "x_dot", "theta", "theta_dot")
 
-NAME_RE = re.compile(r"^[a-z0-9_-]+$")
+NAME_RE = re.compile(r"[a-z0-9_-]+")  # the whole name (fullmatch: "$" would let a final newline in)
 
 #: ``[scenario.estimator] kind = "own"``: the controller's own filter (``Controller.ESTIMATOR``:
 #: kalman for the GSMPC, ekf for tracking), whichever controller runs the scenario.
@@ -81,7 +81,7 @@ def _string(v):
 
 
 def _name(v):
-    if not isinstance(v, str) or not NAME_RE.match(v):
+    if not isinstance(v, str) or not NAME_RE.fullmatch(v):
         return f"must be lowercase letters, digits, '_' and '-', got {v!r}"
     if len(v) > MAX_NAME:
         return f"must be at most {MAX_NAME} characters (it names a folder), got {len(v)}"

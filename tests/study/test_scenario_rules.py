@@ -62,6 +62,7 @@ def test_edge_values_are_accepted(table):
     (dict(cases=["A", "A"]), "lists a case twice"),
     (dict(name="All"), "name must be lowercase"), (dict(name="a b"), "name must be lowercase"),
     (dict(name=""), "name must be lowercase"), (dict(name="all"), "must not be 'all'"), (dict(name=3), "lowercase"),
+    (dict(name="a\n"), "name must be lowercase"),  # a final newline too: the name is a folder's
     (dict(figure=1), "figure must be a string"), (dict(description=2), "description must be a string"),
     (dict(colour="red"), "colour is not a scenario key; valid keys: name, x_d"),
     (dict(plant={"g": 3.0}), "plant.g is not a key of [plant]; valid keys: M, m, l, eta"),
