@@ -179,6 +179,7 @@ def test_a_name_or_an_axis_key_with_a_final_newline_is_refused(tmp_path):
 # parse_sweep on the parsed document (what tomllib gives): no files, some 20 ms per sweep.
 
 import copy  # noqa: E402
+import dataclasses  # noqa: E402
 import math  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -700,3 +701,17 @@ def test_progress_starts_at_twenty_thousand_points():
     with pytest.raises(_Built) as e:
         parse_sweep(doc(*axes), "s.toml", progress=progress)
     assert e.value.args[0] == (0, 20_000)
+
+
+def test_a_sweep_spec_built_in_code_has_the_files_defaults():
+    """SweepSpec's defaults are a sweep file's (plant, stop_on_fall, combine, settings, description,
+    source, document), and its repr leaves out the scenarios and the document (long)."""
+    spec = parse_sweep(doc(drop=("set",)), "s.toml")
+    built = spec_module.SweepSpec(spec.name, spec.scenario, spec.case, spec.controllers, spec.axes, spec.points,
+                                  spec.scenarios)
+    assert (built.plant, built.stop_on_fall, built.combine, dict(built.settings)) == ("mujoco", True, "product", {})
+    assert (built.description, built.source, dict(built.document)) == ("", "", {})
+    assert built == dataclasses.replace(spec, source="", document={})
+    text = repr(spec)
+    assert "scenarios=" not in text and "document=" not in text and "Scenario(" not in text
+    assert text.startswith("SweepSpec(name='s', scenario='pulse_xd1', case='A', controllers=('gsmpc',), axes=")
