@@ -715,3 +715,36 @@ def test_a_sweep_spec_built_in_code_has_the_files_defaults():
     text = repr(spec)
     assert "scenarios=" not in text and "document=" not in text and "Scenario(" not in text
     assert text.startswith("SweepSpec(name='s', scenario='pulse_xd1', case='A', controllers=('gsmpc',), axes=")
+
+
+def test_the_first_unknown_top_level_key_is_named_whatever_its_place():
+    assert refused({**DOC, "zz": 1}) == "s.toml: unknown top-level key 'zz'; a sweep file holds one [sweep] table"
+    assert refused({**DOC, "zz": 1, "aa": 2}) == ("s.toml: unknown top-level key 'aa'; a sweep file holds one [sweep] "
+                                                  "table")
+
+
+def test_the_first_axis_given_twice_is_named():
+    x, s = {"key": "x_d", "values": [1.0]}, {"key": "seed", "values": [0]}
+    assert refused(doc(x, s, x, s)) == "s.toml: axis 'x_d' is given twice"
+    assert refused(doc(s, x, x)) == "s.toml: axis 'x_d' is given twice"
+
+
+def test_a_log_grid_needs_both_ends_above_zero():
+    assert values(grid_axis(start=1.0, stop=0.25, num=3, log=True)) == ((1.0,), (0.5,), (0.25,))  # downwards
+    assert refused(doc(grid_axis(start=1.0, stop=0.0, num=3, log=True))) == (
+        "s.toml: axis 'x_d' grid with log = true needs start and stop > 0, got 1.0, 0.0")
+
+
+def test_every_points_controller_settings_are_checked_with_every_controller():
+    """The second point's setting is the one gsmpc refuses: each distinct set of settings is
+    checked, not only the first point's."""
+    w_x = {"key": "controller.w_x", "values": [1.0, -1.0]}
+    assert refused(doc(w_x)) == ("s.toml: sweep.controllers 'gsmpc' cannot run these points: scenario 'pulse_xd1': "
+                                 "controller: MPCSettings.w_x must be >= 0 (weights cannot be negative), got -1.0")
+
+
+def test_a_shipped_sweep_reports_its_progress_too(monkeypatch):
+    monkeypatch.setattr(spec_module, "PROGRESS_POINTS", 100)
+    calls = []
+    spec = load_sweep("roa", lambda done, total: calls.append((done, total)))
+    assert len(spec.points) == 225 and calls == [(i, 225) for i in range(0, 225, 22)]  # every 225 // 10 points
