@@ -233,9 +233,21 @@ def test_a_lock_without_a_pid_names_another_process(tmp_path):
                                                       r"process\); one sweep"):
             with dataset.writer_lock(root):
                 pass
+    with dataset.writer_lock(root):
+        lock.write_bytes(b"\xff\xfe12")  # not a pid
+        with pytest.raises(dataset.DatasetBusy, match=r"\(another process\)"):
+            with dataset.writer_lock(root):
+                pass
     lock.write_text("12345 old\n")
     with dataset.writer_lock(root):
         assert lock.read_text() == f"{os.getpid()}\n"  # the old text replaced
+    assert lock.stat().st_mode & 0o777 == 0o644 & ~current_umask()
+
+
+def current_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def test_the_lock_dies_with_its_process(tmp_path):
