@@ -38,7 +38,8 @@ def row(eta=5.0, seed=0, **over):
     """A dataset row: the axis values, every metric."""
     r = {"plant.eta": eta, "seed": seed, "fell": False, "settle_time": 1.0, "peak_theta": 0.1, "peak_u": 2.0,
          "iae_x": 0.3, "final_x_err": 0.01, "final_theta": 0.02, "rms_x": 0.03, "rms_theta": 0.04, "wall_time": 0.5,
-         "passed": True, "sim_time": 2.0, "diverged": math.nan, "step_time_median": 1e-4, "estimator": "none"}
+         "passed": True, "sim_time": 2.0, "diverged": math.nan, "step_time_median": 1e-4, "estimator": "none",
+         "max_x_err": 0.05}
     r.update(over)
     return r
 
@@ -48,7 +49,7 @@ def row(eta=5.0, seed=0, **over):
 def test_the_metric_columns_are_a_contract():
     assert list(dataset.METRICS)[:10] == ["fell", "settle_time", "peak_theta", "peak_u", "iae_x", "final_x_err",
                                           "final_theta", "rms_x", "rms_theta", "wall_time"]
-    assert list(dataset.METRICS)[10:] == ["passed", "sim_time", "diverged", "step_time_median", "estimator"]
+    assert list(dataset.METRICS)[10:] == ["passed", "sim_time", "diverged", "step_time_median", "estimator", "max_x_err"]
     types = {k: t for k, (t, _, _) in dataset.METRICS.items()}
     assert types["fell"] == types["passed"] == "bool" and types["estimator"] == "string"
     assert {t for k, t in types.items() if k not in ("fell", "passed", "estimator")} == {"float64"}

@@ -265,12 +265,12 @@ def fake_result(metrics, wall=0.25, failures=()):
 def test_a_row_is_the_axis_values_then_every_metric():
     m = {"fell": True, "settle_time": 1.5, "peak_theta": 0.2, "peak_u": 3.0, "iae_x": 0.4, "final_x_err": 0.01,
          "final_theta": 0.02, "rms_x_last": 0.03, "rms_theta_last": 0.04, "duration": 2.0, "diverged": None,
-         "step_time_median": 1e-4, "rms_x": 99.0}
+         "step_time_median": 1e-4, "rms_x": 99.0, "max_x_err": 0.7}
     row = row_of(fake_result(m), ("plant.eta", "seed"), (5.0, 3), "kalman")
     assert row == {"plant.eta": 5.0, "seed": 3, "fell": True, "settle_time": 1.5, "peak_theta": 0.2, "peak_u": 3.0,
                    "iae_x": 0.4, "final_x_err": 0.01, "final_theta": 0.02, "rms_x": 0.03, "rms_theta": 0.04,
                    "wall_time": 0.25, "passed": True, "sim_time": 2.0, "diverged": row["diverged"],
-                   "step_time_median": 1e-4, "estimator": "kalman"}
+                   "step_time_median": 1e-4, "estimator": "kalman", "max_x_err": 0.7}
     assert math.isnan(row["diverged"])  # None: it never diverged
     assert list(row) == ["plant.eta", "seed", *dataset.METRICS]
     assert all(type(row[k]) is float for k in ("settle_time", "peak_theta", "sim_time", "step_time_median"))
@@ -280,7 +280,7 @@ def test_a_row_without_figures_is_nan_and_a_failed_case_does_not_pass():
     row = row_of(fake_result({"peak_u": 2}, failures=["settle"]), ("seed",), (0,), "none")
     assert row["fell"] is False and row["passed"] is False and row["peak_u"] == 2.0 and type(row["peak_u"]) is float
     for k in ("settle_time", "peak_theta", "iae_x", "final_x_err", "final_theta", "rms_x", "rms_theta", "sim_time",
-              "diverged", "step_time_median"):
+              "diverged", "step_time_median", "max_x_err"):
         assert math.isnan(row[k]), k
     stopped = CaseResult("s", "A", {}, {}, [], 0.1, interrupted=True)
     assert row_of(stopped, (), (), "none")["passed"] is False

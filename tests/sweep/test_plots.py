@@ -20,7 +20,7 @@ PNG = b"\x89PNG\r\n\x1a\n"
 def row(**over):
     r = {"fell": False, "settle_time": 1.0, "peak_theta": 0.1, "peak_u": 2.0, "iae_x": 0.3, "final_x_err": 0.01,
          "final_theta": 0.02, "rms_x": 0.03, "rms_theta": 0.04, "wall_time": 0.5, "passed": True, "sim_time": 2.0,
-         "diverged": math.nan, "step_time_median": 1e-4, "estimator": "none"}
+         "diverged": math.nan, "step_time_median": 1e-4, "estimator": "none", "max_x_err": 0.05}
     r.update(over)
     return r
 
@@ -117,16 +117,16 @@ def test_a_region_of_attraction_shows_each_runs_outcome(roa, saved):
     g, s, over = fig["panels"]
     assert g["title"] == "gsmpc: settled 4/6" and s["title"] == "single: settled 3/6"
     (z, clim), = g["images"]
-    # Z[theta_dot, theta]: 0 settled, 1 up, 2 fell
-    assert z.tolist() == [[2.0, 0.0, 0.0], [0.0, 0.0, 1.0]] and clim == (-0.5, 2.5)
+    # Z[theta_dot, theta]: 0 settled, 1 up, 2 fell (3, settled with the cart beyond a bound: none here)
+    assert z.tolist() == [[2.0, 0.0, 0.0], [0.0, 0.0, 1.0]] and clim == (-0.5, 3.5)
     assert s["images"][0][0].tolist() == [[2.0, 2.0, 0.0], [2.0, 0.0, 0.0]]
     assert g["xlabel"] == "theta0 [deg]" and g["ylabel"] == "theta_dot0 [rad/s]"
     assert g["xticks"] == ["-11.5", "0", "11.5"] and g["yticks"] == ["-1", "1"]  # theta in degrees
     assert over["title"] == "settled region, outlined" and over["legend"] == ["gsmpc", "single"]
     assert over["collections"] >= 2 and over["images"] == []  # one outline per controller
     assert over["xticks"] == g["xticks"]
-    assert fig["legends"] == [["settled", "up, not settled", "fell"]]
-    assert list(plots.OUTCOME_COLOURS) == ["settled", "up, not settled", "fell"]
+    assert fig["legends"] == [["settled", "up, not settled", "fell"]]  # a sweep without a cart bound
+    assert list(plots.OUTCOME_COLOURS) == ["settled", "up, not settled", "fell", "settled, cart beyond the bound"]
 
 
 def test_a_controller_that_never_settles_has_no_outline(tmp_path, drawn):

@@ -7,6 +7,7 @@ import pytest
 pytest.importorskip("distributed", reason="the sweep extra is not installed: pip install '.[sweep]'")
 pytest.importorskip("pyarrow", reason="the sweep extra is not installed: pip install '.[sweep]'")
 
+from gsmpc.control.base import CONTROLLERS  # noqa: E402
 from gsmpc.sweep.cli import main  # noqa: E402
 from gsmpc.sweep.spec import SweepFileError, load_sweep, shipped_sweeps  # noqa: E402
 
@@ -190,7 +191,7 @@ from gsmpc.sweep.spec import AXIS_KEYS, SWEEP_KEYS, Axis, apply_values, parse_sw
 
 DOC = {"sweep": {"name": "s", "scenario": "pulse_xd1", "case": "A", "controllers": ["gsmpc"],
                  "set": {"duration": 1.0}, "axis": [{"key": "seed", "values": [0, 1]}]}}
-CONTROLLER_NAMES = "['gsmpc', 'single', 'lqr', 'tracking', 'nmpc', 'policy']"
+CONTROLLER_NAMES = str(list(CONTROLLERS))  # the registry's names, in its order
 
 
 def doc(*axes, drop=(), **sweep):
@@ -243,7 +244,7 @@ def values(*axes, **sweep):
                                     "got ['gsmpc', 3]"),
     (doc(controllers=[]), "sweep.controllers must name at least one controller"),
     (doc(controllers=["gsmpc", "nope", "zz"]), "sweep.controllers has unknown controller(s) ['nope', 'zz']; valid "
-                                               "controllers: gsmpc, single, lqr, tracking, nmpc, policy"),
+                                               "controllers: " + ", ".join(CONTROLLERS)),
     (doc(controllers_if_registered="lqr"), "sweep.controllers_if_registered must be a list of controller names "
                                            f"from {CONTROLLER_NAMES}, got 'lqr'"),
     (doc(plant="real"), "sweep.plant must be one of mujoco, ode, got 'real'"),
@@ -667,7 +668,7 @@ def test_load_sweep_reads_a_file_or_a_shipped_name(tmp_path):
 
 def test_the_shipped_sweeps_are_the_toml_files_beside_the_module():
     assert shipped_sweeps() == {"eta_M": "eta_M.toml", "gauss_mc": "gauss_mc.toml", "horizon": "horizon.toml",
-                                "roa": "roa.toml"}
+                                "roa": "roa.toml", "roa_circle": "roa_circle.toml", "roa_circle_lqr": "roa_circle_lqr.toml"}
 
 
 def test_progress_is_called_every_tenth_of_a_large_sweep(monkeypatch):
