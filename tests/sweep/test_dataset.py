@@ -110,6 +110,18 @@ def test_a_part_is_written_atomically_under_its_controller(tmp_path):
     assert other != part and other.parent == part.parent  # each batch a part of its own
 
 
+def test_a_part_has_the_datasets_types_whatever_the_rows_python_types(tmp_path):
+    """An integral value on a float axis or metric is stored as a float, and a metric with no
+    value as its column's type: every part of a dataset has one schema."""
+    root = tmp_path / "s.parquet"
+    part = dataset.write_part(root, "gsmpc", [row(eta=5, peak_u=2, estimator=None, settle_time=None)], AXES)
+    t = pq.read_table(part)
+    assert t.schema == dataset.schema(AXES)
+    (got,) = t.to_pylist()
+    assert type(got["plant.eta"]) is float and got["plant.eta"] == 5.0 and type(got["peak_u"]) is float
+    assert got["estimator"] is None and got["settle_time"] is None
+
+
 def test_a_part_that_cannot_be_written_leaves_nothing(tmp_path, monkeypatch):
     root = tmp_path / "s.parquet"
     monkeypatch.setattr(dataset.secrets, "token_hex", lambda n: "abc")
