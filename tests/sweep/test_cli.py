@@ -49,6 +49,43 @@ def write(tmp_path, text=ONE, name="s.toml"):
     return p
 
 
+class Flushed(io.StringIO):
+    """A stream that keeps what it held at its last flush."""
+
+    flushed = ""
+
+    def flush(self):
+        self.flushed = self.getvalue()
+
+
+class CapFlush:
+    """capsys's readouterr, and what the command wrote on stderr was flushed as it was written
+    (each line is seen at once through a pipe or in a log file while a sweep runs)."""
+
+    def __init__(self, monkeypatch):
+        self.monkeypatch = monkeypatch
+        self.out, self.err = io.StringIO(), Flushed()
+
+    def start(self):
+        """In the test's body: pytest sets its own streams again for the call."""
+        self.monkeypatch.setattr(sys, "stdout", self.out)
+        self.monkeypatch.setattr(sys, "stderr", self.err)
+
+    def readouterr(self):
+        err, out = self.err.getvalue(), self.out.getvalue()
+        assert self.err.flushed == err, "a line on stderr was not flushed"
+        for s in (self.out, self.err):
+            s.seek(0)
+            s.truncate()
+        self.err.flushed = ""
+        return type("Captured", (), {"out": out, "err": err})
+
+
+@pytest.fixture
+def capflush(monkeypatch):
+    return CapFlush(monkeypatch)
+
+
 def errors(err: str) -> list[str]:
     return [ln for ln in err.splitlines() if ln.startswith("gsmpc.sweep: error: ")]
 
@@ -59,9 +96,10 @@ def done(tmp_path_factory):
     status, stderr, the dataset, the spec)."""
     tmp = tmp_path_factory.mktemp("done")
     spec = write(tmp)
-    err = io.StringIO()
+    err = Flushed()
     with contextlib.redirect_stderr(err):
         code = main([str(spec), "--out", str(tmp / "out"), "--workers", "1", "--quiet"])
+    assert err.flushed == err.getvalue(), "a line on stderr was not flushed"
     return code, err.getvalue(), dataset.dataset_path(tmp / "out", "one"), load_sweep(spec)
 
 
@@ -82,7 +120,8 @@ def test_a_sweep_exits_0_and_says_what_it_did(done):
     assert dataset.read_meta(root)["workers"] == 1 and dataset.read_meta(root)["complete"] is True
 
 
-def test_resume_with_every_row_there_runs_nothing(done, tmp_path, capsys):
+def test_resume_with_every_row_there_runs_nothing(done, tmp_path, capflush):
+    capflush.start()
     _, _, root, _ = done
     import shutil
 
@@ -91,10 +130,10 @@ def test_resume_with_every_row_there_runs_nothing(done, tmp_path, capsys):
     spec = write(tmp_path)
     with dataset.writer_lock(out / "one.parquet"):  # held: refused before any cluster
         assert main([str(spec), "--out", str(out), "--resume", "--quiet"]) == 1
-    capsys.readouterr()
+    capflush.readouterr()
     # --resume with every row there: nothing to run
     assert main([str(spec), "--out", str(out), "--resume", "--workers", "1", "--quiet"]) == 0
-    err = capsys.readouterr().err
+    err = capflush.readouterr().err
     assert "gsmpc.sweep: 0 run(s) in 0 batch(es), 2 already done" in err
     assert "gsmpc.sweep: 0 row(s) written, 2 kept from before in " in err
 
@@ -109,96 +148,106 @@ def test_resume_with_every_row_there_runs_nothing(done, tmp_path, capsys):
     (["--flush", "nan"], "--flush must be >= 0 seconds, got nan"),
     (["--scheduler", "127.0.0.1:8786"], "--scheduler must be an address such as tcp://HOST:8786, got '127.0.0.1:8786'"),
 ])
-def test_a_bad_option_exits_2_naming_it(tmp_path, capsys, args, message):
+def test_a_bad_option_exits_2_naming_it(tmp_path, capflush, args, message):
+    capflush.start()
     assert main([str(write(tmp_path)), "--out", str(tmp_path / "out"), *args]) == 2
-    err = capsys.readouterr().err
+    err = capflush.readouterr().err
     assert errors(err) == [f"gsmpc.sweep: error: {message}"], err
     assert not (tmp_path / "out").exists()
 
 
-def test_the_edges_of_the_options_are_accepted(tmp_path, capsys):
+def test_the_edges_of_the_options_are_accepted(tmp_path, capflush):
+    capflush.start()
     spec = write(tmp_path)
     with dataset.writer_lock(dataset.dataset_path(tmp_path / "out", "one")):  # stops each before a cluster
         for args in (["--workers", "1"], ["--batch", "1"], ["--flush", "0"], ["--scheduler", "tcp://h:1"]):
             code = main([str(spec), "--out", str(tmp_path / "out"), "--quiet", *args])
-            err = capsys.readouterr().err
+            err = capflush.readouterr().err
             assert "is being written by another sweep" in err or "--scheduler:" in err, (args, err)
             assert code == 1, (args, err)
 
 
-def test_a_bad_sweep_file_exits_2_with_its_message(tmp_path, capsys):
+def test_a_bad_sweep_file_exits_2_with_its_message(tmp_path, capflush):
+    capflush.start()
     assert main([str(write(tmp_path, ONE.replace('case = "A"', 'case = "E"')))]) == 2
-    assert errors(capsys.readouterr().err) == [
+    assert errors(capflush.readouterr().err) == [
         f"gsmpc.sweep: error: {tmp_path / 's.toml'}: sweep.case must be one of A, B, C, D, got 'E'"]
     assert main([str(tmp_path / "nope.toml")]) == 2
-    assert errors(capsys.readouterr().err) == [
+    assert errors(capflush.readouterr().err) == [
         f"gsmpc.sweep: error: {tmp_path / 'nope.toml'}: cannot read the sweep file (No such file or directory); "
         f"shipped sweeps: {', '.join(shipped_sweeps())}"]
 
 
-def test_resume_into_another_sweeps_dataset_exits_2(tmp_path, capsys):
+def test_resume_into_another_sweeps_dataset_exits_2(tmp_path, capflush):
+    capflush.start()
     root = dataset.dataset_path(tmp_path / "out", "one")
     dataset.write_meta(root, {"name": "one"})
     assert main([str(write(tmp_path)), "--out", str(tmp_path / "out"), "--resume"]) == 2
-    (line,) = errors(capsys.readouterr().err)
+    (line,) = errors(capflush.readouterr().err)
     assert line.startswith(f"gsmpc.sweep: error: {root} was written by an older gsmpc")
 
 
-def test_without_the_sweep_extra_exits_2_naming_it(tmp_path, capsys, monkeypatch):
+def test_without_the_sweep_extra_exits_2_naming_it(tmp_path, capflush, monkeypatch):
+    capflush.start()
     monkeypatch.setitem(sys.modules, "pyarrow", None)  # as if it were not installed
     assert main([str(write(tmp_path)), "--out", str(tmp_path / "out")]) == 2
-    assert errors(capsys.readouterr().err) == [
+    assert errors(capflush.readouterr().err) == [
         'gsmpc.sweep: error: pyarrow is missing: install the sweep extra, pip install ".[sweep]"']
 
 
 # -- exit 1: the input is fine, running or writing failed ---------------------------------------------
 
-def test_a_dataset_being_written_exits_1(tmp_path, capsys):
+def test_a_dataset_being_written_exits_1(tmp_path, capflush):
+    capflush.start()
     root = dataset.dataset_path(tmp_path / "out", "one")
     with dataset.writer_lock(root):
         t0 = time.monotonic()
         code = main([str(write(tmp_path)), "--out", str(tmp_path / "out"), "--quiet"])
-    err = capsys.readouterr().err
+    err = capflush.readouterr().err
     assert code == 1 and time.monotonic() - t0 < 5
     assert errors(err) == [f"gsmpc.sweep: error: {root} is being written by another sweep (pid {os.getpid()}); one "
                            "sweep at a time per dataset: wait for it to end, or give another --out"]
     assert "Traceback" not in err
 
 
-def test_a_scheduler_that_does_not_answer_exits_1(tmp_path, capsys):
+def test_a_scheduler_that_does_not_answer_exits_1(tmp_path, capflush):
+    capflush.start()
     assert main([str(write(tmp_path)), "--out", str(tmp_path / "out"), "--scheduler", "tcp://127.0.0.1:1"]) == 1
-    (line,) = errors(capsys.readouterr().err)
+    (line,) = errors(capflush.readouterr().err)
     assert line.startswith("gsmpc.sweep: error: --scheduler: tcp://127.0.0.1:1 is not a Dask scheduler that answers")
 
 
-def test_an_out_that_cannot_be_written_exits_1(tmp_path, capsys):
+def test_an_out_that_cannot_be_written_exits_1(tmp_path, capflush):
+    capflush.start()
     (tmp_path / "file").write_text("not a folder")
     assert main([str(write(tmp_path)), "--out", str(tmp_path / "file" / "out"), "--quiet"]) == 1
-    (line,) = errors(capsys.readouterr().err)
+    (line,) = errors(capflush.readouterr().err)
     assert line.startswith("gsmpc.sweep: error: ") and "file" in line
 
 
-def test_more_workers_than_cores_are_capped_and_said(tmp_path, capsys):
+def test_more_workers_than_cores_are_capped_and_said(tmp_path, capflush):
+    capflush.start()
     cpus = os.cpu_count() or 1
     spec = write(tmp_path)
     with dataset.writer_lock(dataset.dataset_path(tmp_path / "out", "one")):  # stops it before a cluster
         assert main([str(spec), "--out", str(tmp_path / "out"), "--workers", str(cpus + 5), "--quiet"]) == 1
-        err = capsys.readouterr().err
+        err = capflush.readouterr().err
         assert (f"gsmpc.sweep: note: --workers {cpus + 5} is more than the {cpus} cores here: using {cpus}"
                 in err.splitlines())
         assert main([str(spec), "--out", str(tmp_path / "out"), "--workers", str(cpus), "--quiet"]) == 1
-        assert "note:" not in capsys.readouterr().err
+        assert "note:" not in capflush.readouterr().err
         # an existing cluster's workers are not this machine's cores: no cap
         main([str(spec), "--out", str(tmp_path / "out"), "--workers", str(cpus + 5), "--scheduler",
               "tcp://127.0.0.1:1", "--quiet"])
-        assert "note:" not in capsys.readouterr().err
+        assert "note:" not in capflush.readouterr().err
 
 
 # -- 128 + N: a signal ---------------------------------------------------------------------------------
 
-def test_a_signal_stops_the_sweep_with_128_plus_its_number(tmp_path, capsys):
+def test_a_signal_stops_the_sweep_with_128_plus_its_number(tmp_path, capflush):
     """SIGTERM as soon as the command handles the signals (before its cluster starts): the sweep
     stops, nothing is written, the exit status is 143."""
+    capflush.start()
     def send_when_handled():
         t0 = time.monotonic()
         while time.monotonic() - t0 < 30:
@@ -213,7 +262,7 @@ def test_a_signal_stops_the_sweep_with_128_plus_its_number(tmp_path, capsys):
     t.start()
     code = main([str(write(tmp_path)), "--out", str(tmp_path / "out"), "--quiet"])
     t.join(5)
-    err = capsys.readouterr().err
+    err = capflush.readouterr().err
     assert code == 128 + signal.SIGTERM, err
     assert "gsmpc.sweep: SIGTERM: stopping; the finished rows are kept (--resume runs the rest)" in err
     assert "gsmpc.sweep: 0 row(s) written in " in err and err.rstrip().endswith("(the dataset is as it was)")
@@ -256,37 +305,39 @@ INFO = {"workers": 2, "scheduler": "tcp://h:1", "dashboard": "http://h:2/status"
         "skipped": 0}
 
 
-def test_the_start_is_two_lines(capsys):
+def test_the_start_is_two_lines(capflush):
+    capflush.start()
     p = cli._Progress(quiet=True)
     p.start(INFO)
-    assert capsys.readouterr().err.splitlines() == [
+    assert capflush.readouterr().err.splitlines() == [
         "gsmpc.sweep: 2 worker(s) at tcp://h:1; dashboard: http://h:2/status",
         "gsmpc.sweep: 20 run(s) in 5 batch(es)"]
     p.start({**INFO, "dashboard": None, "skipped": 7})
-    assert capsys.readouterr().err.splitlines() == [
+    assert capflush.readouterr().err.splitlines() == [
         "gsmpc.sweep: 2 worker(s) at tcp://h:1; dashboard: none (pip install bokeh to serve it)",
         "gsmpc.sweep: 20 run(s) in 5 batch(es), 7 already done"]
     p.update(20, 20)
     p.stop()
-    assert capsys.readouterr().err == ""  # quiet: no progress
+    assert capflush.readouterr().err == ""  # quiet: no progress
 
 
-def test_progress_off_a_terminal_is_a_line_per_tenth(capsys):
+def test_progress_off_a_terminal_is_a_line_per_tenth(capflush):
+    capflush.start()
     p = cli._Progress(quiet=False)
     p.start(INFO)
-    capsys.readouterr()
+    capflush.readouterr()
     for done in (1, 2, 3, 9, 10, 20):
         p.update(done, 20)
-    lines = capsys.readouterr().err.splitlines()
+    lines = capflush.readouterr().err.splitlines()
     assert [ln.split(" (")[0] for ln in lines] == ["gsmpc.sweep: 2/20 runs", "gsmpc.sweep: 9/20 runs",
                                                     "gsmpc.sweep: 10/20 runs", "gsmpc.sweep: 20/20 runs"]
     assert all(ln.endswith(" s)") for ln in lines)
     p.update(20, 20)
     p.update(0, 0)  # nothing to do: no line, no division by zero
-    assert capsys.readouterr().err == ""
+    assert capflush.readouterr().err == ""
     q = cli._Progress(quiet=False)
     q.update(3, 3)  # 100 % at once: one line
-    assert capsys.readouterr().err.startswith("gsmpc.sweep: 3/3 runs (")
+    assert capflush.readouterr().err.startswith("gsmpc.sweep: 3/3 runs (")
     assert q.next_pct == 110
     p.stop()
 
@@ -342,9 +393,10 @@ def test_the_summary_counts_the_rows_of_each_controller(tmp_path):
                          "      single: 1 rows, 1 fell, 0 passed the study's criteria"]
 
 
-def test_building_the_points_is_said(capsys):
+def test_building_the_points_is_said(capflush):
+    capflush.start()
     cli._building_points(2000, 20000)
-    line = capsys.readouterr().err
+    line = capflush.readouterr().err
     assert line.startswith("gsmpc.sweep: building the points: 2000/20000 (") and line.endswith(" s)\n")
 
 
@@ -411,27 +463,30 @@ def test_the_help_says_what_docs_robustness_says():
 
 # -- plot -----------------------------------------------------------------------------------------------
 
-def test_plot_prints_the_figures_it_wrote(done, tmp_path, capsys):
+def test_plot_prints_the_figures_it_wrote(done, tmp_path, capflush):
+    capflush.start()
     _, _, root, _ = done
     assert main(["plot", str(root), "--kind", "line", "--out", str(tmp_path)]) == 0
-    assert capsys.readouterr().out == f"{tmp_path / 'one-line.png'}\n"
+    assert capflush.readouterr().out == f"{tmp_path / 'one-line.png'}\n"
     assert (tmp_path / "one-line.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_plot_refuses_a_bad_axis_or_dataset_with_exit_2(done, tmp_path, capsys):
+def test_plot_refuses_a_bad_axis_or_dataset_with_exit_2(done, tmp_path, capflush):
+    capflush.start()
     _, _, root, _ = done
     assert main(["plot", str(root), "--kind", "line", "--x", "plant.M"]) == 2
-    assert errors(capsys.readouterr().err) == [
+    assert errors(capflush.readouterr().err) == [
         "gsmpc.sweep: error: 'plant.M' is not an axis of one; axes: initial.theta"]
     assert main(["plot", str(tmp_path / "none.parquet")]) == 2
-    assert errors(capsys.readouterr().err) == [
+    assert errors(capflush.readouterr().err) == [
         f"gsmpc.sweep: error: {tmp_path / 'none.parquet'}: no such sweep dataset (a folder OUT/NAME.parquet)"]
 
 
-def test_main_reads_sys_argv_by_default(tmp_path, capsys, monkeypatch):
+def test_main_reads_sys_argv_by_default(tmp_path, capflush, monkeypatch):
+    capflush.start()
     monkeypatch.setattr(sys, "argv", ["gsmpc.sweep", "plot", str(tmp_path / "none.parquet")])
     assert main() == 2
-    assert "no such sweep dataset" in capsys.readouterr().err
+    assert "no such sweep dataset" in capflush.readouterr().err
     monkeypatch.setattr(sys, "argv", ["gsmpc.sweep", str(tmp_path / "nope.toml")])
     assert main() == 2
-    assert "cannot read the sweep file" in capsys.readouterr().err
+    assert "cannot read the sweep file" in capflush.readouterr().err
