@@ -358,8 +358,15 @@ def test_progress_on_a_terminal_is_a_bar(monkeypatch):
     p.update(20, 20)
     p.stop()
     assert p.bar.tasks[0].completed == 20 and p.bar.finished
-    assert "gsmpc.sweep: 20 run(s) in 5 batch(es)" in term.getvalue() and "runs" in term.getvalue()
-    assert "gsmpc.sweep: 5/20 runs" not in term.getvalue()  # the bar, not lines
+    text = term.getvalue()
+    assert "gsmpc.sweep: 20 run(s) in 5 batch(es)" in text and "gsmpc.sweep: 5/20 runs" not in text  # a bar, not lines
+    import re
+
+    plain = re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", text)
+    last = plain.rstrip("\n").split("\r")[-1]
+    # its description, the bar, done/total, the time elapsed and the time left; kept when it ends
+    assert re.fullmatch(r"runs ━+ 20/20 \d+:\d\d:\d\d \d+:\d\d:\d\d", last), repr(last)
+    assert text.endswith("\n\x1b[?25h")
     quiet = cli._Progress(quiet=True)
     quiet.start(INFO)
     assert quiet.bar is None

@@ -170,6 +170,10 @@ def test_a_scheduler_is_one_and_a_worker_is_not(local):
 
 # -- the command's LocalCluster ---------------------------------------------------------------------
 
+def worker_log_level():
+    return logging.getLogger("distributed.nanny").level
+
+
 def test_the_local_cluster_has_single_threaded_worker_processes_that_hold_the_stop_signals(local):
     from distributed import Client
 
@@ -178,6 +182,8 @@ def test_the_local_cluster_has_single_threaded_worker_processes_that_hold_the_st
     with Client(local) as client:
         ((_, pid),) = client.run(os.getpid).items()
         ((_, held),) = client.run(signal.pthread_sigmask, signal.SIG_BLOCK, []).items()
+        ((_, level),) = client.run(worker_log_level).items()
+    assert level == logging.ERROR  # the workers' logs: errors only
     assert pid != os.getpid() and pid in child_pids()
     assert set(STOP_SIGNALS) <= set(held), held
     assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, [])  # this thread: as it was
