@@ -549,6 +549,8 @@ def test_a_stop_keeps_the_finished_rows_and_resume_completes(cluster, tmp_path):
     root = res.path
     n = len(rows_by_key(root))
     assert 0 < n < SMALL_ROWS and n == res.written
+    # every batch came back (those not started at once, without rows) before the sweep ended
+    assert len(seen) == res.batches == SMALL_ROWS and seen[-1] == n
     res = run_sweep(spec, tmp_path / "out", scheduler=cluster, resume=True)
     assert res.skipped == n and res.written == SMALL_ROWS - n
     assert len(dataset.read_table(root)) == SMALL_ROWS == len(rows_by_key(root))
@@ -602,6 +604,69 @@ def test_a_stopped_resume_keeps_its_rows_and_says_incomplete(finished, cluster, 
     res = run_sweep(spec, out, scheduler=cluster, resume=True, stop=stop, on_start=lambda info: stop.set("test"))
     assert res.stopped and res.written == 0 and res.skipped == ROWS // 2
     assert dataset.read_meta(root)["complete"] is False  # in place: the dataset says it lacks rows
+
+
+def test_a_stop_while_the_scheduler_is_checked_touches_nothing(tmp_path):
+    import socket
+    import threading
+
+    spec = spec_of({"key": "seed", "values": [0]})
+    with socket.socket() as silent:  # accepts, never answers
+        silent.bind(("127.0.0.1", 0))
+        silent.listen(1)
+        stop = StopToken()
+        threading.Timer(0.3, stop.set, ("test",)).start()
+        t0 = time.monotonic()
+        res = run_sweep(spec, tmp_path / "out", scheduler=f"tcp://127.0.0.1:{silent.getsockname()[1]}", stop=stop)
+    assert (res.stopped, res.stop_reason, res.written) == (True, "test", 0) and 0 < res.wall < 3
+    assert time.monotonic() - t0 < 4  # not the 5 s of the check
+    assert [p.name for p in (tmp_path / "out").iterdir()] == [".p.parquet.lock"]  # only the lock
+
+
+def interrupt_at(n, calls):
+    """An on_batch that raises KeyboardInterrupt at its n-th call (a second signal while the
+    sweep waits)."""
+    def on_batch(done, todo):
+        calls.append(done)
+        if len(calls) == n:
+            raise KeyboardInterrupt
+
+    return on_batch
+
+
+def test_an_interrupted_fresh_run_commits_its_rows_as_incomplete(finished, cluster, tmp_path):
+    out = copy_of(finished, tmp_path)
+    spec = load_sweep(make_spec(tmp_path / "spec"))
+    calls = []
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(spec, out, scheduler=cluster, batch=2, flush_seconds=3600, on_batch=interrupt_at(3, calls))
+    root = dataset.dataset_path(out, "ds")
+    keys = keys_of(root)
+    assert len(keys) == len(set(keys)) == calls[-1] == 6  # the rows of the 3 batches taken, the old ones replaced
+    assert dataset.read_meta(root)["complete"] is False and stages(out) == []
+
+
+def test_an_interrupted_resume_keeps_its_rows_and_one_before_a_row_keeps_the_dataset(finished, cluster, tmp_path):
+    out = copy_of(finished, tmp_path)
+    root = dataset.dataset_path(out, "ds")
+    for p in root.glob("controller=*/part-*.parquet"):
+        p.unlink()
+    spec = load_sweep(make_spec(tmp_path / "spec"))
+    calls = []
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(spec, out, scheduler=cluster, resume=True, batch=2, flush_seconds=3600,
+                  on_batch=interrupt_at(2, calls))
+    assert len(keys_of(root)) == 4 and dataset.read_meta(root)["complete"] is False
+
+    out2 = copy_of(finished, tmp_path / "two")
+    before = snapshot(out2)
+
+    def on_start(info):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(spec, out2, scheduler=cluster, on_start=on_start)
+    assert snapshot(out2) == before and stages(out2) == []
 
 
 def test_a_sweep_holds_the_datasets_lock_while_it_runs(cluster, tmp_path):
