@@ -327,7 +327,8 @@ def test_a_batch_builds_each_plant_and_controller_once(tmp_path):
     assert {c: len(v) for c, v in out["rows"].items()} == {"gsmpc": 6, "single": 6}
     assert [r["initial.theta"] for r in out["rows"]["gsmpc"]] == [-0.3, 0.0, 0.3, -0.3, 0.0, 0.3]
     assert [r["plant.eta"] for r in out["rows"]["single"]] == [5.0, 5.0, 5.0, 10.0, 10.0, 10.0]
-    assert 0 < out["busy"] <= out["wall"] and out["cpu"] > 0 and out["pid"] == os.getpid()
+    assert 0 < out["busy"] <= out["wall"] < 60 and 0 < out["cpu"] < out["wall"] + 5 and out["pid"] == os.getpid()
+    assert out["busy"] == pytest.approx(sum(r["wall_time"] for rows in out["rows"].values() for r in rows))
     assert set(out) == {"rows", "wall", "cpu", "busy", "pid"} and type(out["rows"]) is dict
 
 
