@@ -270,6 +270,33 @@ def test_a_signal_stops_the_sweep_with_128_plus_its_number(tmp_path, capflush):
     assert signal.getsignal(signal.SIGTERM) == before  # the command's handlers are gone
 
 
+def test_a_second_signal_ends_the_wait_for_workers(tmp_path, capflush):
+    """The first SIGTERM asks the sweep to stop, but it waits for workers that never come (an
+    existing scheduler without any): the second one ends the wait; exit 143, nothing written."""
+    import logging
+
+    from distributed import LocalCluster
+
+    capflush.start()
+    with LocalCluster(n_workers=0, processes=False, dashboard_address=None, silence_logs=logging.ERROR) as empty:
+        def twice():
+            time.sleep(1.0)
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.5)
+            os.kill(os.getpid(), signal.SIGTERM)
+
+        t = threading.Thread(target=twice, daemon=True)
+        t.start()
+        t0 = time.monotonic()
+        code = main([str(write(tmp_path)), "--out", str(tmp_path / "out"), "--scheduler", empty.scheduler_address,
+                     "--workers", "1", "--quiet"])
+        t.join(5)
+    err = capflush.readouterr().err
+    assert code == 128 + signal.SIGTERM and time.monotonic() - t0 < 20, err
+    assert err.count("SIGTERM: stopping") == 1 and "Traceback" not in err
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [".one.parquet.lock"]  # no dataset, no stage
+
+
 def test_sigterm_exits_128_plus_15_and_keeps_the_rows(tmp_path):
     # Many 1 s runs, one per task, so that SIGTERM lands in the middle of the sweep.
     text = ONE.replace("values = [0.0, 1.2]", "grid = { start = -0.3, stop = 0.3, num = 60 }") \
