@@ -187,7 +187,10 @@ def test_the_local_cluster_has_single_threaded_worker_processes_that_hold_the_st
     assert pid != os.getpid() and pid in child_pids()
     assert set(STOP_SIGNALS) <= set(held), held
     assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, [])  # this thread: as it was
-    assert (local.dashboard_link is not None) == dashboard_available()
+    if dashboard_available():  # bokeh (the sweep extra): distributed serves the dashboard
+        assert local.dashboard_link is not None
+    # without bokeh distributed still formats a link it does not serve: the engine reports a link only
+    # where dashboard_available()
     if dashboard_available():
         assert local.dashboard_link.startswith("http://127.0.0.1:")
 
