@@ -603,7 +603,8 @@ def test_a_stopped_resume_keeps_its_rows_and_says_incomplete(finished, cluster, 
     spec = load_sweep(make_spec(tmp_path / "spec"))
     stop = StopToken()
     res = run_sweep(spec, out, scheduler=cluster, resume=True, stop=stop, on_start=lambda info: stop.set("test"))
-    assert res.stopped and res.written == 0 and res.skipped == ROWS // 2
+    # a batch already on a worker when the stop comes may still finish: not every missing row is run
+    assert res.stopped and res.skipped == ROWS // 2 and res.skipped + res.written < ROWS
     assert dataset.read_meta(root)["complete"] is False  # in place: the dataset says it lacks rows
 
 
