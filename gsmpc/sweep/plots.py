@@ -99,7 +99,7 @@ def _label(key: str) -> str:
     return units.get(key, key)
 
 
-def _grid(res: Results, x: str, y: str, controller: str, value: str, reduce) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _grid(res: Results, x: str, y: str, controller: str, reduce) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(xs, ys, Z[y, x]) of ``reduce`` over the rows at each (x, y) (other axes pooled)."""
     r = res.rows(controller)
     xs, ys = np.unique(res.cols[x]), np.unique(res.cols[y])
@@ -146,8 +146,8 @@ def heatmap(res: Results, x: str | None = None, y: str | None = None, out: Path 
     settle_max = 0.0
     grids = []
     for c in res.controllers:
-        xs, ys, falls = _grid(res, x, y, c, "fell", lambda r, s: float(np.mean(r["fell"][s])))
-        _, _, settle = _grid(res, x, y, c, "settle_time",
+        xs, ys, falls = _grid(res, x, y, c, lambda r, s: float(np.mean(r["fell"][s])))
+        _, _, settle = _grid(res, x, y, c,
                              lambda r, s: float(np.nanmedian(r["settle_time"][s])) if np.any(np.isfinite(r["settle_time"][s])) else math.nan)
         grids.append((xs, ys, falls, settle))
         if np.any(np.isfinite(settle)):
@@ -192,7 +192,7 @@ def region_of_attraction(res: Results, x: str | None = None, y: str | None = Non
     over = axs[0, n]
     handles = []
     for k, c in enumerate(res.controllers):
-        xs, ys, Z = _grid(res, x, y, c, "outcome", lambda r, s: float(np.max(outcome({k_: v[s] for k_, v in r.items()}))))
+        xs, ys, Z = _grid(res, x, y, c, lambda r, s: float(np.max(outcome({k_: v[s] for k_, v in r.items()}))))
         ax = axs[0, k]
         ax.imshow(Z, origin="lower", cmap=cmap, vmin=-0.5, vmax=2.5, aspect="auto", interpolation="nearest")
         ok = int(np.sum(Z == 0))
