@@ -11,6 +11,8 @@ import pytest
 pytest.importorskip("pyarrow", reason="the sweep extra is not installed: pip install '.[sweep]'")
 pytest.importorskip("matplotlib")
 
+from matplotlib.colors import to_rgba  # noqa: E402
+
 from gsmpc.sweep import dataset, plots  # noqa: E402
 from gsmpc.sweep.plots import PlotError, Results, plot_results  # noqa: E402
 
@@ -51,28 +53,57 @@ def saved(monkeypatch):
     return spy_on_save(monkeypatch, render=True)
 
 
+def handle_style(h):
+    """A legend entry's look: a patch's face, edge and width, or a line's colour and marker."""
+    if hasattr(h, "get_facecolor"):
+        return tuple(h.get_facecolor()), tuple(h.get_edgecolor()), h.get_linewidth()
+    return h.get_color(), h.get_marker()
+
+
 def spy_on_save(monkeypatch, render):
     figures = []
     real = plots._save
 
     def spy(fig, path):
+        fig.draw_without_rendering()  # the layout, as savefig would make it
         panels = []
         for ax in fig.axes:
             legend = ax.get_legend()
+            bar = getattr(ax, "_colorbar", None)
             panels.append({
                 "title": ax.get_title(), "xlabel": ax.get_xlabel(), "ylabel": ax.get_ylabel(),
                 "xticks": [t.get_text() for t in ax.get_xticklabels()],
                 "yticks": [t.get_text() for t in ax.get_yticklabels()],
+                "xrotation": {t.get_rotation() for t in ax.get_xticklabels()},
                 "images": [(np.ma.filled(np.ma.asarray(im.get_array(), dtype=float), np.nan), im.get_clim())
                            for im in ax.images],
+                "image_style": [{"origin": im.origin, "interpolation": im.get_interpolation(),
+                                 "cmap": im.get_cmap().name, "colors": getattr(im.get_cmap(), "colors", None),
+                                 "bad": tuple(im.get_cmap().get_bad())} for im in ax.images],
+                "aspect": ax.get_aspect(),
                 "lines": [(ln.get_label(), np.asarray(ln.get_xdata(), float), np.asarray(ln.get_ydata(), float))
                           for ln in ax.get_lines()],
+                "line_style": [(ln.get_marker(), ln.get_linestyle(), ln.get_drawstyle(), ln.get_color())
+                               for ln in ax.get_lines()],
                 "legend": [t.get_text() for t in legend.get_texts()] if legend else None,
+                "legend_style": (legend._loc, legend.get_texts()[0].get_fontsize(),
+                                 [handle_style(h) for h in legend.legend_handles]) if legend else None,
                 "visible": ax.get_visible(), "collections": len(ax.collections), "ylim": ax.get_ylim(),
+                "xlim": ax.get_xlim(),
+                "contours": [(list(c.levels), [tuple(e) for e in c.get_edgecolor()], list(c.get_linewidth()),
+                              [tuple(np.round(pth.get_extents().bounds, 6)) for pth in c.get_paths() if len(pth.vertices)])
+                             for c in ax.collections if hasattr(c, "levels")],
+                "grid": [(gl.get_visible(), gl.get_alpha()) for gl in ax.get_xgridlines()][:1],
+                "box": tuple(np.round(ax.get_position().bounds, 4)),
+                "colorbar": (bar.ax.get_ylabel(), bar.mappable.axes.get_title()) if bar is not None else None,
             })
         figures.append({"size": tuple(fig.get_size_inches()), "panels": panels, "path": Path(path),
                         "suptitle": fig._suptitle.get_text() if fig._suptitle else None,
-                        "legends": [[t.get_text() for t in lg.get_texts()] for lg in fig.legends]})
+                        "layout": type(fig.get_layout_engine()).__name__,
+                        "legends": [[t.get_text() for t in lg.get_texts()] for lg in fig.legends],
+                        "legend_style": [(lg._loc, lg._ncols, tuple(np.round(lg.get_bbox_to_anchor().transformed(
+                            fig.transFigure.inverted()).bounds[:2], 4)), [tuple(h.get_facecolor()) for h in
+                                                                            lg.legend_handles]) for lg in fig.legends]})
         if render:
             return real(fig, path)
         plots._pyplot().close(fig)
@@ -127,6 +158,19 @@ def test_a_region_of_attraction_shows_each_runs_outcome(roa, saved):
     assert over["xticks"] == g["xticks"]
     assert fig["legends"] == [["settled", "up, not settled", "fell"]]
     assert list(plots.OUTCOME_COLOURS) == ["settled", "up, not settled", "fell"]
+    # how it is drawn: the outcome colours cell by cell, each controller's settled region outlined
+    assert fig["layout"] == "ConstrainedLayoutEngine"
+    for panel in (g, s):
+        (style,) = panel["image_style"]
+        assert (style["origin"], style["interpolation"], style["colors"]) == (
+            "lower", "nearest", ["#4caf50", "#ffc107", "#d32f2f"])
+        assert panel["aspect"] == "auto" and panel["xrotation"] == {45.0}
+    assert (over["xlim"], over["ylim"]) == ((-0.5, 2.5), (-0.5, 1.5))  # the cells' edges
+    c0, c1 = to_rgba("C0"), to_rgba("C1")
+    assert over["contours"] == [([0.5], [c0], [2], [(-0.5, -0.5, 3.0, 2.0)]),  # gsmpc's 4 cells
+                                ([0.5], [c1], [2], [(0.5, -0.5, 2.0, 2.0)])]  # single's 3
+    assert over["legend_style"] == (1, 8.0, [((0.0, 0.0, 0.0, 0.0), c0, 2.0), ((0.0, 0.0, 0.0, 0.0), c1, 2.0)])
+    assert fig["legend_style"] == [(8, 3, (0.5, -0.08), [to_rgba(v) for v in plots.OUTCOME_COLOURS.values()])]
 
 
 def test_a_controller_that_never_settles_has_no_outline(tmp_path, drawn):
@@ -181,7 +225,21 @@ def test_a_heatmap_shows_the_share_that_fell_and_the_median_settle_time(tmp_path
     assert fell_g["xlabel"] == "eta [kg/s]" and fell_g["ylabel"] == "M [kg]"
     assert fell_g["xticks"] == ["5", "10", "20"] and fell_g["yticks"] == ["0.5", "1"]
     bars = [p for p in fig["panels"] if not p["images"]]
-    assert sorted(p["ylabel"] for p in bars) == ["median settle time [s]", "share of runs that fell"]
+    assert [p["colorbar"] for p in bars] == [("share of runs that fell", "single: fell (0/6 cells)"),
+                                             ("median settle time [s]", "single: settle time (grey: never)")]
+    assert fig["layout"] == "ConstrainedLayoutEngine"
+    for panel in (fell_g, fell_s):
+        assert [(st["origin"], st["cmap"]) for st in panel["image_style"]] == [("lower", "Reds")]
+    for panel in (settle_g, settle_s):
+        (st,) = panel["image_style"]
+        assert (st["origin"], st["cmap"], st["bad"]) == ("lower", "viridis", to_rgba("#bbbbbb"))  # grey: never
+    for panel in (fell_g, fell_s, settle_g, settle_s):
+        assert panel["aspect"] == "auto" and panel["xrotation"] == {45.0}
+    # one colour bar per row, beside the whole row: the row's panels share its height and one width
+    for row, bar in (((fell_g, fell_s), bars[0]), ((settle_g, settle_s), bars[1])):
+        (x0, y0, w0, h0), (x1, y1, w1, h1) = (p["box"] for p in row)
+        assert (y0, h0, w0) == (y1, h1, w1) and x0 < x1
+        assert bar["box"][1] == y0 and bar["box"][3] == h0 and bar["box"][0] > x1 + w1
 
 
 def test_a_heatmap_where_nothing_settles_keeps_a_unit_scale(tmp_path, drawn):
@@ -192,6 +250,7 @@ def test_a_heatmap_where_nothing_settles_keeps_a_unit_scale(tmp_path, drawn):
     fell, settle = [p for p in fig["panels"] if p["images"]]
     assert fell["images"][0][0].tolist() == [[1.0, 1.0], [1.0, 1.0]]  # Z[seed, M], eta pooled
     assert settle["images"][0][1] == (0.0, 1.0) and np.isnan(settle["images"][0][0]).all()
+    assert fell["images"][0][1] == (0.0, 1.0)  # the share's scale is 0 .. 1, whatever the data
     assert fell["title"] == "gsmpc: fell (4/4 cells)" and fig["suptitle"] == "none settles"
     assert fell["xlabel"] == "M [kg]" and fell["ylabel"] == "seed"
 
@@ -236,6 +295,11 @@ def test_a_cdf_of_each_metric_over_the_runs_that_did_not_fall(tmp_path, drawn):
     assert all(p["legend"] is None for p in panels[1:])
     assert panels[1]["lines"][0][1].tolist() == pytest.approx([1.0, 2.0, 3.0])  # rms_theta in degrees
     assert panels[5]["lines"][0][1].tolist() == [1.0, 1.0, 1.0]  # settle time
+    c0, c1 = to_rgba("C0")[:3], to_rgba("C1")[:3]
+    assert panels[0]["line_style"] == [("None", "-", "steps-post", c0), ("None", "-", "default", c1)]  # a staircase
+    assert all(p["grid"] == [(True, 0.3)] for p in panels)
+    assert panels[0]["legend_style"] == (0, 8.0, [(c0, "None"), (c1, "None")])
+    assert fig["layout"] == "ConstrainedLayoutEngine"
 
 
 def test_a_cdf_hides_the_panels_it_does_not_need(tmp_path, drawn):
@@ -267,8 +331,12 @@ def test_lines_of_the_metrics_against_one_axis_with_the_falls_marked(tmp_path, d
     assert (label, xs.tolist(), ys.tolist()) == ("gsmpc", [10.0, 30.0], [2.0, 4.0])  # sorted by the axis
     assert (fell_label, fx.tolist(), fy.tolist()) == ("gsmpc: fell", [20.0], [0.0])  # a cross at the bottom
     assert peak["lines"][0][2].tolist() == pytest.approx([10.0, 30.0])  # degrees
-    assert step["lines"][0][2].tolist() == pytest.approx([10.0, 30.0])  # microseconds
+    assert step["lines"][0][2].tolist() == pytest.approx([10.0, 30.0], abs=1e-9)  # microseconds
     assert settle["legend"] == ["gsmpc", "gsmpc: fell"] and peak["legend"] is None
+    c0 = to_rgba("C0")[:3]
+    assert settle["line_style"] == [("o", "-", "default", c0), ("x", "None", "default", c0)]  # the fall in its colour
+    assert settle["legend_style"] == (0, 8.0, [(c0, "o"), (c0, "x")])
+    assert all(p["grid"] == [(True, 0.3)] for p in fig["panels"]) and fig["layout"] == "ConstrainedLayoutEngine"
 
 
 def test_lines_without_a_fall_have_no_crosses(tmp_path, drawn):
@@ -382,3 +450,59 @@ def test_a_figure_is_written_atomically_into_a_new_folder(tmp_path):
     assert path == tmp_path / "a" / "b" / "f.png" and path.read_bytes()[:8] == PNG
     assert [p.name for p in path.parent.iterdir()] == ["f.png"]
     assert not plt.fignum_exists(fig.number)  # closed
+
+
+def test_a_heatmaps_settle_scale_is_the_largest_median(tmp_path, drawn):
+    root = make(tmp_path, "q", HEAT_AXES, {"gsmpc": heat_rows(settle=lambda e, m, s: 0.1 + e / 100)})
+    plots.heatmap(Results(root))
+    (_, settle) = [p for p in drawn[0]["panels"] if p["images"]]
+    assert settle["images"][0][1] == pytest.approx((0.0, 0.3))  # under a second: not stretched to 1
+
+
+def test_ticks_of_an_angle_are_degrees_on_either_axis_and_thinned_to_nine(tmp_path, drawn):
+    axes = {"x_d": "float64", "initial.theta": "float64"}
+    thetas = [math.radians(d) for d in range(0, 50, 5)]  # 10 values
+    rows = [row(**{"x_d": 1.0 + i, "initial.theta": th}) for i in range(2) for th in thetas]
+    plots.heatmap(Results(make(tmp_path, "d", axes, {"gsmpc": rows})))
+    panel = drawn[0]["panels"][0]
+    assert panel["yticks"] == ["0", "10", "20", "30", "40"]  # every ceil(10 / 9) = 2nd, in degrees
+    assert panel["xticks"] == ["1", "2"] and panel["ylabel"] == "theta0 [deg]"
+
+
+def test_the_axes_and_name_come_from_the_meta_file(tmp_path):
+    root = make(tmp_path, "folder", {"x_d": "float64", "seed": "int64"}, {"gsmpc": [row(x_d=1.0, seed=0)]}, meta=False)
+    dataset.write_meta(root, {"name": "the-sweep", "axes": {"seed": "int64", "x_d": "float64"}})
+    res = Results(root)
+    assert res.name == "the-sweep" and res.axes == ["seed", "x_d"]  # its order, not the columns'
+    with pytest.raises(PlotError) as e:
+        plots.line(res, "plant.M")
+    assert str(e.value) == "'plant.M' is not an axis of the-sweep; axes: seed, x_d"
+
+
+def test_a_region_of_attraction_is_over_the_initial_tilt_and_rate_by_default(tmp_path, drawn):
+    axes = {"seed": "int64", **ROA_AXES}
+    rows = [r | {"seed": 0} for r in roa_rows({})]
+    res = Results(make(tmp_path, "r3", axes, {"gsmpc": rows}))
+    plots.region_of_attraction(res)
+    panel = drawn[0]["panels"][0]
+    assert (panel["xlabel"], panel["ylabel"]) == ("theta0 [deg]", "theta_dot0 [rad/s]")  # not the first axis
+    plots.region_of_attraction(res, "initial.theta_dot", "initial.theta")
+    assert (drawn[1]["panels"][0]["xlabel"], drawn[1]["panels"][0]["ylabel"]) == ("theta_dot0 [rad/s]", "theta0 [deg]")
+    plot_results(res.root, "roa", "initial.theta_dot", "initial.theta")  # plot_results passes them on
+    assert drawn[2]["panels"][0]["xlabel"] == "theta_dot0 [rad/s]" and drawn[2]["panels"][0]["ylabel"] == "theta0 [deg]"
+    plot_results(res.root, "line", "initial.theta_dot")
+    assert drawn[3]["panels"][0]["xlabel"] == "initial.theta_dot"
+
+
+def test_a_figure_is_saved_at_110_dpi_cropped_to_its_contents(tmp_path):
+    import struct
+
+    plt = plots._pyplot()
+    fig = plt.figure(figsize=(4, 4))
+    fig.text(0.5, 0.5, "x")
+    png = plots._save(fig, tmp_path / "f.png").read_bytes()
+    width, height = struct.unpack(">II", png[16:24])
+    assert width < 100 and height < 100  # tight: the text, not the 440 x 440 px page
+    i = png.index(b"pHYs")
+    ppm_x, ppm_y, unit = struct.unpack(">IIB", png[i + 4:i + 13])
+    assert unit == 1 and ppm_x == ppm_y == round(110 / 0.0254)
