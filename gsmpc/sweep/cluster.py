@@ -101,11 +101,13 @@ def kill_children(spare: frozenset = frozenset(), until=None, grace: float = 5.0
 
     deadline = time.monotonic() + grace
     while True:
+        # decided before the pass: a child the thread starts just before it ends is still killed
+        last = until is None or not until.is_alive() or time.monotonic() > deadline
         for p in mp.active_children():
             if p.pid not in spare:
                 p.kill()
                 p.join(1.0)
-        if until is None or not until.is_alive() or time.monotonic() > deadline:
+        if last:
             return
         until.join(0.1)
 
