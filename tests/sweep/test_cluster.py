@@ -76,6 +76,30 @@ def free_address():
         return f"tcp://127.0.0.1:{s.getsockname()[1]}"
 
 
+# -- the command's LocalCluster (the first test of the fixture: mutmut counts its start as that test's)
+
+def worker_log_level():
+    return logging.getLogger("distributed.nanny").level
+
+
+def test_the_local_cluster_has_single_threaded_worker_processes_that_hold_the_stop_signals(local):
+    from distributed import Client
+
+    (info,) = local.scheduler_info["workers"].values()
+    assert info["nthreads"] == 1
+    with Client(local) as client:
+        ((_, pid),) = client.run(os.getpid).items()
+        ((_, held),) = client.run(signal.pthread_sigmask, signal.SIG_BLOCK, []).items()
+        ((_, level),) = client.run(worker_log_level).items()
+    assert level == logging.ERROR  # the workers' logs: errors only
+    assert pid != os.getpid() and pid in child_pids()
+    assert set(STOP_SIGNALS) <= set(held), held
+    assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, [])  # this thread: as it was
+    assert (local.dashboard_link is not None) == dashboard_available()
+    if dashboard_available():
+        assert local.dashboard_link.startswith("http://127.0.0.1:")
+
+
 # -- an existing scheduler --------------------------------------------------------------------------
 
 def test_the_documented_timeout():
@@ -116,12 +140,20 @@ def test_a_peer_that_hangs_up_or_answers_garbage_is_not_a_scheduler():
         assert str(e.value).endswith(")") and len(str(e.value)) <= len(address) + 45 + 200
 
 
+def test_a_long_cause_is_cut_to_200_characters():
+    address = "tcp://" + ".".join(c * 60 for c in "abc") + ":1"  # a name that does not resolve
+    with pytest.raises(SchedulerError) as e:
+        check_scheduler(address, timeout=0.5)
+    head, cause = str(e.value).split(" is not a Dask scheduler that answers (", 1)
+    assert head == address and cause.endswith(")") and len(cause) == 200 + 1
+
+
 def test_a_peer_that_says_nothing_times_out(silent):
     t0 = time.monotonic()
     with pytest.raises(SchedulerError) as e:
         check_scheduler(silent, timeout=0.3)
     assert str(e.value) == f"{silent} did not answer as a Dask scheduler within 0.3 s"
-    assert time.monotonic() - t0 < 3
+    assert time.monotonic() - t0 < 1.0  # polled every 0.1 s
 
 
 def test_a_stop_ends_the_wait(silent):
@@ -129,7 +161,7 @@ def test_a_stop_ends_the_wait(silent):
     threading.Timer(0.3, stop.set, ("test",)).start()
     t0 = time.monotonic()
     assert check_scheduler(silent, stop, timeout=10.0) is False
-    assert 0.25 < time.monotonic() - t0 < 2
+    assert 0.25 < time.monotonic() - t0 < 1.0  # polled every 0.1 s
     stop = StopToken()
     stop.set("before")
     assert check_scheduler(silent, stop, timeout=10.0) is False
@@ -168,36 +200,35 @@ def test_a_scheduler_is_one_and_a_worker_is_not(local):
     assert str(e.value) == f"{worker} answered, but not as a Dask scheduler"
 
 
-# -- the command's LocalCluster ---------------------------------------------------------------------
-
-def worker_log_level():
-    return logging.getLogger("distributed.nanny").level
-
-
-def test_the_local_cluster_has_single_threaded_worker_processes_that_hold_the_stop_signals(local):
-    from distributed import Client
-
-    (info,) = local.scheduler_info["workers"].values()
-    assert info["nthreads"] == 1
-    with Client(local) as client:
-        ((_, pid),) = client.run(os.getpid).items()
-        ((_, held),) = client.run(signal.pthread_sigmask, signal.SIG_BLOCK, []).items()
-        ((_, level),) = client.run(worker_log_level).items()
-    assert level == logging.ERROR  # the workers' logs: errors only
-    assert pid != os.getpid() and pid in child_pids()
-    assert set(STOP_SIGNALS) <= set(held), held
-    assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, [])  # this thread: as it was
-    assert (local.dashboard_link is not None) == dashboard_available()
-    if dashboard_available():
-        assert local.dashboard_link.startswith("http://127.0.0.1:")
-
-
 def test_a_cluster_stopped_while_it_starts_is_closed_again():
     stop = StopToken()
     stop.set("test")
     before = child_pids()
     assert local_cluster(0, stop, spare=before) is None  # no worker process: the start is quick
     assert child_pids() == before
+
+
+def test_a_second_signal_while_it_starts_kills_the_workers_started_so_far():
+    """The handler of a second stop signal raises KeyboardInterrupt in the waiting thread: the
+    worker processes started so far are killed (not the children that were there before)."""
+    keep = sleeper()
+    before = child_pids()
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGUSR1, interrupt)
+    try:
+        threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGUSR1)).start()
+        with pytest.raises(KeyboardInterrupt):
+            local_cluster(1, spare=before)
+    finally:
+        signal.signal(signal.SIGUSR1, old)
+    try:
+        assert child_pids() == before and keep.is_alive()
+    finally:
+        keep.kill()
+        keep.join(5)
 
 
 def test_from_another_thread_the_cluster_is_started_there():
