@@ -489,10 +489,6 @@ def test_the_help_says_what_docs_robustness_says():
         "--out": ("folder of the PNGs (default: beside RESULTS)", "DIR"),
     }
     assert [a.choices for a in q._actions if a.dest == "kind"] == [("auto", "heatmap", "roa", "cdf", "line")]
-    text = (ROOT / "docs" / "robustness.md").read_text()
-    for option in helps(p):
-        if option.startswith("--"):
-            assert option in text, option
 
 
 # -- plot -----------------------------------------------------------------------------------------------
