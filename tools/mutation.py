@@ -157,6 +157,12 @@ def lookup(name: str, modules: dict | None = None) -> str | None:
 MODULES = derive_modules()
 
 
+#: Modules whose mutants run in processes forked from a fork server (mutmut's process_isolation =
+#: "forkserver") instead of from mutmut's main process: their tests start Dask clusters, and a fork
+#: of a process that has run them (mutmut's stats and clean runs) inherits Dask's state without its
+#: threads, so that a LocalCluster started in the fork hangs until mutmut's timeout.
+FORKSERVER = ("sweep/",)
+
 #: What the scratch copy needs: the package, the MJCF, the tests and the configuration.
 COPY = ("gsmpc", "models", "tests", "pyproject.toml")
 
@@ -202,8 +208,16 @@ def clean_env() -> dict[str, str]:
     return env
 
 
+def isolation(source: str) -> str | None:
+    """mutmut's process_isolation for a module's mutants: "forkserver" for FORKSERVER's, else
+    mutmut's default (None)."""
+    rel = Path(source).relative_to(PACKAGE.name).as_posix()
+    return "forkserver" if any(rel.startswith(prefix) for prefix in FORKSERVER) else None
+
+
 def set_mutmut_scope(pyproject: Path, source: str, tests: tuple[str, ...]) -> None:
-    """Point the scratch copy's [tool.mutmut] at one module and its own tests."""
+    """Point the scratch copy's [tool.mutmut] at one module and its own tests (and, for the
+    modules in FORKSERVER, at mutmut's fork server)."""
     text = pyproject.read_text()
     head, sep, rest = text.partition("[tool.mutmut]")
     if not sep:
@@ -213,11 +227,14 @@ def set_mutmut_scope(pyproject: Path, source: str, tests: tuple[str, ...]) -> No
     for line in rest.splitlines():
         if in_table and line.startswith("["):
             in_table = False
-        if in_table and line.split("=")[0].strip() in ("only_mutate", "pytest_add_cli_args_test_selection"):
+        if in_table and line.split("=")[0].strip() in ("only_mutate", "pytest_add_cli_args_test_selection",
+                                                         "process_isolation"):
             continue
         (lines if in_table else tail).append(line)
     scoped = [f"only_mutate = {json.dumps([source])}",
               f"pytest_add_cli_args_test_selection = {json.dumps(list(tests))}"]
+    if isolation(source) is not None:
+        scoped.append(f"process_isolation = {json.dumps(isolation(source))}")
     pyproject.write_text(head + sep + "\n" + "\n".join(scoped + [ln for ln in lines if ln.strip()]) + "\n\n"
                          + "\n".join(tail) + "\n")
 

@@ -162,3 +162,21 @@ def test_an_unknown_module_is_refused_with_the_valid_names(tool, capsys):
     assert e.value.code == 2
     err = capsys.readouterr().err
     assert "unknown module(s) ['nope']" in err and "sweep/cli" in err
+
+
+def test_the_sweeps_mutants_run_from_a_fork_server(tool, tmp_path):
+    """A sweep module's tests start Dask clusters: its mutants are forked from mutmut's fork
+    server; every other module keeps mutmut's default. The rest of [tool.mutmut] is kept."""
+    text = (ROOT / "pyproject.toml").read_text()
+    for source, want in [("gsmpc/sweep/cli.py", 'process_isolation = "forkserver"'), ("gsmpc/control/mpc.py", None)]:
+        p = tmp_path / "pyproject.toml"
+        p.write_text(text)
+        tool.set_mutmut_scope(p, source, ("tests/x/test_a.py",))
+        table = p.read_text().partition("[tool.mutmut]")[2].split("\n[")[0]
+        assert f'only_mutate = ["{source}"]' in table and 'pytest_add_cli_args_test_selection = ["tests/x/test_a.py"]' in table
+        assert ('process_isolation' in table) == (want is not None) and (want is None or want in table)
+        assert 'source_paths = ["gsmpc"]' in table and "[tool.pytest.ini_options]" in p.read_text()
+        tool.set_mutmut_scope(p, source, ("tests/x/test_a.py",))  # again: one of each key
+        table = p.read_text().partition("[tool.mutmut]")[2].split("\n[")[0]
+        assert table.count("only_mutate") == 1 and table.count("process_isolation") == (want is not None)
+    assert tool.isolation("gsmpc/sweep/engine.py") == "forkserver" and tool.isolation("gsmpc/settings.py") is None
