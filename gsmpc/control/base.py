@@ -37,6 +37,7 @@ CONTROLLERS: Registry[Entry] = Registry("controller", {
     "nmpc": Entry("gsmpc.control.nmpc:NMPC", "a nonlinear MPC on eq. 14 (CasADi + IPOPT)"),
     "policy": Entry("gsmpc.control.policy:Policy", "any callable u = f(X, x_d), named by --policy module:callable"),
     "swingup": Entry("gsmpc.control.swingup:SwingUp", "an energy pump (or a planned swing-up) from any state, caught by GSMPC"),
+    "robust": Entry("gsmpc.control.robust:Robust", "tracking's planned moves for the plant estimated in the loop, left through a funnel to an adaptive swing-up/GSMPC"),
 })
 
 

@@ -228,6 +228,17 @@ class SwingUp(Controller):
         self._mirror = 1.0
         self._u_fb = 0.0  # the feedback part of the last tracked input [N]
 
+    def take_over(self, u_prev: float, mode: str | None = None) -> None:
+        """Take over a running loop whose last input was ``u_prev`` [N] (bumpless: the catcher's
+        du cost starts from it), in ``mode`` ("catch": the catcher balances from the first step,
+        as after a catch; None: this controller decides, as at a run's start)."""
+        if mode not in (None, "catch", "pump"):
+            raise ValueError(f"a swing-up takes over in mode None, 'catch' or 'pump', got {mode!r}")
+        self.reset()
+        self.mode = mode
+        self.u_prev = float(u_prev)
+        self.catcher.u_prev = float(u_prev)
+
     # -- the parts ------------------------------------------------------------------------------
 
     def funnel(self, x_dot: float, phi: float, theta_dot: float) -> float:

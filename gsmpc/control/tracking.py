@@ -59,10 +59,12 @@ class TrackingSettings:
 
 @dataclass(frozen=True)
 class TrackingGains:
-    """The plan with its time-varying LQR: u_k = u_ff_k - K_k (X - X_ref_k) for k < n."""
+    """The plan with its time-varying LQR: u_k = u_ff_k - K_k (X - X_ref_k) for k < n, and the
+    LQR's cost-to-go e' P_k e of an error e at step k (the funnel of ``gsmpc.control.robust``)."""
 
     plan: Plan
     K: np.ndarray  # (n, 4)
+    P: np.ndarray | None = None  # (n, 4, 4)
 
 
 def tracking_gains(plan: Plan, s: TrackingSettings = TrackingSettings(), p: Params = PARAMS) -> TrackingGains:
@@ -74,6 +76,7 @@ def tracking_gains(plan: Plan, s: TrackingSettings = TrackingSettings(), p: Para
     Ad, Bd = zoh_series(A0, B0[:, :1], plan.Ts)
     _, P = dlqr(Ad, Bd, Q, R)
     K = np.zeros((plan.n, 4))
+    Ps = np.zeros((plan.n, 4, 4))
     for k in range(plan.n - 1, -1, -1):
         A, B = jacobians(plan.X[k], np.array([plan.u[k], 0.0, 0.0]), p)
         Ad, Bd = zoh_series(A, B[:, :1], plan.Ts)
@@ -81,7 +84,8 @@ def tracking_gains(plan: Plan, s: TrackingSettings = TrackingSettings(), p: Para
         P = Q + Ad.T @ P @ (Ad - Bd @ Kk)
         P = (P + P.T) / 2
         K[k] = Kk[0]
-    return TrackingGains(plan, K)
+        Ps[k] = P
+    return TrackingGains(plan, K, Ps)
 
 
 TRACKING_FIELDS: tuple[Field, ...] = (

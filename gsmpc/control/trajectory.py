@@ -185,21 +185,25 @@ def rk4(f, substeps: int):
     return ca.Function("F", [X, u, h], [Xk])
 
 
-def use_ipopt(opti, tol: float) -> None:
+#: IPOPT's iteration cap of a plan (a rest-to-rest move converges in tens to hundreds).
+MAX_ITER = 3000
+
+
+def use_ipopt(opti, tol: float, max_iter: int = MAX_ITER) -> None:
     opti.solver("ipopt", {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
-                          "ipopt.tol": tol, "ipopt.max_iter": 3000})
+                          "ipopt.tol": tol, "ipopt.max_iter": max_iter})
 
 
-def _bounds(opti, Xs, Us, distance, s: PlanSettings, p: Params):
+def _bounds(opti, Xs, Us, distance, s: PlanSettings, p: Params, start=None):
     u_lim = p.u_max - s.force_reserve
-    opti.subject_to(Xs[:, 0] == 0)
+    opti.subject_to(Xs[:, 0] == (0 if start is None else start))
     opti.subject_to(Xs[:, -1] == np.array([distance, 0.0, 0.0, 0.0]))
     opti.subject_to(opti.bounded(-u_lim, Us, u_lim))
-    if s.theta_limit is not None:
-        opti.subject_to(opti.bounded(-s.theta_limit, Xs[2, :], s.theta_limit))
+    if s.theta_limit is not None:  # from a given start, on what follows it (the start is as it is)
+        opti.subject_to(opti.bounded(-s.theta_limit, Xs[2, :] if start is None else Xs[2, 1:], s.theta_limit))
 
 
-def _free_time(F, distance: float, s: PlanSettings, p: Params):
+def _free_time(F, distance: float, s: PlanSettings, p: Params, start=None, guess=None, max_iter=MAX_ITER):
     import casadi as ca
 
     N = s.free_intervals
@@ -208,33 +212,43 @@ def _free_time(F, distance: float, s: PlanSettings, p: Params):
     Xs, Us = opti.variable(4, N + 1), opti.variable(1, N)
     for k in range(N):
         opti.subject_to(Xs[:, k + 1] == F(Xs[:, k], Us[k], T / N))
-    _bounds(opti, Xs, Us, distance, s, p)
+    _bounds(opti, Xs, Us, distance, s, p, start)
     opti.subject_to(opti.bounded(0.05, T, 60.0))
     opti.minimize(T)
-    T0 = 1.0 + abs(distance) / 8.0  # [s] a guess: about 8 m/s average on long moves
-    opti.set_initial(T, T0)
-    opti.set_initial(Xs[0, :], np.linspace(0.0, distance, N + 1))
-    opti.set_initial(Xs[1, :], distance / T0)
-    use_ipopt(opti, s.tol)
+    if guess is None:
+        T0 = 1.0 + abs(distance) / 8.0  # [s] a guess: about 8 m/s average on long moves
+        opti.set_initial(T, T0)
+        opti.set_initial(Xs[0, :], np.linspace(0.0, distance, N + 1))
+        opti.set_initial(Xs[1, :], distance / T0)
+    else:  # (t, X, u) of a nearby plan, stretched onto the N intervals
+        gt, gX, gu = guess
+        T0 = float(gt[-1])
+        tg = np.linspace(0.0, T0, N + 1)
+        opti.set_initial(T, T0)
+        for i in range(4):
+            opti.set_initial(Xs[i, :], np.interp(tg, gt, gX[:, i]))
+        opti.set_initial(Us, np.interp(tg[:-1], gt[:-1], gu))
+    use_ipopt(opti, s.tol, max_iter)
     sol = opti.solve()
     return float(sol.value(T)), np.asarray(sol.value(Xs)).T, np.atleast_1d(sol.value(Us))
 
 
-def _on_grid(F, distance: float, n: int, guess_t, guess_X, guess_u, s: PlanSettings, p: Params):
+def _on_grid(F, distance: float, n: int, guess_t, guess_X, guess_u, s: PlanSettings, p: Params, start=None,
+             max_iter=MAX_ITER):
     import casadi as ca
 
     opti = ca.Opti()
     Xs, Us = opti.variable(4, n + 1), opti.variable(1, n)
     for k in range(n):
         opti.subject_to(Xs[:, k + 1] == F(Xs[:, k], Us[k], s.Ts))
-    _bounds(opti, Xs, Us, distance, s, p)
+    _bounds(opti, Xs, Us, distance, s, p, start)
     du = Us[1:] - Us[:-1]
     opti.minimize(s.rate_weight * ca.sumsqr(du) + s.rate_weight * (Us[0] ** 2 + Us[-1] ** 2))
     tg = np.arange(n + 1) * s.Ts * guess_t[-1] / (n * s.Ts)  # the guess stretched onto the grid
     for i in range(4):
         opti.set_initial(Xs[i, :], np.interp(tg, guess_t, guess_X[:, i]))
     opti.set_initial(Us, np.interp(tg[:-1], guess_t[:-1], guess_u))
-    use_ipopt(opti, s.tol)
+    use_ipopt(opti, s.tol, max_iter)
     sol = opti.solve()
     return np.asarray(sol.value(Xs)).T, np.atleast_1d(sol.value(Us))
 
@@ -243,8 +257,15 @@ def _on_grid(F, distance: float, n: int, guess_t, guess_X, guess_u, s: PlanSetti
 GRID_RETRIES = 5
 
 
-def plan_move(distance: float, p: Params = PARAMS, settings: PlanSettings = PlanSettings()) -> Plan:
-    """Plan the move (no cache). Raises PlanError when CasADi is missing or IPOPT fails."""
+def plan_move(distance: float, p: Params = PARAMS, settings: PlanSettings = PlanSettings(), start=None,
+              guess: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None, max_iter: int = MAX_ITER) -> Plan:
+    """Plan the move (no cache). Raises PlanError when CasADi is missing or IPOPT fails.
+
+    ``start`` (default rest): the state [0, x_dot, theta, theta_dot] the move starts from, x
+    measured from the start (a re-plan mid-move: ``gsmpc.control.robust``); ``guess``: (t, X, u)
+    of a nearby plan (e.g. the rest of the plan being left) to start IPOPT from instead of the
+    straight line; ``max_iter``: IPOPT's cap on each solve. A plan from a moving start is still a
+    move to rest at ``distance``."""
     try:
         import casadi  # noqa: F401
     except ImportError:
@@ -254,11 +275,15 @@ def plan_move(distance: float, p: Params = PARAMS, settings: PlanSettings = Plan
         raise ValueError(f"plan distance must be finite [m], got {distance!r}")
     t0 = time.perf_counter()
     s = settings
-    if abs(distance) < 1e-9:  # nothing to do: stay at rest
+    if start is not None:
+        start = np.asarray(start, dtype=float)
+        if start.shape != (4,) or not np.all(np.isfinite(start)) or start[0] != 0.0:
+            raise ValueError(f"a plan's start must be a finite state [0, x_dot, theta, theta_dot], got {start!r}")
+    if abs(distance) < 1e-9 and start is None:  # nothing to do: stay at rest
         return Plan(0.0, s.Ts, np.zeros((1, 4)), np.zeros(0), 0.0, time.perf_counter() - t0)
     F = rk4(casadi_dynamics(p), s.substeps)
     try:
-        T, X1, u1 = _free_time(F, distance, s, p)
+        T, X1, u1 = _free_time(F, distance, s, p, start, guess, max_iter)
     except RuntimeError as e:
         raise PlanError(f"free-final-time solve failed for a {distance:g} m move: {e}") from e
     t1 = np.linspace(0.0, T, s.free_intervals + 1)
@@ -266,7 +291,7 @@ def plan_move(distance: float, p: Params = PARAMS, settings: PlanSettings = Plan
     last: Exception | None = None
     for n in range(n0, n0 + GRID_RETRIES + 1):
         try:
-            X, u = _on_grid(F, distance, n, t1, X1, u1, s, p)
+            X, u = _on_grid(F, distance, n, t1, X1, u1, s, p, start, max_iter)
             return Plan(distance, s.Ts, X, u, T, time.perf_counter() - t0)
         except RuntimeError as e:
             last = e

@@ -1,0 +1,153 @@
+"""Online estimation of the cart's mass M and friction eta from the horizontal momentum balance.
+
+The horizontal momentum of the cart and the pole's point mass (docs/conventions.md §2–3: the pole's
+centre at x − l·sin theta) is
+
+    P = (M + m)·x_dot − m·l·cos(theta)·theta_dot,        dP/dt = u − η·x_dot − f_m − f_M
+
+(eq. 14 rearranged: substitute theta_ddot into (M + m)·x_ddot − m·l·(theta_ddot·c − theta_dot²·s)
+and it is D·x_ddot = N). Integrated over one control period with the input u_k held (zero-order
+hold), it is exact and needs no differentiated signal:
+
+    T_s·u_k − m·Δx_dot + m·l·Δ(cos theta · theta_dot) = M·Δx_dot + η·Δx + T_s·d
+
+with Δ the change over the period and d the period's mean of f_m + f_M. That is a linear
+regression y_k = φ_k'·[M, η, d] with φ_k = [Δx_dot, Δx, T_s], solved by recursive least squares
+with forgetting (``ParameterRLS``). The time-optimal moves of ``tracking`` excite it strongly: a
+20 m move reaches 4 m/s in 0.1 s. At rest only d is observed; the covariance of M and η is held
+(clamped at its prior) so that it does not wind up while nothing excites them.
+
+m and l are taken from the model: m·l enters only through the pole's momentum, which the same
+regression could estimate (a fourth column), but the study's mismatches are in M and eta
+(docs/robustness.md) and the extra column makes the estimate of M noisier at the start of a move.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model.params import PARAMS, Params
+
+__all__ = ["AdaptationSettings", "ParameterRLS", "quantize"]
+
+
+@dataclass(frozen=True)
+class AdaptationSettings:
+    """Tuning of the parameter estimate (none of it is the paper's). Units in brackets.
+
+    prior_M, prior_eta  relative standard deviation of the prior (the model's M and eta): 1.0
+                    (a factor of about 2 either way is plausible; the study's mismatch map spans
+                    0.5-2x)
+    prior_d         standard deviation of the prior on the disturbance bias d [N]: 5 N, above
+                    the paper's pulses (2 N, 3 N)
+    noise           standard deviation of one period's momentum residual [N s]: the unmodelled
+                    part of y, a 3 N pulse over one 20 ms period is 0.06 N s; 0.05
+    forgetting      RLS forgetting factor per control period: 0.998 (a memory of 500 periods,
+                    10 s at Ts = 0.02 s): long against a move, short enough to follow a bias
+                    that changes between pulses
+    quantum         relative step of the parameter grid the controller is built on: 0.05
+                    (a bank per 5 % of M or eta; the oracle GSMPC stands over the whole 0.5-2x
+                    map, so 5 % is far inside its margin)
+    trust           the estimate is used once the relative standard deviation of M and of eta
+                    is below this: 0.05 (one quantum)
+    ratio_min, ratio_max  the estimate is clamped to [ratio_min, ratio_max] x the model: 0.25 and
+                    4 (the plant's own bound on eta / M in the 1 ms step, docs/scenarios.md,
+                    is far outside; a clamp keeps a bad start from building a degenerate model)
+    """
+
+    prior_M: float = 1.0
+    prior_eta: float = 1.0
+    prior_d: float = 5.0  # [N]
+    noise: float = 0.05  # [N s]
+    forgetting: float = 0.998
+    quantum: float = 0.05
+    trust: float = 0.05
+    ratio_min: float = 0.25
+    ratio_max: float = 4.0
+
+    def __post_init__(self) -> None:
+        for name in ("prior_M", "prior_eta", "prior_d", "noise", "quantum", "trust", "ratio_min", "ratio_max"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+                raise ValueError(f"AdaptationSettings.{name} must be a finite number > 0, got {v!r}")
+        f = self.forgetting
+        if isinstance(f, bool) or not isinstance(f, (int, float)) or not (0.0 < f <= 1.0):
+            raise ValueError(f"AdaptationSettings.forgetting must be in (0, 1], got {f!r}")
+        if not self.ratio_min < 1.0 < self.ratio_max:
+            raise ValueError(f"AdaptationSettings needs ratio_min < 1 < ratio_max (the model itself in range), "
+                             f"got {self.ratio_min!r}, {self.ratio_max!r}")
+
+
+def quantize(value: float, nominal: float, quantum: float, lo: float, hi: float) -> float:
+    """``value`` on the geometric grid nominal * (1 + quantum)^k, clamped to [lo, hi] x nominal."""
+    r = min(hi, max(lo, value / nominal))
+    k = round(math.log(r) / math.log1p(quantum))
+    return float(nominal * math.exp(k * math.log1p(quantum)))
+
+
+class ParameterRLS:
+    """Recursive least squares on the momentum balance (module docstring): theta = [M, eta, d].
+
+    ``update(X_prev, u, X)`` takes the state at the start of a period, the input held over it and
+    the state at its end. ``params()`` is the model with the estimated M and eta (clamped);
+    ``trusted`` says whether both are known to ``settings.trust``."""
+
+    def __init__(self, Ts: float, p: Params = PARAMS, settings: AdaptationSettings = AdaptationSettings()):
+        self.Ts, self.model, self.settings = float(Ts), p, settings
+        s = settings
+        # P is the covariance over noise^2 (plain floats: a 3 x 3 update per control step)
+        self.P0 = ((s.prior_M * p.M) ** 2 / s.noise ** 2, (s.prior_eta * p.eta) ** 2 / s.noise ** 2,
+                   s.prior_d ** 2 / s.noise ** 2)
+        self._trust2 = ((s.trust * p.M / s.noise) ** 2, (s.trust * p.eta / s.noise) ** 2)
+        self._ml, self._m = p.m * p.l, p.m
+        self.reset()
+
+    def reset(self) -> None:
+        p = self.model
+        self.theta = [p.M, p.eta, 0.0]
+        a, b, c = self.P0
+        self.P = [[a, 0.0, 0.0], [0.0, b, 0.0], [0.0, 0.0, c]]
+        self.n = 0
+
+    def update(self, X_prev, u: float, X) -> None:
+        x0, v0, th0, w0 = X_prev
+        x1, v1, th1, w1 = X
+        Ts = self.Ts
+        f0, f1 = v1 - v0, x1 - x0  # phi = [dv, dx, Ts]
+        y = Ts * u - self._m * f0 + self._ml * (math.cos(th1) * w1 - math.cos(th0) * w0)
+        P, t = self.P, self.theta
+        q0 = P[0][0] * f0 + P[0][1] * f1 + P[0][2] * Ts
+        q1 = P[1][0] * f0 + P[1][1] * f1 + P[1][2] * Ts
+        q2 = P[2][0] * f0 + P[2][1] * f1 + P[2][2] * Ts
+        lam = self.settings.forgetting
+        den = lam + f0 * q0 + f1 * q1 + Ts * q2
+        err = (y - f0 * t[0] - f1 * t[1] - Ts * t[2]) / den
+        self.theta = [t[0] + q0 * err, t[1] + q1 * err, t[2] + q2 * err]
+        q = (q0, q1, q2)
+        # no wind-up: no direction's variance above its prior (at rest only d is excited)
+        new = [[(P[i][j] - q[i] * q[j] / den) / lam for j in range(3)] for i in range(3)]
+        sc = [1.0 / math.sqrt(max(1.0, new[i][i] / self.P0[i])) for i in range(3)]
+        self.P = [[new[i][j] * sc[i] * sc[j] for j in range(3)] for i in range(3)]
+        self.n += 1
+
+    def std(self) -> np.ndarray:
+        """Standard deviations of [M, eta, d] [kg, kg/s, N]."""
+        return np.sqrt(np.diag(np.array(self.P))) * self.settings.noise
+
+    @property
+    def trusted(self) -> bool:
+        return self.P[0][0] <= self._trust2[0] and self.P[1][1] <= self._trust2[1]
+
+    def raw(self) -> tuple[float, float, float]:
+        """The estimate (M [kg], eta [kg/s], d [N]), unclamped."""
+        return float(self.theta[0]), float(self.theta[1]), float(self.theta[2])
+
+    def params(self) -> Params:
+        """The model with the estimated M and eta, each on the settings' grid and clamped."""
+        s, p = self.settings, self.model
+        M = quantize(self.theta[0], p.M, s.quantum, s.ratio_min, s.ratio_max)
+        eta = quantize(self.theta[1], p.eta, s.quantum, s.ratio_min, s.ratio_max)
+        return p.replace(M=M, eta=eta)

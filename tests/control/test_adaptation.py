@@ -1,0 +1,113 @@
+"""The estimate of M and eta from the momentum balance: exact on eq. 14, checked against an
+integration of eq. 14 that knows nothing of the regression."""
+
+import math
+
+import numpy as np
+import pytest
+
+from gsmpc.control.adaptation import AdaptationSettings, ParameterRLS, quantize
+from gsmpc.model.dynamics import f
+from gsmpc.model.params import PARAMS
+
+TS = 0.02
+
+
+def rk4_period(X, U, p, n=20):
+    """One control period of eq. 14 by RK4 at 1 ms with the inputs held."""
+    h = TS / n
+    for _ in range(n):
+        k1 = f(X, U, p)
+        k2 = f(X + h / 2 * k1, U, p)
+        k3 = f(X + h / 2 * k2, U, p)
+        k4 = f(X + h * k3, U, p)
+        X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return X
+
+
+def excite(p, n, disturbance=(0.0, 0.0), seed=0):
+    """(X_k, u_k) of a plant p driven by a random, held input with the pole in a band."""
+    rng = np.random.default_rng(seed)
+    X = np.array([0.0, 0.0, 0.05, 0.0])
+    out = []
+    for k in range(n):  # a balancing law, a slow swing of the cart (speed excites eta) and noise
+        swing = 40.0 * math.sin(2 * math.pi * k * TS / 0.8)
+        u = float(np.clip(-600.0 * X[2] - 5.0 * X[3] + swing + rng.normal(0, 20), -100, 100))
+        X1 = rk4_period(X, np.array([u, *disturbance]), p)
+        out.append((X, u, X1))
+        X = X1
+    return out
+
+
+@pytest.mark.parametrize("M, eta", [(1.0, 10.0), (1.68, 14.1), (0.6, 6.0), (2.0, 5.0)])
+def test_the_estimate_finds_the_plants_mass_and_friction(M, eta):
+    p = PARAMS.replace(M=M, eta=eta)
+    rls = ParameterRLS(TS)  # the model: Table 1
+    for X0, u, X1 in excite(p, 200):
+        rls.update(X0, u, X1)
+    Mh, eh, d = rls.raw()
+    assert Mh == pytest.approx(M, rel=2e-3) and eh == pytest.approx(eta, rel=1e-2)
+    assert abs(d) < 0.1  # no disturbance: no bias
+    assert rls.trusted and rls.n == 200
+    q = rls.params()
+    assert q.M == pytest.approx(M, rel=0.026) and q.eta == pytest.approx(eta, rel=0.026)  # half a grid step
+    assert (q.m, q.l, q.g, q.u_max) == (PARAMS.m, PARAMS.l, PARAMS.g, PARAMS.u_max)
+
+
+def test_a_constant_push_is_the_bias_not_the_mass():
+    p = PARAMS.replace(M=1.3, eta=12.0)
+    rls = ParameterRLS(TS)
+    for X0, u, X1 in excite(p, 60, disturbance=(1.0, 2.0)):
+        rls.update(X0, u, X1)
+    Mh, eh, d = rls.raw()
+    assert d == pytest.approx(3.0, abs=0.1)  # f_m + f_M, both along -x
+    assert Mh == pytest.approx(1.3, rel=5e-3) and eh == pytest.approx(12.0, rel=2e-2)
+
+
+def test_before_any_data_it_is_the_model_and_not_trusted():
+    rls = ParameterRLS(TS, PARAMS.replace(M=1.5))
+    assert rls.raw() == (1.5, PARAMS.eta, 0.0) and not rls.trusted
+    assert rls.params() == PARAMS.replace(M=1.5)
+    assert np.allclose(rls.std(), [1.5, PARAMS.eta, 5.0])  # the prior: 100 %, 100 %, 5 N
+
+
+def test_at_rest_the_variances_do_not_wind_up():
+    rls = ParameterRLS(TS)
+    X = (0.0, 0.0, 0.0, 0.0)
+    for _ in range(5000):  # 100 s with nothing moving
+        rls.update(X, 0.0, X)
+    sd = rls.std()
+    assert sd[0] <= PARAMS.M * 1.0 + 1e-12 and sd[1] <= PARAMS.eta * 1.0 + 1e-12  # held at the prior
+    assert sd[2] < 0.2  # d is what rest observes: about noise * sqrt((1 - forgetting) / 2) / Ts
+    assert rls.raw()[:2] == (PARAMS.M, PARAMS.eta)
+
+
+def test_reset_forgets():
+    rls = ParameterRLS(TS)
+    for X0, u, X1 in excite(PARAMS.replace(M=2.0), 20):
+        rls.update(X0, u, X1)
+    assert rls.raw()[0] == pytest.approx(2.0, rel=1e-2)
+    rls.reset()
+    assert rls.raw() == (PARAMS.M, PARAMS.eta, 0.0) and rls.n == 0 and not rls.trusted
+
+
+def test_quantize_is_a_geometric_grid_clamped():
+    assert quantize(1.0, 1.0, 0.05, 0.25, 4.0) == 1.0
+    assert quantize(1.19, 1.0, 0.05, 0.25, 4.0) == pytest.approx(1.05 ** 4)  # 1.2155: the nearest point
+    assert quantize(1.12, 1.0, 0.05, 0.25, 4.0) == pytest.approx(1.05 ** 2)
+    assert quantize(0.9, 1.0, 0.05, 0.25, 4.0) == pytest.approx(1.05 ** -2)
+    assert quantize(100.0, 10.0, 0.05, 0.25, 4.0) == pytest.approx(10.0 * 1.05 ** round(math.log(4) / math.log(1.05)))
+    assert quantize(0.01, 1.0, 0.05, 0.25, 4.0) == pytest.approx(1.05 ** round(math.log(0.25) / math.log(1.05)))
+
+
+@pytest.mark.parametrize("kw, text", [
+    (dict(noise=0.0), "noise must be a finite number > 0"),
+    (dict(prior_M=math.nan), "prior_M must be a finite number > 0"),
+    (dict(forgetting=1.5), r"forgetting must be in \(0, 1\]"),
+    (dict(forgetting=0.0), r"forgetting must be in \(0, 1\]"),
+    (dict(ratio_min=1.2), "ratio_min < 1 < ratio_max"),
+    (dict(trust=True), "trust must be a finite number > 0"),
+])
+def test_bad_settings_say_what_is_wrong(kw, text):
+    with pytest.raises(ValueError, match=text):
+        AdaptationSettings(**kw)

@@ -1,0 +1,109 @@
+"""The robust controller: near the limit on the model, re-planned for a heavier cart it estimates
+in the loop, out of the plan through its funnel when shoved, and a swing-up from hanging."""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+pytest.importorskip("casadi", reason="the robust controller plans with CasADi (pip install 'gsmpc[plan]')")
+
+from gsmpc.control import Controller, ControllerConfig  # noqa: E402
+from gsmpc.control.robust import PLAN_INDEX, Robust, RobustSettings  # noqa: E402
+from gsmpc.control.trajectory import CACHE_ENV  # noqa: E402
+from gsmpc.model.params import PARAMS  # noqa: E402
+from gsmpc.plant import OdePlant  # noqa: E402
+from gsmpc.study.loop import run_case  # noqa: E402
+from gsmpc.study.scenarios import get_scenario  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("plans")
+    mp = pytest.MonkeyPatch()
+    mp.setenv(CACHE_ENV, str(folder))
+    yield folder
+    mp.undo()
+
+
+def move(M=1.0, eta=10.0, duration=3.0, case="A", **scenario):
+    sc = replace(get_scenario("pulse_xd1"), plant=(("M", M), ("eta", eta)), duration=duration, **scenario)
+    ctrl = Controller(ControllerConfig(kind="robust"))
+    return ctrl, run_case(sc, case, OdePlant(sc.plant_params), ctrl)
+
+
+@pytest.fixture(scope="module")
+def nominal(cache):
+    return move()
+
+
+def test_on_the_model_it_is_the_planned_move_near_the_limit(nominal):
+    ctrl, res = nominal
+    assert isinstance(ctrl, Robust)
+    tr = res.trace
+    assert set(f.name for f in ctrl.FIELDS) <= set(tr)
+    assert res.passed, res.failures
+    assert res.metrics["settle_time"] <= 0.8  # tracking's 0.62 s; GSMPC's is 2.16 s
+    plan = tr["mode"] == "plan"
+    assert plan[0] and not plan[-1] and np.all(tr["controller"][plan] == PLAN_INDEX)
+    k = int(np.argmin(plan))
+    assert not plan[k:].any() and np.all(tr["controller"][k:] >= 3)  # the catcher's GSMPC: 3 + i
+    assert [t for _, t in res.events] == ["plan -> catcher (the plan is spent)"]  # no re-plan, no swap
+    assert np.all(np.abs(tr["u"]) <= 100.0)
+    # the estimate is the model's, within the grid step, after the move has excited it
+    assert tr["M_hat"][k] == pytest.approx(1.0, rel=0.01) and tr["eta_hat"][k] == pytest.approx(10.0, rel=0.03)
+    assert np.all(tr["M_model"] == 1.0) and np.all(tr["eta_model"] == 10.0)
+
+
+def test_a_heavier_cart_is_estimated_and_the_move_planned_again(cache, nominal):
+    ctrl, res = move(M=1.19)
+    assert res.passed, res.failures
+    texts = [t for _, t in res.events]
+    assert texts[0].startswith("re-planned for M = 1.216 kg, eta = 10.000 kg/s")  # 1.19 on the 5 % grid
+    assert res.events[0][0] == pytest.approx(3 * 0.02)  # at replan_step
+    assert any(t.startswith("catcher for M = 1.216 kg") for t in texts)
+    assert res.metrics["settle_time"] <= 1.2 * nominal[1].metrics["settle_time"]
+    tr = res.trace
+    assert tr["M_hat"][-1] == pytest.approx(1.19, rel=0.01)
+    assert tr["M_model"][-1] == pytest.approx(1.05 ** 4)
+
+
+def test_without_the_re_plan_the_funnel_hands_the_heavier_cart_to_the_catcher(cache):
+    sc = replace(get_scenario("pulse_xd1"), plant=(("M", 1.5),), duration=5.0)
+    s = RobustSettings(replan_tolerance=10.0)  # never re-plan
+    ctrl = Controller(ControllerConfig(kind="robust", settings=s))
+    res = run_case(sc, "A", OdePlant(sc.plant_params), ctrl)
+    assert res.metrics["peak_theta"] < math.pi / 2, res.failures  # it stays up
+    left = [t for _, t in res.events if "left the funnel" in t]
+    assert len(left) == 1 and left[0].startswith("plan -> catcher (V = ")
+    V = res.trace["funnel"][res.trace["mode"] == "plan"]
+    assert V.max() <= s.funnel_level  # tracked only inside it
+
+
+def test_from_hanging_it_swings_up(cache):
+    _, res = move(duration=4.0, initial=(0.0, 0.0, math.pi, 0.0), x_d=0.0, allow_fall=True, cart_bound=3.0)
+    assert res.passed, res.failures
+    assert res.trace["mode"][0] == "plan"  # the catcher's planned swing-up
+    assert res.metrics["settle_time"] <= 2 * 0.570  # twice the time-optimal swing-up
+
+
+@pytest.mark.parametrize("kw, text", [
+    (dict(funnel_level=0.0), "funnel_level must be a finite number > 0"),
+    (dict(replan_step=0), "replan_step must be an integer >= 1"),
+    (dict(replan_iterations=2.5), "replan_iterations must be an integer >= 1"),
+    (dict(q=(1.0, 1.0, 1.0)), "q must be four finite numbers >= 0"),
+    (dict(replan_tolerance=math.inf), "replan_tolerance must be a finite number > 0"),
+])
+def test_bad_settings_say_what_is_wrong(kw, text):
+    with pytest.raises(ValueError, match=text):
+        RobustSettings(**kw)
+
+
+def test_its_settings_are_data():
+    cfg = ControllerConfig(kind="robust").with_settings({"funnel_level": 50.0, "adaptation.quantum": 0.1,
+                                                         "catcher.catch_level": 8.0, "plan.force_reserve": 15.0})
+    s = cfg.settings
+    assert (s.funnel_level, s.adaptation.quantum, s.catcher.catch_level, s.plan.force_reserve) == (50.0, 0.1, 8.0, 15.0)
+    ctrl = Controller(cfg, PARAMS)
+    assert ctrl.rls.settings.quantum == 0.1 and ctrl.catcher.settings.catch_level == 8.0
