@@ -13,7 +13,8 @@ hold), it is exact and needs no differentiated signal:
 
 with Δ the change over the period and d the period's mean of f_m + f_M. That is a linear
 regression y_k = φ_k'·[M, η, d] with φ_k = [Δx_dot, Δx, T_s], solved by recursive least squares
-with forgetting (``ParameterRLS``). The time-optimal moves of ``tracking`` excite it strongly: a
+with the parameters as random walks (``ParameterRLS``: a Kalman filter on [M, η, d]; M and η
+drift slowly, d fast, so that a push on the cart is taken for a push). The time-optimal moves of ``tracking`` excite it strongly: a
 20 m move reaches 4 m/s in 0.1 s. At rest only d is observed; the covariance of M and η is held
 (clamped at its prior) so that it does not wind up while nothing excites them.
 
@@ -45,14 +46,18 @@ class AdaptationSettings:
                     the paper's pulses (2 N, 3 N)
     noise           standard deviation of one period's momentum residual [N s]: the unmodelled
                     part of y, a 3 N pulse over one 20 ms period is 0.06 N s; 0.05
-    forgetting      RLS forgetting factor per control period: 0.998 (a memory of 500 periods,
-                    10 s at Ts = 0.02 s): long against a move, short enough to follow a bias
-                    that changes between pulses
+    drift_M, drift_eta  how far M and eta may drift in one control period, relative (a random
+                    walk of this standard deviation): 1e-4, so that the estimate can follow a slow
+                    change (a load picked up) but a push is not taken for a change of mass
+    drift_d         how far the disturbance bias may move in one control period [N]: 2 N (a 40 N
+                    shove rising over 0.1 s is 8 N a period; the paper's pulses 0.1-0.15 N): a push
+                    goes into d, where it belongs, not into M and eta
     quantum         relative step of the parameter grid the controller is built on: 0.05
                     (a bank per 5 % of M or eta; the oracle GSMPC stands over the whole 0.5-2x
                     map, so 5 % is far inside its margin)
     trust           the estimate is used once the relative standard deviation of M and of eta
-                    is below this: 0.05 (one quantum)
+                    is below this: 0.1 (two grid steps; ``noise`` is a bound, so the deviation is
+                    a bound too: on exact states the estimate is within 1 % when it is trusted)
     ratio_min, ratio_max  the estimate is clamped to [ratio_min, ratio_max] x the model: 0.25 and
                     4 (the plant's own bound on eta / M in the 1 ms step, docs/scenarios.md,
                     is far outside; a clamp keeps a bad start from building a degenerate model)
@@ -62,20 +67,20 @@ class AdaptationSettings:
     prior_eta: float = 1.0
     prior_d: float = 5.0  # [N]
     noise: float = 0.05  # [N s]
-    forgetting: float = 0.998
+    drift_M: float = 1e-4
+    drift_eta: float = 1e-4
+    drift_d: float = 2.0  # [N]
     quantum: float = 0.05
-    trust: float = 0.05
+    trust: float = 0.1
     ratio_min: float = 0.25
     ratio_max: float = 4.0
 
     def __post_init__(self) -> None:
-        for name in ("prior_M", "prior_eta", "prior_d", "noise", "quantum", "trust", "ratio_min", "ratio_max"):
+        for name in ("prior_M", "prior_eta", "prior_d", "noise", "quantum", "trust", "ratio_min", "ratio_max",
+                     "drift_M", "drift_eta", "drift_d"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
                 raise ValueError(f"AdaptationSettings.{name} must be a finite number > 0, got {v!r}")
-        f = self.forgetting
-        if isinstance(f, bool) or not isinstance(f, (int, float)) or not (0.0 < f <= 1.0):
-            raise ValueError(f"AdaptationSettings.forgetting must be in (0, 1], got {f!r}")
         if not self.ratio_min < 1.0 < self.ratio_max:
             raise ValueError(f"AdaptationSettings needs ratio_min < 1 < ratio_max (the model itself in range), "
                              f"got {self.ratio_min!r}, {self.ratio_max!r}")
@@ -102,6 +107,7 @@ class ParameterRLS:
         self.P0 = ((s.prior_M * p.M) ** 2 / s.noise ** 2, (s.prior_eta * p.eta) ** 2 / s.noise ** 2,
                    s.prior_d ** 2 / s.noise ** 2)
         self._trust2 = ((s.trust * p.M / s.noise) ** 2, (s.trust * p.eta / s.noise) ** 2)
+        self.Q = ((s.drift_M * p.M / s.noise) ** 2, (s.drift_eta * p.eta / s.noise) ** 2, (s.drift_d / s.noise) ** 2)
         self._ml, self._m = p.m * p.l, p.m
         self.reset()
 
@@ -119,18 +125,31 @@ class ParameterRLS:
         f0, f1 = v1 - v0, x1 - x0  # phi = [dv, dx, Ts]
         y = Ts * u - self._m * f0 + self._ml * (math.cos(th1) * w1 - math.cos(th0) * w0)
         P, t = self.P, self.theta
+        Q = self.Q
+        P[0][0] += Q[0]  # the random walk: the parameters may have moved since the last period
+        P[1][1] += Q[1]
+        P[2][2] += Q[2]
         q0 = P[0][0] * f0 + P[0][1] * f1 + P[0][2] * Ts
         q1 = P[1][0] * f0 + P[1][1] * f1 + P[1][2] * Ts
         q2 = P[2][0] * f0 + P[2][1] * f1 + P[2][2] * Ts
-        lam = self.settings.forgetting
-        den = lam + f0 * q0 + f1 * q1 + Ts * q2
+        den = 1.0 + f0 * q0 + f1 * q1 + Ts * q2
         err = (y - f0 * t[0] - f1 * t[1] - Ts * t[2]) / den
         self.theta = [t[0] + q0 * err, t[1] + q1 * err, t[2] + q2 * err]
-        q = (q0, q1, q2)
-        # no wind-up: no direction's variance above its prior (at rest only d is excited)
-        new = [[(P[i][j] - q[i] * q[j] / den) / lam for j in range(3)] for i in range(3)]
-        sc = [1.0 / math.sqrt(max(1.0, new[i][i] / self.P0[i])) for i in range(3)]
-        self.P = [[new[i][j] * sc[i] * sc[j] for j in range(3)] for i in range(3)]
+        # P <- P - q q' / den, then no wind-up: no direction's variance above its prior (at
+        # rest only d is excited), by scaling rows and columns: P_ij s_i s_j
+        c = 1.0 / den
+        a00 = P[0][0] - q0 * q0 * c
+        a11 = P[1][1] - q1 * q1 * c
+        a22 = P[2][2] - q2 * q2 * c
+        a01 = P[0][1] - q0 * q1 * c
+        a02 = P[0][2] - q0 * q2 * c
+        a12 = P[1][2] - q1 * q2 * c
+        P0 = self.P0
+        s0 = 1.0 if a00 <= P0[0] else math.sqrt(P0[0] / a00)
+        s1 = 1.0 if a11 <= P0[1] else math.sqrt(P0[1] / a11)
+        s2 = 1.0 if a22 <= P0[2] else math.sqrt(P0[2] / a22)
+        a01, a02, a12 = a01 * s0 * s1, a02 * s0 * s2, a12 * s1 * s2
+        self.P = [[a00 * s0 * s0, a01, a02], [a01, a11 * s1 * s1, a12], [a02, a12, a22 * s2 * s2]]
         self.n += 1
 
     def std(self) -> np.ndarray:

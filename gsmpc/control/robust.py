@@ -56,6 +56,9 @@ class RobustSettings:
                     (relative)
     replan_iterations IPOPT's cap on each solve of a re-plan: a feasible re-plan converges in
                     tens of iterations from the old plan; an infeasible one is given up quickly
+    replan_theta_limit  when the re-plan within plan.theta_limit is infeasible (a plant that swung
+                    the pole farther in the first periods than the model would), it is tried again
+                    with |theta| <= this [rad]: 80 deg, 10 below the study's fall line
     rest_speed, rest_theta  a new target is planned only from near rest (``tracking``'s gates)
     adaptation      AdaptationSettings of the estimate of M and eta
     catcher         SwingUpSettings of the catcher (its GSMPC bank; the pump for a fallen pole)
@@ -66,10 +69,11 @@ class RobustSettings:
     plan: PlanSettings = field(default_factory=PlanSettings)
     q: tuple[float, float, float, float] = (100.0, 1.0, 100.0, 1.0)
     r: float = 1e-3  # [1/N^2]
-    funnel_level: float = 5.0
+    funnel_level: float = 1000.0
     replan_step: int = 3
     replan_tolerance: float = 0.03
     replan_iterations: int = 200
+    replan_theta_limit: float = math.radians(80.0)  # [rad]
     rest_speed: float = 0.05  # [m/s]
     rest_theta: float = math.radians(1.0)  # [rad]
     adaptation: AdaptationSettings = field(default_factory=AdaptationSettings)
@@ -80,6 +84,8 @@ class RobustSettings:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
                 raise ValueError(f"RobustSettings.{name} must be a finite number > 0, got {v!r}")
+        if not (isinstance(self.replan_theta_limit, (int, float)) and 0 < self.replan_theta_limit < math.pi / 2):
+            raise ValueError(f"RobustSettings.replan_theta_limit must be in (0, pi/2) [rad], got {self.replan_theta_limit!r}")
         for name in ("replan_step", "replan_iterations"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -169,6 +175,7 @@ class Robust(Controller):
         self._target: float | None = None
         self._track: TrackingGains | None = None
         self._x0, self._k = 0.0, 0
+        self._replanned = False
         self._X_prev: tuple[float, float, float, float] | None = None
         self.u_prev = 0.0
         self._u_fb = 0.0
@@ -181,11 +188,17 @@ class Robust(Controller):
         here = float(X[0]) - self._x0  # where the cart is on the old plan's axis
         rest = (tr.plan.t[k:] - tr.plan.t[k], tr.plan.X[k:] - np.array([here, 0.0, 0.0, 0.0]), tr.plan.u[k:])
         distance = float(tr.plan.distance) - here
-        try:
-            plan = plan_move(distance, p, self.settings.plan, start=start, guess=rest,
-                             max_iter=self.settings.replan_iterations)
-        except PlanError as e:
-            return f"no re-plan for M = {p.M:.3f} kg, eta = {p.eta:.3f} kg/s ({str(e)[:80]}); tracking on"
+        s = self.settings
+        wide = replace(s.plan, theta_limit=s.replan_theta_limit)
+        plan = None
+        for settings in (s.plan, wide):  # the pole may already lean more than a plan from rest would let it
+            try:
+                plan = plan_move(distance, p, settings, start=start, guess=rest, max_iter=s.replan_iterations)
+                break
+            except PlanError as e:
+                why = str(e)
+        if plan is None:
+            return f"no re-plan for M = {p.M:.3f} kg, eta = {p.eta:.3f} kg/s ({why[:80]}); tracking on"
         self._track = tracking_gains(plan, self._tracking, p)
         self._x0, self._k = float(X[0]), 0
         self.model = p
@@ -193,16 +206,19 @@ class Robust(Controller):
 
     def _adapt_catcher(self) -> str | None:
         """Swap in the catcher for the estimate when it is trusted and a grid step away."""
-        if not self.rls.trusted or self.catcher.mode == "plan":
+        if self.mode == "plan" or not self.rls.trusted or self.catcher.mode == "plan":
+            return None  # the catcher is rebuilt when it is needed, not while a plan is tracked
+        M, eta, _ = self.rls.raw()
+        c, q = self.catcher.params, self.settings.adaptation.quantum
+        if abs(M / c.M - 1.0) <= q and abs(eta / c.eta - 1.0) <= q:  # within a grid step (hysteresis)
             return None
         p = self.rls.params()
-        if not _differs(p, self.catcher.params, self.settings.adaptation.quantum * 0.999):
+        if p == c:
             return None
         old = self.catcher
         self.catcher = self.catcher_for(p)
         self.catcher.take_over(old.u_prev, old.mode if old.mode in ("catch", "pump") else None)
-        if self.mode != "plan":
-            self.model = p
+        self.model = p
         return f"catcher for M = {p.M:.3f} kg, eta = {p.eta:.3f} kg/s"
 
     def _leave_plan(self, why: str) -> str:
@@ -210,7 +226,9 @@ class Robust(Controller):
         self._track = None
         self.mode = "catch"
         self.catcher.take_over(self._u_fb if spent else self.u_prev, "catch")
-        return f"plan -> catcher ({why})"
+        text = f"plan -> catcher ({why})"
+        swap = self._adapt_catcher()  # built for the estimate at hand-over
+        return f"{text}; {swap}" if swap else text
 
     # -- the step -------------------------------------------------------------------------------
 
@@ -231,15 +249,17 @@ class Robust(Controller):
                 planning += time.perf_counter() - tp
                 self._x0, self._k = x, 0
                 self.mode = "plan"
+                self._replanned = False
             elif self.mode == "plan":
                 events.append(self._leave_plan("a new target away from rest"))
         tp = time.perf_counter()
         ev = self._adapt_catcher()
         if ev:
             events.append(ev)
-        if self.mode == "plan" and self._k == s.replan_step and _differs(self.rls.params(), self.model,
-                                                                         s.replan_tolerance):
-            events.append(self._replan((x, xd, th, thd)))
+        if self.mode == "plan" and self._k == s.replan_step and not self._replanned:  # once a move
+            self._replanned = True
+            if _differs(self.rls.params(), self.model, s.replan_tolerance):
+                events.append(self._replan((x, xd, th, thd)))
         planning += time.perf_counter() - tp
         if self.mode == "plan":
             tr, k = self._track, self._k
@@ -249,7 +269,7 @@ class Robust(Controller):
                 Xr = tr.plan.X[k]
                 e = np.array([x - self._x0 - Xr[0], xd - Xr[1], th - Xr[2], thd - Xr[3]])
                 V = float(e @ tr.P[k] @ e)
-                if V > s.funnel_level:
+                if V > s.funnel_level and k >= s.replan_step:  # before it, the move is not yet identified
                     events.append(self._leave_plan(f"V = {V:.0f} left the funnel at step {k}"))
                 else:
                     u_ff = float(tr.plan.u[k])
@@ -258,7 +278,10 @@ class Robust(Controller):
                     self.u_prev, self._u_fb = u, u - u_ff
                     return Decision(u, self._diag(PLAN_INDEX, "plan", k, self._x0 + float(Xr[0]), V, math.nan,
                                                   "plan", 0, False, t0, planning), "; ".join(events) or None)
-        dec = self.catcher.step(X, x_d, d) if d is not None else self.catcher.step(X, x_d)
+        # the catcher's own step, behind no second argument check (this step checked them)
+        step = type(self.catcher).step
+        step = getattr(step, "__wrapped__", step)
+        dec = step(self.catcher, X, x_d, d)
         self.u_prev = dec.u
         g = dec.diagnostics
         if dec.event:

@@ -31,7 +31,7 @@ def excite(p, n, disturbance=(0.0, 0.0), seed=0):
     X = np.array([0.0, 0.0, 0.05, 0.0])
     out = []
     for k in range(n):  # a balancing law, a slow swing of the cart (speed excites eta) and noise
-        swing = 40.0 * math.sin(2 * math.pi * k * TS / 0.8)
+        swing = 80.0 * math.sin(2 * math.pi * k * TS / 1.6)
         u = float(np.clip(-600.0 * X[2] - 5.0 * X[3] + swing + rng.normal(0, 20), -100, 100))
         X1 = rk4_period(X, np.array([u, *disturbance]), p)
         out.append((X, u, X1))
@@ -60,7 +60,7 @@ def test_a_constant_push_is_the_bias_not_the_mass():
     for X0, u, X1 in excite(p, 60, disturbance=(1.0, 2.0)):
         rls.update(X0, u, X1)
     Mh, eh, d = rls.raw()
-    assert d == pytest.approx(3.0, abs=0.1)  # f_m + f_M, both along -x
+    assert d == pytest.approx(3.0, abs=0.3)  # f_m + f_M, both along -x (eta and d share the speed's column)
     assert Mh == pytest.approx(1.3, rel=5e-3) and eh == pytest.approx(12.0, rel=2e-2)
 
 
@@ -78,7 +78,7 @@ def test_at_rest_the_variances_do_not_wind_up():
         rls.update(X, 0.0, X)
     sd = rls.std()
     assert sd[0] <= PARAMS.M * 1.0 + 1e-12 and sd[1] <= PARAMS.eta * 1.0 + 1e-12  # held at the prior
-    assert sd[2] < 0.2  # d is what rest observes: about noise * sqrt((1 - forgetting) / 2) / Ts
+    assert sd[2] < 2.5  # d is what rest observes; it may move by drift_d (2 N) a period
     assert rls.raw()[:2] == (PARAMS.M, PARAMS.eta)
 
 
@@ -103,8 +103,8 @@ def test_quantize_is_a_geometric_grid_clamped():
 @pytest.mark.parametrize("kw, text", [
     (dict(noise=0.0), "noise must be a finite number > 0"),
     (dict(prior_M=math.nan), "prior_M must be a finite number > 0"),
-    (dict(forgetting=1.5), r"forgetting must be in \(0, 1\]"),
-    (dict(forgetting=0.0), r"forgetting must be in \(0, 1\]"),
+    (dict(drift_d=-1.0), "drift_d must be a finite number > 0"),
+    (dict(drift_M=math.inf), "drift_M must be a finite number > 0"),
     (dict(ratio_min=1.2), "ratio_min < 1 < ratio_max"),
     (dict(trust=True), "trust must be a finite number > 0"),
 ])

@@ -14,6 +14,7 @@ from gsmpc.control.robust import PLAN_INDEX, Robust, RobustSettings  # noqa: E40
 from gsmpc.control.trajectory import CACHE_ENV  # noqa: E402
 from gsmpc.model.params import PARAMS  # noqa: E402
 from gsmpc.plant import OdePlant  # noqa: E402
+from gsmpc.study.disturbances import DisturbanceSpec  # noqa: E402
 from gsmpc.study.loop import run_case  # noqa: E402
 from gsmpc.study.scenarios import get_scenario  # noqa: E402
 
@@ -62,23 +63,32 @@ def test_a_heavier_cart_is_estimated_and_the_move_planned_again(cache, nominal):
     texts = [t for _, t in res.events]
     assert texts[0].startswith("re-planned for M = 1.216 kg, eta = 10.000 kg/s")  # 1.19 on the 5 % grid
     assert res.events[0][0] == pytest.approx(3 * 0.02)  # at replan_step
-    assert any(t.startswith("catcher for M = 1.216 kg") for t in texts)
+    assert any("catcher for M = 1.216 kg" in t for t in texts)
     assert res.metrics["settle_time"] <= 1.2 * nominal[1].metrics["settle_time"]
     tr = res.trace
     assert tr["M_hat"][-1] == pytest.approx(1.19, rel=0.01)
     assert tr["M_model"][-1] == pytest.approx(1.05 ** 4)
 
 
-def test_without_the_re_plan_the_funnel_hands_the_heavier_cart_to_the_catcher(cache):
-    sc = replace(get_scenario("pulse_xd1"), plant=(("M", 1.5),), duration=5.0)
-    s = RobustSettings(replan_tolerance=10.0)  # never re-plan
-    ctrl = Controller(ControllerConfig(kind="robust", settings=s))
-    res = run_case(sc, "A", OdePlant(sc.plant_params), ctrl)
-    assert res.metrics["peak_theta"] < math.pi / 2, res.failures  # it stays up
-    left = [t for _, t in res.events if "left the funnel" in t]
-    assert len(left) == 1 and left[0].startswith("plan -> catcher (V = ")
-    V = res.trace["funnel"][res.trace["mode"] == "plan"]
-    assert V.max() <= s.funnel_level  # tracked only inside it
+def shoved(settings):
+    """The 1 m move with a 40 N shove on the cart 0.1 s in (0.2 s long), on the model's plant."""
+    fM = DisturbanceSpec("pulse", (("t_start", 0.1), ("t_peak", 0.2), ("t_end", 0.3), ("peak", 40.0)))
+    sc = replace(get_scenario("pulse_xd1"), duration=4.0, f_M=fM)
+    ctrl = Controller(ControllerConfig(kind="robust", settings=settings))
+    return run_case(sc, "C", OdePlant(), ctrl)
+
+
+def test_a_shove_mid_move_stays_on_the_plan_inside_the_funnel_and_is_lost_outside_it(cache):
+    kept = shoved(RobustSettings())
+    assert kept.passed, kept.failures
+    texts = [t for _, t in kept.events]
+    assert "plan -> catcher (the plan is spent)" in texts and not any("funnel" in t or "re-plan" in t for t in texts)
+    assert kept.trace["funnel"][kept.trace["mode"] == "plan"].max() > 100  # far out, yet recovered
+    # the shove is taken mostly for a push (d), not for a lighter or heavier cart
+    assert np.abs(kept.trace["M_hat"] - 1.0).max() < 0.05
+    tight = shoved(RobustSettings(funnel_level=100.0))  # the catcher mid-move is the worse one
+    assert tight.metrics["peak_theta"] >= math.pi / 2
+    assert any("left the funnel" in t for _, t in tight.events)
 
 
 def test_from_hanging_it_swings_up(cache):
@@ -94,6 +104,7 @@ def test_from_hanging_it_swings_up(cache):
     (dict(replan_iterations=2.5), "replan_iterations must be an integer >= 1"),
     (dict(q=(1.0, 1.0, 1.0)), "q must be four finite numbers >= 0"),
     (dict(replan_tolerance=math.inf), "replan_tolerance must be a finite number > 0"),
+    (dict(replan_theta_limit=2.0), r"replan_theta_limit must be in \(0, pi/2\)"),
 ])
 def test_bad_settings_say_what_is_wrong(kw, text):
     with pytest.raises(ValueError, match=text):
