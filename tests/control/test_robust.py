@@ -78,6 +78,7 @@ def shoved(settings):
     return run_case(sc, "C", OdePlant(), ctrl)
 
 
+@pytest.mark.slow
 def test_a_shove_mid_move_stays_on_the_plan_inside_the_funnel_and_is_lost_outside_it(cache):
     kept = shoved(RobustSettings())
     assert kept.passed, kept.failures
@@ -91,6 +92,7 @@ def test_a_shove_mid_move_stays_on_the_plan_inside_the_funnel_and_is_lost_outsid
     assert any("left the funnel" in t for _, t in tight.events)
 
 
+@pytest.mark.slow
 def test_from_hanging_it_swings_up(cache):
     _, res = move(duration=4.0, initial=(0.0, 0.0, math.pi, 0.0), x_d=0.0, allow_fall=True, cart_bound=3.0)
     assert res.passed, res.failures
