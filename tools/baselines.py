@@ -7,6 +7,8 @@ Usage (from the repository root)::
     python -m tools.baselines --jobs 2            # all seven controllers
     python -m tools.baselines --only nmpc --jobs 1  # one of them (the rest from the JSON)
     python -m tools.baselines --render             # table and figure from the JSON only
+    python -m tools.baselines --render --sweeps runs/sweeps/eta_M.parquet runs/sweeps/roa_circle.parquet
+                                                   # the off-the-model table's map and region columns
 
 Every controller runs through the public API (``gsmpc.run_study`` with ``RunOptions`` and a
 ``ControllerConfig``) on MuJoCo with no sinks, the linear MPCs on DAQP. The per-case figures
@@ -82,7 +84,64 @@ def run_controller(key: str, jobs: int) -> dict:
             keep = np.asarray(r.trace["t"]) <= FIGURE_SPAN
             trace = {k: np.round(np.asarray(r.trace[k], dtype=float)[keep], 5).tolist() for k in ("t", "x", "theta", "u")}
     return {"title": title, "rows": rows, "trace": trace, "wall_time": wall, "machine": describe(),
-            "jobs": res.jobs}
+            "jobs": res.jobs, "robustness": robustness_runs(cfg)}
+
+
+#: The single runs of the robustness table: (label, scenario, case, plant changes). The issue's
+#: +19 % (one step of the eta x M map's geometric grid) on the 20 m move, and the swing-up from hanging.
+ROBUSTNESS_RUNS = (("M x 1.19", "pulse_xd20", "A", (("M", 1.189207115002721),)),
+                   ("eta x 1.19", "pulse_xd20", "A", (("eta", 11.89207115002721),)),
+                   ("swing-up", "swingup_xd0", "A", ()))
+
+
+def robustness_runs(cfg) -> dict:
+    """Each ROBUSTNESS_RUNS case with this controller: settle time, fell, passed."""
+    from dataclasses import replace
+
+    out = {}
+    for label, name, case, plant in ROBUSTNESS_RUNS:
+        sc = gsmpc.get_scenario(name)
+        if plant:
+            sc = replace(sc, plant=plant)
+        with tempfile.TemporaryDirectory() as tmp:
+            res = gsmpc.run_study([sc], gsmpc.RunOptions(out=Path(tmp), config=cfg, sinks=(), cases=(case,),
+                                                         jobs=1)).results[0]
+        out[label] = {"settle_time": res.metrics["settle_time"], "fell": bool(res.metrics["fell"]),
+                      "passed": res.passed}
+    return out
+
+
+def sweep_columns(paths) -> dict:
+    """Per controller, from sweep datasets (the first that has the controller wins): the eta x M
+    map's falls, passes and falls where another controller of the map stands; the region of
+    attraction's runs settled with the cart in its bound. A dataset is known by its sweep's name
+    (eta_M..., roa_circle...)."""
+    from gsmpc.sweep.plots import Results
+
+    out: dict[str, dict] = {}
+    for path in paths:
+        res = Results(Path(path))
+        kind = "eta_M" if res.name.startswith("eta_M") else "roa" if res.name.startswith("roa_circle") else None
+        if kind is None:
+            continue
+        if kind == "eta_M":
+            fell = {}
+            for c in res.controllers:
+                r = res.rows(c)
+                fell[c] = {(float(e), float(m)): bool(f) for e, m, f in zip(r["plant.eta"], r["plant.M"], r["fell"])}
+            for c in res.controllers:
+                others = [o for o in fell if o != c]
+                worse = sum(1 for cell, f in fell[c].items() if f and any(not fell[o].get(cell, True) for o in others))
+                r = res.rows(c)
+                out.setdefault(c, {}).setdefault("eta_M", {"falls": int(np.sum(r["fell"])), "passed": int(np.sum(r["passed"])),
+                                                           "n": len(r["fell"]), "falls_where_another_stands": worse,
+                                                           "sweep": res.name})
+        else:
+            for c in res.controllers:
+                r = res.rows(c)
+                ok = r["passed"].astype(bool) & (r["max_x_err"].astype(float) <= 3.0 + 1e-9)
+                out.setdefault(c, {}).setdefault("roa", {"settled": int(np.sum(ok)), "n": len(ok), "sweep": res.name})
+    return out
 
 
 def band_entry(X: np.ndarray, Ts: float, x_d: float) -> float:
@@ -154,6 +213,39 @@ def table(results: dict, lim: dict) -> list[str]:
     return out
 
 
+def robustness_table(results: dict, sweeps: dict) -> list[str]:
+    out = ["| controller | η × M map: falls / passes (falls where another stands) | pulse_xd20 A at M × 1.19 / η × 1.19: "
+           "settle [s] (× its nominal) | swing-up from hanging (swingup_xd0 A) [s] | region of attraction over the "
+           "circle (settled, cart within 3 m) |", "|---|---|---|---|---|"]
+    for key, (title, _) in CONTROLLERS.items():
+        res = results.get(key)
+        if res is None:
+            continue
+        rob = res.get("robustness") or {}
+        nominal = summary(res["rows"])["settle"][1]
+        cells = []
+        for label in ("M x 1.19", "eta x 1.19"):
+            v = rob.get(label)
+            if v is None:
+                cells.append("-")
+            elif v["fell"]:
+                cells.append("fell")
+            elif not v["passed"]:
+                cells.append(f"{_n(v['settle_time'])} (fails)")
+            else:
+                cells.append(f"{_n(v['settle_time'])} ({v['settle_time'] / nominal:.2f} ×)" if nominal == nominal
+                             else _n(v["settle_time"]))
+        sw = rob.get("swing-up")
+        swing = "-" if sw is None else "fell" if sw["fell"] and not sw["passed"] else \
+            (_n(sw["settle_time"]) if sw["passed"] else "not settled")
+        em = sweeps.get(key, {}).get("eta_M")
+        em_text = "-" if em is None else f"{em['falls']} / {em['passed']} of {em['n']} ({em['falls_where_another_stands']})"
+        roa = sweeps.get(key, {}).get("roa")
+        roa_text = "-" if roa is None else f"{roa['settled']} / {roa['n']}"
+        out.append(f"| `{key}` | {em_text} | {' / '.join(cells)} | {swing} | {roa_text} |")
+    return out
+
+
 def planning(lim: dict) -> list[str]:
     out = ["| x_d [m] | plan T* [s] | plan length [s] | plan enters the band [s] | planning, cold cache [s] "
            "| warm cache [ms] |", "|---|---|---|---|---|---|"]
@@ -180,6 +272,15 @@ def render(data: dict) -> None:
         f"{k} {v['wall_time']:.0f} s with {v['jobs']} job(s) (load {split_load(v['machine'])[1]})"
         for k, v in results.items()) + ". The machine was shared with other work: the step times are "
         "inflated and comparable only with each other.", ""]
+    if any(v.get("robustness") for v in results.values()):
+        lines += ["### Off the model", "",
+                  "The same controllers on plants they were not built for and from hanging (each the shipped "
+                  "settings, Table 1 in the controller). The map and the region come from the sweeps "
+                  "`eta_M` and `roa_circle` (docs/robustness.md; their datasets given by `--sweeps`); \"falls "
+                  "where another stands\" counts the map's cells where this controller drops the pole and "
+                  "another controller of the map keeps it. Exact state (the estimator of each row: none).", ""]
+        lines += robustness_table(results, data.get("sweeps", {}))
+        lines.append("")
     if lim:
         lines += ["Planning cost of `tracking` (its default plans: 10 N force reserve, |θ| ≤ 55°, on the Ts = "
                   "0.02 s grid; cold = plan and store, warm = read from the disk cache; the in-memory TV-LQR "
@@ -249,9 +350,14 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--render", action="store_true", help="no runs: table and figure from the JSON")
     ap.add_argument("--no-limits", action="store_true", help="keep the limit and planning figures of the JSON")
+    ap.add_argument("--sweeps", nargs="*", default=None, metavar="DATASET",
+                    help="sweep datasets (OUT/NAME.parquet) of eta_M and roa_circle for the off-the-model table")
     a = ap.parse_args(argv)
     data = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
     data.setdefault("controllers", {})
+    if a.sweeps:
+        data["sweeps"] = sweep_columns(a.sweeps)
+        RESULTS.write_text(json.dumps(data, default=float))
     if not a.render:
         print(describe(), flush=True)
         if not a.no_limits:

@@ -32,13 +32,19 @@ import numpy as np
 
 from ..model.params import PARAMS, Params
 
-__all__ = ["AdaptationSettings", "ParameterRLS", "quantize"]
+__all__ = ["AdaptationSettings", "ParameterRLS", "quantize", "SIGNALS"]
+
+#: What the regression is formed from (``AdaptationSettings.signal``).
+SIGNALS = ("momentum", "positions")
 
 
 @dataclass(frozen=True)
 class AdaptationSettings:
     """Tuning of the parameter estimate (none of it is the paper's). Units in brackets.
 
+    signal          "momentum": the balance over one period from the full state (exact on eq. 14);
+                    "positions": over two periods from x and theta alone (``update_positions``),
+                    for a state whose velocities come from a filter on the nominal model
     prior_M, prior_eta  relative standard deviation of the prior (the model's M and eta): 1.0
                     (a factor of about 2 either way is plausible; the study's mismatch map spans
                     0.5-2x)
@@ -63,6 +69,7 @@ class AdaptationSettings:
                     is far outside; a clamp keeps a bad start from building a degenerate model)
     """
 
+    signal: str = "momentum"
     prior_M: float = 1.0
     prior_eta: float = 1.0
     prior_d: float = 5.0  # [N]
@@ -76,6 +83,9 @@ class AdaptationSettings:
     ratio_max: float = 4.0
 
     def __post_init__(self) -> None:
+        if self.signal not in SIGNALS:
+            raise ValueError(f"AdaptationSettings.signal must be one of {', '.join(map(repr, SIGNALS))}, "
+                             f"got {self.signal!r}")
         for name in ("prior_M", "prior_eta", "prior_d", "noise", "quantum", "trust", "ratio_min", "ratio_max",
                      "drift_M", "drift_eta", "drift_d"):
             v = getattr(self, name)
@@ -119,11 +129,30 @@ class ParameterRLS:
         self.n = 0
 
     def update(self, X_prev, u: float, X) -> None:
+        """One period of the momentum balance: the states at its ends and the input held over it."""
         x0, v0, th0, w0 = X_prev
         x1, v1, th1, w1 = X
         Ts = self.Ts
-        f0, f1 = v1 - v0, x1 - x0  # phi = [dv, dx, Ts]
-        y = Ts * u - self._m * f0 + self._ml * (math.cos(th1) * w1 - math.cos(th0) * w0)
+        y = Ts * u - self._m * (v1 - v0) + self._ml * (math.cos(th1) * w1 - math.cos(th0) * w0)
+        self._fuse(y, v1 - v0, x1 - x0)
+
+    def update_positions(self, X0, u0: float, X1, u1: float, X2) -> None:
+        """Two periods of the balance from positions alone (``signal = "positions"``): G = (M + m) x
+        − m l sin(theta) has dG/dt = P, so its second difference over the periods [t0, t1, t2] is
+        the triangle-weighted integral of dP/dt: T_s² (u0 + u1) / 2 − η T_s (x2 − x0) / 2 − T_s² d
+        (the friction term by the trapezoid rule). Divided by T_s it is the momentum form's
+        regression with Δx_dot → (x2 − 2 x1 + x0) / T_s and Δx → (x2 − x0) / 2."""
+        x0, th0 = X0[0], X0[2]
+        x1, th1 = X1[0], X1[2]
+        x2, th2 = X2[0], X2[2]
+        Ts = self.Ts
+        dd = (x2 - 2.0 * x1 + x0) / Ts
+        y = Ts * (u0 + u1) / 2.0 - self._m * dd + self._ml * (math.sin(th2) - 2.0 * math.sin(th1) + math.sin(th0)) / Ts
+        self._fuse(y, dd, (x2 - x0) / 2.0)
+
+    def _fuse(self, y: float, f0: float, f1: float) -> None:
+        """The Kalman update of [M, eta, d] with y = f0 M + f1 eta + T_s d."""
+        Ts = self.Ts
         P, t = self.P, self.theta
         Q = self.Q
         P[0][0] += Q[0]  # the random walk: the parameters may have moved since the last period

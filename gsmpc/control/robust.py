@@ -138,6 +138,7 @@ class Robust(Controller):
         self.u_max = self.config.mpc.u_max
         self.cache = cache if cache is not None else PlanCache()
         self.rls = ParameterRLS(self.Ts, p, s.adaptation)
+        self._positions = s.adaptation.signal == "positions"
         self._tracking = TrackingSettings(plan=s.plan, q=s.q, r=s.r)
         self._catchers: dict[Params, SwingUp] = {}
         self._gains: dict[tuple[float, Params], TrackingGains] = {}
@@ -176,7 +177,9 @@ class Robust(Controller):
         self._track: TrackingGains | None = None
         self._x0, self._k = 0.0, 0
         self._replanned = False
-        self._X_prev: tuple[float, float, float, float] | None = None
+        self._X_prev: tuple[float, float, float, float] | None = None  # the state a period ago ...
+        self._X_prev2: tuple[float, float, float, float] | None = None  # ... and two, with its input
+        self._u_prev2 = 0.0
         self.u_prev = 0.0
         self._u_fb = 0.0
 
@@ -235,9 +238,14 @@ class Robust(Controller):
     def step(self, X, x_d: float, d=None) -> Decision:
         t0 = time.perf_counter()
         x, xd, th, thd = X.tolist() if type(X) is np.ndarray else map(float, X)
+        now = (x, xd, th, thd)
         if self._X_prev is not None:
-            self.rls.update(self._X_prev, self.u_prev, (x, xd, th, thd))
-        self._X_prev = (x, xd, th, thd)
+            if self._positions:
+                if self._X_prev2 is not None:
+                    self.rls.update_positions(self._X_prev2, self._u_prev2, self._X_prev, self.u_prev, now)
+            else:
+                self.rls.update(self._X_prev, self.u_prev, now)
+        self._X_prev2, self._u_prev2, self._X_prev = self._X_prev, self.u_prev, now
         s = self.settings
         events = []
         planning = 0.0

@@ -111,3 +111,26 @@ def test_quantize_is_a_geometric_grid_clamped():
 def test_bad_settings_say_what_is_wrong(kw, text):
     with pytest.raises(ValueError, match=text):
         AdaptationSettings(**kw)
+
+
+@pytest.mark.parametrize("M, eta", [(1.0, 10.0), (1.68, 7.07), (0.6, 16.8)])
+def test_the_positions_alone_find_them_too(M, eta):
+    """signal = "positions": two periods of x and theta per update, no velocity. The trapezoid rule
+    for the friction's integral costs a per cent of eta on a planned move and up to 8 % here, where
+    the input jumps by 20 N from period to period."""
+    p = PARAMS.replace(M=M, eta=eta)
+    rls = ParameterRLS(TS, settings=AdaptationSettings(signal="positions"))
+    data = excite(p, 200)
+    for (X0, u0, X1), (_, u1, X2) in zip(data, data[1:]):
+        rls.update_positions(X0, u0, X1, u1, X2)
+    Mh, eh, d = rls.raw()
+    assert Mh == pytest.approx(M, rel=0.02) and eh == pytest.approx(eta, rel=0.1) and abs(d) < 1.0
+    momentum = ParameterRLS(TS)
+    for X0, u, X1 in data:
+        momentum.update(X0, u, X1)
+    assert abs(momentum.raw()[1] - eta) < abs(eh - eta) + 1e-9  # on the full state the exact form is closer
+
+
+def test_an_unknown_signal_names_the_valid_ones():
+    with pytest.raises(ValueError, match="signal must be one of 'momentum', 'positions', got 'velocity'"):
+        AdaptationSettings(signal="velocity")
