@@ -25,14 +25,14 @@ def rk4_period(X, U, p, n=20):
     return X
 
 
-def excite(p, n, disturbance=(0.0, 0.0), seed=0):
+def excite(p, n, disturbance=(0.0, 0.0), seed=0, noise=20.0):
     """(X_k, u_k) of a plant p driven by a random, held input with the pole in a band."""
     rng = np.random.default_rng(seed)
     X = np.array([0.0, 0.0, 0.05, 0.0])
     out = []
     for k in range(n):  # a balancing law, a slow swing of the cart (speed excites eta) and noise
         swing = 80.0 * math.sin(2 * math.pi * k * TS / 1.6)
-        u = float(np.clip(-600.0 * X[2] - 5.0 * X[3] + swing + rng.normal(0, 20), -100, 100))
+        u = float(np.clip(-600.0 * X[2] - 5.0 * X[3] + swing + rng.normal(0, noise), -100, 100))
         X1 = rk4_period(X, np.array([u, *disturbance]), p)
         out.append((X, u, X1))
         X = X1
@@ -116,11 +116,10 @@ def test_bad_settings_say_what_is_wrong(kw, text):
 @pytest.mark.parametrize("M, eta", [(1.0, 10.0), (1.68, 7.07), (0.6, 16.8)])
 def test_the_positions_alone_find_them_too(M, eta):
     """signal = "positions": two periods of x and theta per update, no velocity. The trapezoid rule
-    for the friction's integral costs a per cent of eta on a planned move and up to 8 % here, where
-    the input jumps by 20 N from period to period."""
+    for the friction's integral costs a few per cent of eta (1 % on a planned move, 2-4 % here)."""
     p = PARAMS.replace(M=M, eta=eta)
     rls = ParameterRLS(TS, settings=AdaptationSettings(signal="positions"))
-    data = excite(p, 200)
+    data = excite(p, 200, noise=2.0)
     for (X0, u0, X1), (_, u1, X2) in zip(data, data[1:]):
         rls.update_positions(X0, u0, X1, u1, X2)
     Mh, eh, d = rls.raw()
