@@ -35,6 +35,7 @@ CONTROLLERS: Registry[Entry] = Registry("controller", {
     "lqr": Entry("gsmpc.control.lqr:LQR", "a saturated LQR at theta = 0 behind the same governor"),
     "tracking": Entry("gsmpc.control.tracking:Tracking", "a near-time-optimal plan tracked by a TV-LQR, then GSMPC"),
     "nmpc": Entry("gsmpc.control.nmpc:NMPC", "a nonlinear MPC on eq. 14 (CasADi + IPOPT)"),
+    "rti": Entry("gsmpc.control.rti:RTI", "the nmpc's problem by real-time iteration: one DAQP QP a step"),
     "policy": Entry("gsmpc.control.policy:Policy", "any callable u = f(X, x_d), named by --policy module:callable"),
     "swingup": Entry("gsmpc.control.swingup:SwingUp", "an energy pump (or a planned swing-up) from any state, caught by GSMPC"),
 })

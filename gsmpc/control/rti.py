@@ -1,0 +1,621 @@
+"""A real-time-iteration NMPC (RTI, as acados runs it): one condensed QP per control step along the
+shifted predicted trajectory, solved by DAQP, then shift (docs/rti.md).
+
+The problem is the nonlinear MPC's (gsmpc.control.nmpc, same cost, same soft bounds, |u| <= u_max
+hard) on eq. 14 discretized by RK4 over Ts. Per step:
+
+1. **Linearize** the RK4 map F at each stage of the previous prediction (x̄_k, ū_k) shifted by one
+   step: A_k = ∂F/∂x, B_k = ∂F/∂u (the chain rule through the RK4 stages, with eq. 14's
+   Jacobians, docs/conventions.md §3), and the defects d_k = F(x̄_k, ū_k) − x̄_{k+1}.
+2. **Prestabilize** each stage by its own gain: δu_k = K_k δx_k + v_k with K_k from the
+   time-varying Riccati recursion along (A_k, B_k). One upright gain is not enough: along a ±55°
+   swing the upright gain does not stabilize A_k + B_k K, and the condensed Hessian became
+   singular near θ = −55° (docs/rti.md). The map v -> δu is unit lower-triangular, so the optimum
+   is the same problem's; only the conditioning changes.
+3. **Condense** over v (N unknowns): δx_k = s_k + Γ_k v, u_k = a_k + U_k v, the cost's
+   second-order model at x̄ (exact Hessian of the pseudo-Huber position term and the soft bounds'
+   penalties, which are convex; the quadratic terms exact), the bounds |a_k + U_k v| <= u_max.
+4. **Solve** the dense QP by DAQP (``daqp.Model``, updated in place; the working set shifted).
+5. **Shift**: the new prediction x̄ + δx, ū + δu moved by one step; its tail extended by the
+   terminal LQR and one RK4 step.
+
+The first step after ``reset`` (no prediction yet) starts from "hold the state, u = 0" and runs
+``warmup_iterations`` QPs (a converged start); every later step runs one.
+
+The per-step numerics (Jacobians, Riccati, condensing) are one function compiled by Numba (the
+``fast`` extra); without Numba it runs as Python, correct but some 100x slower.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..model.fields import CONTROLLER_FIELD, Field
+from ..model.linearize import linearize
+from ..model.params import PARAMS, Params
+from .base import Controller, ControllerConfig, Decision
+from .riccati import dlqr
+
+__all__ = ["RTISettings", "RTI", "RTI_FIELDS", "RTISettingsError", "rk4_linearized", "compiled"]
+
+try:  # the optional compiler (the ``fast`` extra)
+    import numba
+except ImportError:  # pragma: no cover - exercised where numba is missing
+    numba = None
+
+
+def compiled() -> bool:
+    """True when Numba is installed (the per-step numerics run compiled)."""
+    return numba is not None
+
+
+def _jit(fn):
+    return numba.njit(cache=True, fastmath=False, nogil=True)(fn) if numba is not None else fn
+
+
+#: DAQP's constraint sense flags (daqp.solve's docstring): an active upper bound, an active lower bound
+_ACTIVE, _ACTIVE_LOWER = 1, 3
+
+
+class RTISettingsError(ValueError):
+    """A setting of the RTI controller is out of its valid range."""
+
+
+@dataclass(frozen=True)
+class RTISettings:
+    """Tuning of the RTI controller (ours; the paper has none). The cost is the nonlinear MPC's
+    (``NMPCSettings``: the same names mean the same terms), at this controller's own Ts.
+
+    Ts          control period = prediction step [s]: 0.02 s, the linear MPC's (MPCSettings.Ts)
+    horizon     prediction steps N: 50 x 0.02 s = 1 s (the linear MPC's p). On the ODE plant it settles
+                the 1 / 20 / 40 m steps as the NMPC's 2 s horizon does (1.74 / 4.16 / 6.94 s against
+                1.75 / 4.15 / 7.00 s); 100 steps settled the 1 m step alike at twice the step's cost
+    substeps    RK4 steps per prediction step: one 20 ms RK4 step of eq. 14 is within 1e-4 of the
+                plant's 1 ms RK4 at the 20 m move's states, well inside what one QP per step
+                corrects (docs/rti.md)
+    w_x, w_theta, w_xdot, w_thetadot, w_u, x_scale, theta_max, w_theta_max, v_max, w_v_max
+                as NMPCSettings (same values, same reasons: the pseudo-Huber position cost, the
+                soft |theta| <= 60 deg and the soft 7 m/s cart-speed bound)
+    w_du        weight on (u_k - u_{k-1})^2 [1/N^2]: the NMPC's 0.0016 at 0.05 s scaled by
+                (0.05 / Ts)^2 (MPCSettings documents the scaling), 0.01 at 0.02 s, the linear MPC's
+    terminal: the DARE cost-to-go of the upright LQR (as the NMPC)
+    prestab_r   R of the time-varying Riccati recursion whose gains K_k prestabilize the stages
+                [1/N^2] (conditioning only; MPCSettings.prestab_r's value)
+    warmup_iterations  QPs of the first step after reset: from "hold the state" a single QP is
+                a poor plan; 10 iterations converge it (the cold start costs one slow step)
+    max_iter    DAQP's iteration cap per QP
+    """
+
+    Ts: float = 0.02  # [s]
+    horizon: int = 50
+    substeps: int = 1
+    w_x: float = 1.0
+    w_theta: float = 1.0
+    w_xdot: float = 0.01
+    w_thetadot: float = 0.01
+    w_u: float = 0.0
+    w_du: float = 0.01
+    x_scale: float = 2.0  # [m]
+    theta_max: float = 1.05  # [rad]
+    w_theta_max: float = 1e5
+    v_max: float = 7.0  # [m/s]
+    w_v_max: float = 1e3
+    prestab_r: float = 0.01
+    warmup_iterations: int = 10
+    max_iter: int = 1000
+
+    def __post_init__(self) -> None:
+        def bad(name, rule):
+            raise RTISettingsError(f"RTISettings.{name} must be {rule}, got {getattr(self, name)!r}")
+
+        def is_int(v):
+            return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+        def is_num(v):
+            return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+
+        for name in ("Ts", "x_scale", "theta_max", "v_max", "prestab_r"):
+            v = getattr(self, name)
+            if not (is_num(v) and math.isfinite(v) and v > 0):
+                bad(name, "a finite number > 0")
+        for name in ("w_x", "w_theta", "w_xdot", "w_thetadot", "w_u", "w_du", "w_theta_max", "w_v_max"):
+            v = getattr(self, name)
+            if not (is_num(v) and math.isfinite(v) and v >= 0):
+                bad(name, "a finite number >= 0 (weights cannot be negative)")
+        if self.w_x + self.w_theta <= 0:
+            raise RTISettingsError("RTISettings.w_x and w_theta cannot both be 0: nothing would be regulated")
+        if self.w_u + self.w_du <= 0:
+            raise RTISettingsError("RTISettings.w_u and w_du cannot both be 0: the QP's Hessian would be "
+                                   "singular in the input")
+        if not (is_int(self.horizon) and 2 <= self.horizon <= 1000):
+            bad("horizon", "an integer in 2..1000 (prediction steps)")
+        if not (is_int(self.substeps) and 1 <= self.substeps <= 100):
+            bad("substeps", "an integer in 1..100")
+        if not (is_int(self.warmup_iterations) and 1 <= self.warmup_iterations <= 1000):
+            bad("warmup_iterations", "an integer in 1..1000")
+        if not (is_int(self.max_iter) and self.max_iter > 0):
+            bad("max_iter", "a positive integer")
+
+
+RTI_FIELDS: tuple[Field, ...] = (
+    CONTROLLER_FIELD,
+    Field("x_target", "m", "number", "the target (no governor: x_d)"),
+    Field("qp_status", "", "string", "DAQP's status ('solved', 'exitflag N'), or 'fallback: ...'"),
+    Field("solve_time", "s", "number", "wall time of the controller step (linearize, condense, DAQP, shift)",
+          wall_clock=True),
+    Field("qp_iter", "", "integer", "DAQP iterations (summed over the first step's warm-up QPs)"),
+    Field("fallback", "", "boolean", "true when u is not this step's QP solution (the shifted last plan)"),
+    Field("defect", "", "number", "largest |F(x̄_k, ū_k) - x̄_{k+1}| of the linearization trajectory "
+          "(0 on a consistent prediction)"),
+)
+
+
+# ---------------------------------------------------------------------------------------------
+# The per-step numerics (compiled by Numba when it is installed)
+
+
+@_jit
+def _f(x_dot, th, thd, u, M, m, l, eta, g, out):  # noqa: E741 - the paper's l
+    """Eq. 14 with f_m = f_M = 0 into out[0:4] (docs/conventions.md §3)."""
+    s = math.sin(th)
+    c = math.cos(th)
+    D = M + m * s * s
+    N = u - eta * x_dot - m * l * thd * thd * s + m * g * s * c
+    xdd = N / D
+    out[0] = x_dot
+    out[1] = xdd
+    out[2] = thd
+    out[3] = c / l * xdd + g * s / l
+
+
+@_jit
+def _jac(x_dot, th, thd, u, M, m, l, eta, g, J):  # noqa: E741
+    """[∂f/∂X | ∂f/∂u] of eq. 14 (f_m = f_M = 0) into J (4 x 5): eqs. 22-25."""
+    s = math.sin(th)
+    c = math.cos(th)
+    s2 = math.sin(2.0 * th)
+    c2 = math.cos(2.0 * th)
+    D = M + m * s * s
+    N = u - eta * x_dot - m * l * thd * thd * s + m * g * s * c
+    f2 = N / D
+    df2_dxd = -eta / D
+    df2_dth = (m * g * c2 - m * l * thd * thd * c) / D - N * m * s2 / (D * D)
+    df2_dthd = -2.0 * m * l * thd * s / D
+    for i in range(4):
+        for j in range(5):
+            J[i, j] = 0.0
+    J[0, 1] = 1.0
+    J[1, 1] = df2_dxd
+    J[1, 2] = df2_dth
+    J[1, 3] = df2_dthd
+    J[1, 4] = 1.0 / D
+    J[2, 3] = 1.0
+    J[3, 1] = c / l * df2_dxd
+    J[3, 2] = -s / l * f2 + c / l * df2_dth + g * c / l
+    J[3, 3] = c / l * df2_dthd
+    J[3, 4] = c / (l * D)
+
+
+@_jit
+def rk4_linearized(x, u, h, substeps, M, m, l, eta, g, xn, AB):  # noqa: E741
+    """RK4 over ``substeps`` steps of h with u held: the end state into xn (4) and its Jacobian
+    [∂xn/∂x | ∂xn/∂u] into AB (4 x 5), by the chain rule through the RK4 stages."""
+    z = np.empty(4)
+    zs = np.empty(4)
+    k1 = np.empty(4)
+    k2 = np.empty(4)
+    k3 = np.empty(4)
+    k4 = np.empty(4)
+    S = np.zeros((4, 5))  # d z / d [x, u]
+    Ss = np.empty((4, 5))
+    D1 = np.empty((4, 5))
+    D2 = np.empty((4, 5))
+    D3 = np.empty((4, 5))
+    D4 = np.empty((4, 5))
+    J = np.empty((4, 5))
+    for i in range(4):
+        z[i] = x[i]
+        S[i, i] = 1.0
+    for _ in range(substeps):
+        # stage 1
+        _f(z[1], z[2], z[3], u, M, m, l, eta, g, k1)
+        _jac(z[1], z[2], z[3], u, M, m, l, eta, g, J)
+        _chain(J, S, D1)
+        # stage 2
+        for i in range(4):
+            zs[i] = z[i] + 0.5 * h * k1[i]
+            for j in range(5):
+                Ss[i, j] = S[i, j] + 0.5 * h * D1[i, j]
+        _f(zs[1], zs[2], zs[3], u, M, m, l, eta, g, k2)
+        _jac(zs[1], zs[2], zs[3], u, M, m, l, eta, g, J)
+        _chain(J, Ss, D2)
+        # stage 3
+        for i in range(4):
+            zs[i] = z[i] + 0.5 * h * k2[i]
+            for j in range(5):
+                Ss[i, j] = S[i, j] + 0.5 * h * D2[i, j]
+        _f(zs[1], zs[2], zs[3], u, M, m, l, eta, g, k3)
+        _jac(zs[1], zs[2], zs[3], u, M, m, l, eta, g, J)
+        _chain(J, Ss, D3)
+        # stage 4
+        for i in range(4):
+            zs[i] = z[i] + h * k3[i]
+            for j in range(5):
+                Ss[i, j] = S[i, j] + h * D3[i, j]
+        _f(zs[1], zs[2], zs[3], u, M, m, l, eta, g, k4)
+        _jac(zs[1], zs[2], zs[3], u, M, m, l, eta, g, J)
+        _chain(J, Ss, D4)
+        for i in range(4):
+            z[i] = z[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+            for j in range(5):
+                S[i, j] = S[i, j] + h / 6.0 * (D1[i, j] + 2.0 * D2[i, j] + 2.0 * D3[i, j] + D4[i, j])
+    for i in range(4):
+        xn[i] = z[i]
+        for j in range(5):
+            AB[i, j] = S[i, j]
+
+
+@_jit
+def _chain(J, S, out):
+    """out = J[:, :4] S + J[:, 4] e_u' : the stage's derivative with respect to [x, u]."""
+    for i in range(4):
+        for j in range(5):
+            acc = 0.0
+            for k in range(4):
+                acc += J[i, k] * S[k, j]
+            out[i, j] = acc
+        out[i, 4] += J[i, 4]
+
+
+@_jit
+def _condense(Xb, Ub, x0, x_d, u_prev, pm, w, P, h, substeps, R_pre, reg,
+              A, B, K, s, Gam, a, U, H, g, lo, hi):
+    """One QP along the trajectory (Xb (N+1, 4), Ub (N,)): fills the linearization A, B, the
+    prestabilizing gains K, the condensed prediction (s, Gam, a, U: δx_k = s_k + Gam_k v,
+    u_k = a_k + U_k v), the QP's Hessian H (+ reg I), gradient g and bounds lo <= U v <= hi.
+    Returns the largest defect.
+
+    pm = [M, m, l, eta, g, u_max]; w = [w_x, w_xdot, w_theta, w_thetadot, w_u, w_du, x_scale,
+    theta_max, w_theta_max, v_max, w_v_max]. P: the terminal cost (4 x 4)."""
+    N = Ub.shape[0]
+    M_, m_, l_, eta, gr, u_max = pm[0], pm[1], pm[2], pm[3], pm[4], pm[5]
+    w_x, w_xd, w_th, w_thd, w_u, w_du = w[0], w[1], w[2], w[3], w[4], w[5]
+    L, th_max, w_thm, v_max, w_vm = w[6], w[7], w[8], w[9], w[10]
+    xn = np.empty(4)
+    AB = np.empty((4, 5))
+    d = np.empty((N, 4))
+    defect = 0.0
+    # 1. linearize
+    for k in range(N):
+        rk4_linearized(Xb[k], Ub[k], h, substeps, M_, m_, l_, eta, gr, xn, AB)
+        for i in range(4):
+            d[k, i] = xn[i] - Xb[k + 1, i]
+            if abs(d[k, i]) > defect:
+                defect = abs(d[k, i])
+            B[k, i] = AB[i, 4]
+            for j in range(4):
+                A[k, i, j] = AB[i, j]
+    # 2. time-varying Riccati: K_k = -(R + B'PB)^-1 B'P A, P = Q + A'P(A + B K)
+    Pk = P.copy()
+    Acl = np.empty((N, 4, 4))
+    PB = np.empty(4)
+    for k in range(N - 1, -1, -1):
+        for i in range(4):
+            acc = 0.0
+            for j in range(4):
+                acc += Pk[i, j] * B[k, j]
+            PB[i] = acc
+        den = R_pre
+        for i in range(4):
+            den += B[k, i] * PB[i]
+        for j in range(4):
+            acc = 0.0
+            for i in range(4):
+                acc += PB[i] * A[k, i, j]
+            K[k, j] = -acc / den
+        for i in range(4):
+            for j in range(4):
+                Acl[k, i, j] = A[k, i, j] + B[k, i] * K[k, j]
+        Pn = np.zeros((4, 4))
+        for i in range(4):
+            for j in range(4):
+                acc = 0.0
+                for p in range(4):
+                    for q in range(4):
+                        acc += A[k, p, i] * Pk[p, q] * Acl[k, q, j]
+                Pn[i, j] = acc
+        Pn[0, 0] += w_x
+        Pn[1, 1] += w_xd
+        Pn[2, 2] += w_th
+        Pn[3, 3] += w_thd
+        for i in range(4):
+            for j in range(4):
+                Pk[i, j] = 0.5 * (Pn[i, j] + Pn[j, i])
+    # 3. condensed prediction: s_{k+1} = Acl_k s_k + d_k, Gam_{k+1} = Acl_k Gam_k + B_k e_k'
+    for i in range(4):
+        s[0, i] = x0[i] - Xb[0, i]
+    for i in range(4):
+        for j in range(N):
+            Gam[0, i, j] = 0.0
+    for k in range(N):
+        for i in range(4):
+            acc = d[k, i]
+            for p in range(4):
+                acc += Acl[k, i, p] * s[k, p]
+            s[k + 1, i] = acc
+            for j in range(k):
+                acc = 0.0
+                for p in range(4):
+                    acc += Acl[k, i, p] * Gam[k, p, j]
+                Gam[k + 1, i, j] = acc
+            Gam[k + 1, i, k] = B[k, i]
+            for j in range(k + 1, N):
+                Gam[k + 1, i, j] = 0.0
+        # u_k = ū_k + K_k (s_k + Gam_k v) + v_k
+        acc = Ub[k]
+        for p in range(4):
+            acc += K[k, p] * s[k, p]
+        a[k] = acc
+        for j in range(N):
+            acc = 0.0
+            for p in range(4):
+                acc += K[k, p] * Gam[k, p, j]
+            U[k, j] = acc
+        U[k, k] += 1.0
+        lo[k] = -u_max - a[k]
+        hi[k] = u_max - a[k]
+    # 4. the cost's second-order model at x̄: the Hessian H (lower triangle, then mirrored) and
+    # the gradient g. Stage k's terms touch only v_0..v_{k-1} (Gam_k's nonzero columns).
+    for i in range(N):
+        g[i] = 0.0
+        for j in range(N):
+            H[i, j] = 0.0
+    qv = np.empty(4)
+    Wd = np.empty(4)
+    T = np.empty((4, N))
+    for k in range(1, N + 1):
+        xb = Xb[k]
+        for i in range(4):
+            qv[i] = 0.0
+            Wd[i] = 0.0
+        if k < N:  # stage cost (the terminal cost replaces it at k = N, as in the NMPC)
+            e = xb[0] - x_d
+            z = e / L
+            r1 = math.sqrt(1.0 + z * z)
+            qv[0] = 2.0 * w_x * e / r1  # the pseudo-Huber term's slope and (exact) curvature
+            Wd[0] = 2.0 * w_x / (r1 * r1 * r1)
+            qv[1] = 2.0 * w_xd * xb[1]
+            Wd[1] = 2.0 * w_xd
+            qv[2] = 2.0 * w_th * xb[2]
+            Wd[2] = 2.0 * w_th
+            qv[3] = 2.0 * w_thd * xb[3]
+            Wd[3] = 2.0 * w_thd
+        ov = abs(xb[2]) - th_max  # the soft bounds' penalty, where it acts at x̄
+        if ov > 0.0:
+            qv[2] += 2.0 * w_thm * ov * (1.0 if xb[2] > 0 else -1.0)
+            Wd[2] += 2.0 * w_thm
+        ov = abs(xb[1]) - v_max
+        if ov > 0.0:
+            qv[1] += 2.0 * w_vm * ov * (1.0 if xb[1] > 0 else -1.0)
+            Wd[1] += 2.0 * w_vm
+        # gradient Gam_k' (q + W s_k) and Hessian Gam_k' W Gam_k, W = diag(Wd) (+ 2P at k = N)
+        for i in range(4):
+            c = qv[i] + Wd[i] * s[k, i]
+            if k == N:
+                for p in range(4):
+                    c += 2.0 * P[i, p] * (s[N, p] + Xb[N, p] - (x_d if p == 0 else 0.0))
+            if c != 0.0:
+                for j in range(k):
+                    g[j] += Gam[k, i, j] * c
+            wi = Wd[i]
+            if wi > 0.0:
+                for a_ in range(k):
+                    ga = wi * Gam[k, i, a_]
+                    if ga != 0.0:
+                        for b_ in range(a_ + 1):
+                            H[a_, b_] += ga * Gam[k, i, b_]
+    for i in range(4):  # the terminal cost's Hessian 2P, full
+        for j in range(N):
+            acc = 0.0
+            for p in range(4):
+                acc += 2.0 * P[i, p] * Gam[N, p, j]
+            T[i, j] = acc
+    for i in range(4):
+        for a_ in range(N):
+            ga = Gam[N, i, a_]
+            if ga != 0.0:
+                for b_ in range(a_ + 1):
+                    H[a_, b_] += ga * T[i, b_]
+    # input terms: w_u u_k^2 + w_du (u_k - u_{k-1})^2, u_{-1} = u_prev
+    dU = np.empty(N)
+    for k in range(N):
+        da = a[k] - (a[k - 1] if k > 0 else u_prev)
+        for j in range(k + 1):
+            dU[j] = U[k, j] - (U[k - 1, j] if k > 0 else 0.0)
+            g[j] += 2.0 * w_du * da * dU[j] + 2.0 * w_u * a[k] * U[k, j]
+        for a_ in range(k + 1):
+            ca = 2.0 * w_du * dU[a_]
+            cb = 2.0 * w_u * U[k, a_]
+            for b_ in range(a_ + 1):
+                H[a_, b_] += ca * dU[b_] + cb * U[k, b_]
+    for a_ in range(N):
+        H[a_, a_] += reg
+        for b_ in range(a_):
+            H[b_, a_] = H[a_, b_]
+    return defect
+
+
+@_jit
+def _advance(Xb, Ub, s, Gam, a, U, v, Xn, Un):
+    """The QP's new prediction: Xn_k = x̄_k + s_k + Gam_k v, Un_k = a_k + U_k v."""
+    N = Ub.shape[0]
+    for k in range(N + 1):
+        for i in range(4):
+            acc = Xb[k, i] + s[k, i]
+            for j in range(k):
+                acc += Gam[k, i, j] * v[j]
+            Xn[k, i] = acc
+    for k in range(N):
+        acc = a[k]
+        for j in range(k + 1):
+            acc += U[k, j] * v[j]
+        Un[k] = acc
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+class RTI(Controller):
+    """Real-time iteration on the NMPC's problem: one DAQP QP per step (module docstring).
+    When DAQP fails, the previous plan's next input is applied (``fallback``)."""
+
+    FIELDS = RTI_FIELDS
+    SETTINGS = RTISettings
+    CONFIG_KEYS = ("mpc.u_max",)  # its own period, horizon and weights; no governor
+
+    def __new__(cls, config: ControllerConfig | None = None, p: Params = PARAMS, **settings):
+        return super().__new__(cls, config, p)  # the settings keywords are __init__'s
+
+    def __init__(self, config: ControllerConfig | None = None, p: Params = PARAMS,
+                 settings: RTISettings | None = None):
+        super().__init__(config, p)
+        if settings is not None:  # given apart: it becomes the config's, as the logs record it
+            self.config = replace(self.config, settings=settings)
+        s = self.config.settings
+        try:
+            import daqp
+        except ImportError:
+            raise ImportError("the rti controller needs DAQP: pip install 'gsmpc[daqp]'") from None
+        self._daqp_solve = daqp.solve
+        self._iter_limit = int(s.max_iter)
+        self.settings = s
+        self.Ts = s.Ts
+        self.u_max = float(self.config.mpc.u_max)
+        N = s.horizon
+        p = self.params
+        self._pm = np.array([p.M, p.m, p.l, p.eta, p.g, self.u_max])
+        self._w = np.array([s.w_x, s.w_xdot, s.w_theta, s.w_thetadot, s.w_u, s.w_du, s.x_scale,
+                            s.theta_max, s.w_theta_max, s.v_max, s.w_v_max])
+        Q = np.diag([s.w_x, s.w_xdot, s.w_theta, s.w_thetadot])
+        m0 = linearize(0.0, s.Ts, "affine", p)
+        self._K_term, self.P = dlqr(m0.Ad, m0.Bu, Q, max(s.w_u + s.w_du, 1e-6))  # the NMPC's terminal
+        self.P = 0.5 * (self.P + self.P.T)
+        self._h = s.Ts / s.substeps
+        # work arrays of the kernel
+        self._A = np.empty((N, 4, 4))
+        self._B = np.empty((N, 4))
+        self._K = np.empty((N, 4))
+        self._s = np.empty((N + 1, 4))
+        self._Gam = np.empty((N + 1, 4, N))
+        self._a = np.empty(N)
+        self._U = np.empty((N, N))
+        self._H = np.empty((N, N))
+        self._g = np.empty(N)
+        self._lo = np.empty(N)
+        self._hi = np.empty(N)
+        self._Xn = np.empty((N + 1, 4))
+        self._Un = np.empty(N)
+        #: a tiny multiple of the identity on H: DAQP needs it positive definite, and the Δu rows
+        #: alone make it so only up to rounding when w_du is small
+        self._reg = 1e-9
+        self.reset()
+
+    def reset(self) -> None:
+        N = self.settings.horizon
+        self._Xb: np.ndarray | None = None  # the linearization trajectory (N+1, 4)
+        self._Ub = np.zeros(N)
+        self.u_prev = 0.0
+        self._sense = np.zeros(N, dtype=np.int32)
+        self._plan: np.ndarray | None = None
+        self._age = 0
+
+    # -- one QP -------------------------------------------------------------------------------
+    def _qp(self, X, x_d):
+        """Condense along (self._Xb, self._Ub) and solve: (ok, status, iterations, defect); on
+        success self._Xn, self._Un hold the new prediction."""
+        s = self.settings
+        defect = _condense(self._Xb, self._Ub, X, float(x_d), float(self.u_prev), self._pm, self._w, self.P,
+                           self._h, s.substeps, s.prestab_r, self._reg, self._A, self._B, self._K, self._s,
+                           self._Gam, self._a, self._U, self._H, self._g, self._lo, self._hi)
+        # A fresh DAQP solve (set-up included) warm-started by the shifted working set: with H and
+        # A new every step, daqp.Model.update cost 3-4x a fresh solve (docs/rti.md)
+        v, _, flag, info = self._daqp_solve(self._H, self._g, self._U, self._hi, self._lo, self._sense,
+                                            iter_limit=self._iter_limit)
+
+        iters = int(info["iterations"])
+        if not (flag >= 1 and math.isfinite(v.dot(v))):
+            return False, f"exitflag {flag}", iters, defect
+        _advance(self._Xb, self._Ub, self._s, self._Gam, self._a, self._U, v, self._Xn, self._Un)
+        # the working set, to warm-start the next QP (shifted by one step when the step moves on)
+        lam = info["lam"]
+        active = np.zeros_like(self._sense)
+        act = np.flatnonzero(lam != 0.0)
+        active[act] = np.where(lam[act] < 0.0, _ACTIVE_LOWER, _ACTIVE)
+        self._active = active
+        return True, "solved", iters, defect
+
+    def _shift(self) -> None:
+        """The new prediction moved by one step, its tail extended by the terminal LQR."""
+        N, s = self.settings.horizon, self.settings
+        Xb = np.empty_like(self._Xn)
+        Xb[:N] = self._Xn[1:]
+        Ub = np.empty(N)
+        Ub[: N - 1] = self._Un[1:]
+        e = self._Xn[N] - self._ref
+        u_tail = float(np.clip(-self._K_term[0] @ e, -self.u_max, self.u_max))
+        Ub[N - 1] = u_tail
+        xn, AB = np.empty(4), np.empty((4, 5))
+        p = self.params
+        rk4_linearized(self._Xn[N], u_tail, self._h, s.substeps, p.M, p.m, p.l, p.eta, p.g, xn, AB)
+        Xb[N] = xn
+        self._Xb, self._Ub = Xb, Ub
+
+    def step(self, X, x_d: float) -> Decision:
+        t0 = time.perf_counter()
+        X = np.ascontiguousarray(X, dtype=float)
+        s, N = self.settings, self.settings.horizon
+        self._ref = np.array([float(x_d), 0.0, 0.0, 0.0])
+        iterations = 1
+        if self._Xb is None:  # cold start: hold the state, u = 0, and iterate to convergence
+            self._Xb = np.tile(X, (N + 1, 1))
+            self._Ub = np.zeros(N)
+            iterations = s.warmup_iterations
+        total_iter = 0
+        ok, status, defect = False, "", 0.0
+        for it in range(iterations):
+            ok, status, n_it, d = self._qp(X, x_d)
+            total_iter += n_it
+            defect = d if it == 0 else defect
+            if not ok:
+                break
+            if it + 1 < iterations:  # iterate on the same step: the new prediction is the next linearization
+                self._Xb, self._Ub = self._Xn.copy(), self._Un.copy()
+                self._sense = self._active
+        if ok:
+            u = float(self._Un[0])
+            self._plan, self._age = self._Un.copy(), 0
+            self._sense = np.concatenate([self._active[1:], np.zeros(1, np.int32)])
+            self._shift()
+            fb = False
+        else:
+            self._age += 1
+            plan = self._plan
+            u = float(plan[self._age]) if plan is not None and self._age < len(plan) else 0.0
+            status, fb = f"fallback: {status}", True
+            self._Xb = None  # start afresh next step
+            self._sense = np.zeros(N, dtype=np.int32)
+        u = max(-self.u_max, min(self.u_max, u))
+        self.u_prev = u
+        return Decision(u, {"controller": 0, "x_target": float(x_d), "qp_status": status,
+                            "solve_time": time.perf_counter() - t0, "qp_iter": total_iter, "fallback": fb,
+                            "defect": float(defect)})
+
+    def info(self) -> dict:
+        s = self.settings
+        return {"Ts": s.Ts, "horizon": s.horizon, "compiled": compiled(),
+                "weights": {"w_x": s.w_x, "w_theta": s.w_theta, "w_xdot": s.w_xdot, "w_thetadot": s.w_thetadot,
+                            "w_u": s.w_u, "w_du": s.w_du}}
