@@ -273,10 +273,10 @@ def _chain(J, S, out):
 
 @_jit
 def _condense(Xb, Ub, x0, x_d, u_prev, pm, w, P, h, substeps, R_pre, reg,
-              A, B, K, s, Gam, a, U, H, g, lo, hi):
+              A, B, K, s, a, U, H, g, lo, hi):
     """One QP along the trajectory (Xb (N+1, 4), Ub (N,)): fills the linearization A, B, the
-    prestabilizing gains K, the condensed prediction (s, Gam, a, U: δx_k = s_k + Gam_k v,
-    u_k = a_k + U_k v), the QP's Hessian H (+ reg I), gradient g and bounds lo <= U v <= hi.
+    prestabilizing gains K, the prediction's affine part s (δx_k = s_k + ... v) and the inputs
+    u_k = a_k + U_k v (U unit lower-triangular), the QP's Hessian H (+ reg I), gradient g and bounds lo <= U v <= hi.
     Returns the largest defect.
 
     pm = [M, m, l, eta, g, u_max]; w = [w_x, w_xdot, w_theta, w_thetadot, w_u, w_du, x_scale,
@@ -335,135 +335,219 @@ def _condense(Xb, Ub, x0, x_d, u_prev, pm, w, P, h, substeps, R_pre, reg,
         for i in range(4):
             for j in range(4):
                 Pk[i, j] = 0.5 * (Pn[i, j] + Pn[j, i])
-    # 3. condensed prediction: s_{k+1} = Acl_k s_k + d_k, Gam_{k+1} = Acl_k Gam_k + B_k e_k'
+    # 3. the affine part of the prediction: δx_k = s_k + (linear in v), δu_k = K_k δx_k + v_k,
+    # u_k = a_k + U_k v; U's columns by propagating B_j through the closed-loop stages
     for i in range(4):
         s[0, i] = x0[i] - Xb[0, i]
-    for i in range(4):
-        for j in range(N):
-            Gam[0, i, j] = 0.0
     for k in range(N):
+        acc = Ub[k]
+        for p in range(4):
+            acc += K[k, p] * s[k, p]
+        a[k] = acc
+        lo[k] = -u_max - acc
+        hi[k] = u_max - acc
         for i in range(4):
             acc = d[k, i]
             for p in range(4):
                 acc += Acl[k, i, p] * s[k, p]
             s[k + 1, i] = acc
-            for j in range(k):
-                acc = 0.0
-                for p in range(4):
-                    acc += Acl[k, i, p] * Gam[k, p, j]
-                Gam[k + 1, i, j] = acc
-            Gam[k + 1, i, k] = B[k, i]
-            for j in range(k + 1, N):
-                Gam[k + 1, i, j] = 0.0
-        # u_k = ū_k + K_k (s_k + Gam_k v) + v_k
-        acc = Ub[k]
-        for p in range(4):
-            acc += K[k, p] * s[k, p]
-        a[k] = acc
-        for j in range(N):
+    gam = np.empty(4)
+    tmp = np.empty(4)
+    for j in range(N):
+        for k in range(j):
+            U[k, j] = 0.0
+        U[j, j] = 1.0
+        for i in range(4):
+            gam[i] = B[j, i]
+        for k in range(j + 1, N):
             acc = 0.0
             for p in range(4):
-                acc += K[k, p] * Gam[k, p, j]
+                acc += K[k, p] * gam[p]
             U[k, j] = acc
-        U[k, k] += 1.0
-        lo[k] = -u_max - a[k]
-        hi[k] = u_max - a[k]
-    # 4. the cost's second-order model at x̄: the Hessian H (lower triangle, then mirrored) and
-    # the gradient g. Stage k's terms touch only v_0..v_{k-1} (Gam_k's nonzero columns).
-    for i in range(N):
-        g[i] = 0.0
-        for j in range(N):
-            H[i, j] = 0.0
-    qv = np.empty(4)
-    Wd = np.empty(4)
-    T = np.empty((4, N))
-    for k in range(1, N + 1):
+            for i in range(4):
+                acc = 0.0
+                for p in range(4):
+                    acc += Acl[k, i, p] * gam[p]
+                tmp[i] = acc
+            for i in range(4):
+                gam[i] = tmp[i]
+    # 4. the cost's second-order model at x̄, condensed in O(N^2) (docs/rti.md): on the augmented
+    # state z_k = [δx_k, δu_{k-1}] (z_{k+1} = At_k z_k + Bt_k v_k, At = [[Acl, 0], [K, 0]],
+    # Bt = [B; 1]) the stage cost is 1/2 z'Qt z + v St z + 1/2 r v^2 + qt'z + rho v;
+    # Ph_k = Qt_k + At_k' Ph_{k+1} At_k, and H's column j is Bt_i' At_{i+1}'...At_{j-1}' nu_j for
+    # i < j, nu_j = At_j' Ph_{j+1} Bt_j + St_j', H_jj = r_j + Bt_j' Ph_{j+1} Bt_j.
+    Qt = np.zeros((N + 1, 5, 5))
+    St = np.zeros((N + 1, 5))
+    qt = np.zeros((N + 1, 5))
+    rr = np.zeros(N + 1)
+    rho = np.zeros(N + 1)
+    for k in range(1, N + 1):  # the state terms of x_1..x_N
         xb = Xb[k]
-        for i in range(4):
-            qv[i] = 0.0
-            Wd[i] = 0.0
         if k < N:  # stage cost (the terminal cost replaces it at k = N, as in the NMPC)
             e = xb[0] - x_d
             z = e / L
             r1 = math.sqrt(1.0 + z * z)
-            qv[0] = 2.0 * w_x * e / r1  # the pseudo-Huber term's slope and (exact) curvature
-            Wd[0] = 2.0 * w_x / (r1 * r1 * r1)
-            qv[1] = 2.0 * w_xd * xb[1]
-            Wd[1] = 2.0 * w_xd
-            qv[2] = 2.0 * w_th * xb[2]
-            Wd[2] = 2.0 * w_th
-            qv[3] = 2.0 * w_thd * xb[3]
-            Wd[3] = 2.0 * w_thd
+            qt[k, 0] = 2.0 * w_x * e / r1  # the pseudo-Huber term's slope and (exact) curvature
+            Qt[k, 0, 0] = 2.0 * w_x / (r1 * r1 * r1)
+            qt[k, 1] = 2.0 * w_xd * xb[1]
+            Qt[k, 1, 1] = 2.0 * w_xd
+            qt[k, 2] = 2.0 * w_th * xb[2]
+            Qt[k, 2, 2] = 2.0 * w_th
+            qt[k, 3] = 2.0 * w_thd * xb[3]
+            Qt[k, 3, 3] = 2.0 * w_thd
+        else:
+            for i in range(4):
+                acc = 0.0
+                for p in range(4):
+                    Qt[k, i, p] = 2.0 * P[i, p]
+                    acc += 2.0 * P[i, p] * (xb[p] - (x_d if p == 0 else 0.0))
+                qt[k, i] = acc
         ov = abs(xb[2]) - th_max  # the soft bounds' penalty, where it acts at x̄
         if ov > 0.0:
-            qv[2] += 2.0 * w_thm * ov * (1.0 if xb[2] > 0 else -1.0)
-            Wd[2] += 2.0 * w_thm
+            qt[k, 2] += 2.0 * w_thm * ov * (1.0 if xb[2] > 0 else -1.0)
+            Qt[k, 2, 2] += 2.0 * w_thm
         ov = abs(xb[1]) - v_max
         if ov > 0.0:
-            qv[1] += 2.0 * w_vm * ov * (1.0 if xb[1] > 0 else -1.0)
-            Wd[1] += 2.0 * w_vm
-        # gradient Gam_k' (q + W s_k) and Hessian Gam_k' W Gam_k, W = diag(Wd) (+ 2P at k = N)
+            qt[k, 1] += 2.0 * w_vm * ov * (1.0 if xb[1] > 0 else -1.0)
+            Qt[k, 1, 1] += 2.0 * w_vm
+    psi = np.empty(5)
+    for k in range(N):  # the input terms of u_0..u_{N-1}: w_du (u_k - u_{k-1})^2 + w_u u_k^2, u_{-1} = u_prev
+        dub = Ub[k] - (Ub[k - 1] if k > 0 else u_prev)
         for i in range(4):
-            c = qv[i] + Wd[i] * s[k, i]
-            if k == N:
-                for p in range(4):
-                    c += 2.0 * P[i, p] * (s[N, p] + Xb[N, p] - (x_d if p == 0 else 0.0))
-            if c != 0.0:
-                for j in range(k):
-                    g[j] += Gam[k, i, j] * c
-            wi = Wd[i]
-            if wi > 0.0:
-                for a_ in range(k):
-                    ga = wi * Gam[k, i, a_]
-                    if ga != 0.0:
-                        for b_ in range(a_ + 1):
-                            H[a_, b_] += ga * Gam[k, i, b_]
-    for i in range(4):  # the terminal cost's Hessian 2P, full
-        for j in range(N):
+            psi[i] = K[k, i]
+        psi[4] = -1.0  # u_k - u_{k-1} = dub + K_k δx_k + v_k - δu_{k-1}
+        c1, c2 = 2.0 * w_du, 2.0 * w_u
+        for i in range(5):
+            for p in range(5):
+                Qt[k, i, p] += c1 * psi[i] * psi[p]
+            St[k, i] += c1 * psi[i]
+            qt[k, i] += c1 * dub * psi[i]
+        for i in range(4):  # u_k = ū_k + K_k δx_k + v_k
+            for p in range(4):
+                Qt[k, i, p] += c2 * K[k, i] * K[k, p]
+            St[k, i] += c2 * K[k, i]
+            qt[k, i] += c2 * Ub[k] * K[k, i]
+        rr[k] = c1 + c2
+        rho[k] = c1 * dub + c2 * Ub[k]
+    # the affine part of z: zs_k = [s_k, K_{k-1} s_{k-1}] (zs_0 = [s_0, 0])
+    zs = np.zeros((N + 1, 5))
+    for k in range(N + 1):
+        for i in range(4):
+            zs[k, i] = s[k, i]
+        if k > 0:
             acc = 0.0
             for p in range(4):
-                acc += 2.0 * P[i, p] * Gam[N, p, j]
-            T[i, j] = acc
-    for i in range(4):
-        for a_ in range(N):
-            ga = Gam[N, i, a_]
-            if ga != 0.0:
-                for b_ in range(a_ + 1):
-                    H[a_, b_] += ga * T[i, b_]
-    # input terms: w_u u_k^2 + w_du (u_k - u_{k-1})^2, u_{-1} = u_prev
-    dU = np.empty(N)
-    for k in range(N):
-        da = a[k] - (a[k - 1] if k > 0 else u_prev)
-        for j in range(k + 1):
-            dU[j] = U[k, j] - (U[k - 1, j] if k > 0 else 0.0)
-            g[j] += 2.0 * w_du * da * dU[j] + 2.0 * w_u * a[k] * U[k, j]
-        for a_ in range(k + 1):
-            ca = 2.0 * w_du * dU[a_]
-            cb = 2.0 * w_u * U[k, a_]
-            for b_ in range(a_ + 1):
-                H[a_, b_] += ca * dU[b_] + cb * U[k, b_]
-    for a_ in range(N):
-        H[a_, a_] += reg
-        for b_ in range(a_):
-            H[b_, a_] = H[a_, b_]
+                acc += K[k - 1, p] * s[k - 1, p]
+            zs[k, 4] = acc
+    # backward: Ph_k, and the adjoint lam_k = c_k + At_k' lam_{k+1}, c_k = Qt_k zs_k + qt_k
+    Ph = np.zeros((N + 1, 5, 5))
+    lam = np.zeros((N + 1, 5))
+    for i in range(5):
+        acc = qt[N, i]
+        for p in range(5):
+            Ph[N, i, p] = Qt[N, i, p]
+            acc += Qt[N, i, p] * zs[N, p]
+        lam[N, i] = acc
+    M1 = np.empty((5, 5))
+    for k in range(N - 1, 0, -1):
+        # M1 = Ph_{k+1} At_k: At_k = [[Acl_k, 0], [K_k, 0]]
+        for i in range(5):
+            for j in range(4):
+                acc = Ph[k + 1, i, 4] * K[k, j]
+                for p in range(4):
+                    acc += Ph[k + 1, i, p] * Acl[k, p, j]
+                M1[i, j] = acc
+            M1[i, 4] = 0.0
+        for i in range(5):
+            for j in range(5):
+                if i < 4:
+                    acc = M1[4, j] * K[k, i]
+                    for p in range(4):
+                        acc += Acl[k, p, i] * M1[p, j]
+                else:
+                    acc = 0.0
+                Ph[k, i, j] = Qt[k, i, j] + acc
+        for i in range(5):
+            acc = qt[k, i]
+            for p in range(5):
+                acc += Qt[k, i, p] * zs[k, p]
+            if i < 4:
+                acc += K[k, i] * lam[k + 1, 4]
+                for p in range(4):
+                    acc += Acl[k, p, i] * lam[k + 1, p]
+            lam[k, i] = acc
+    nu = np.empty(5)
+    PB = np.empty(5)
+    for j in range(N):
+        # PB = Ph_{j+1} Bt_j, Bt_j = [B_j, 1]
+        for i in range(5):
+            acc = Ph[j + 1, i, 4]
+            for p in range(4):
+                acc += Ph[j + 1, i, p] * B[j, p]
+            PB[i] = acc
+        acc = rr[j] + PB[4] + reg
+        for p in range(4):
+            acc += B[j, p] * PB[p]
+        H[j, j] = acc
+        # gradient: g_j = rho_j + St_j zs_j + Bt_j' lam_{j+1}
+        acc = rho[j] + lam[j + 1, 4]
+        for p in range(5):
+            acc += St[j, p] * zs[j, p]
+        for p in range(4):
+            acc += B[j, p] * lam[j + 1, p]
+        g[j] = acc
+        if j == 0:
+            continue
+        # nu = At_j' PB + St_j'
+        for i in range(4):
+            acc = K[j, i] * PB[4] + St[j, i]
+            for p in range(4):
+                acc += Acl[j, p, i] * PB[p]
+            nu[i] = acc
+        nu[4] = St[j, 4]
+        for i in range(j - 1, -1, -1):
+            acc = nu[4]
+            for p in range(4):
+                acc += B[i, p] * nu[p]
+            H[i, j] = acc
+            H[j, i] = acc
+            if i > 0:  # nu <- At_i' nu
+                for q in range(4):
+                    acc = K[i, q] * nu[4]
+                    for p in range(4):
+                        acc += Acl[i, p, q] * nu[p]
+                    tmp[q] = acc
+                for q in range(4):
+                    nu[q] = tmp[q]
+                nu[4] = 0.0
     return defect
 
 
 @_jit
-def _advance(Xb, Ub, s, Gam, a, U, v, Xn, Un):
-    """The QP's new prediction: Xn_k = x̄_k + s_k + Gam_k v, Un_k = a_k + U_k v."""
+def _advance(Xb, Ub, s, A, B, K, Xn, Un, v):
+    """The QP's new prediction: δx_0 = s_0, δu_k = K_k δx_k + v_k, δx_{k+1} = A_k δx_k + B_k δu_k
+    + d_k (d_k = s_{k+1} - (A_k + B_k K_k) s_k); Xn = x̄ + δx, Un = ū + δu."""
     N = Ub.shape[0]
-    for k in range(N + 1):
-        for i in range(4):
-            acc = Xb[k, i] + s[k, i]
-            for j in range(k):
-                acc += Gam[k, i, j] * v[j]
-            Xn[k, i] = acc
+    dx = np.empty(4)
+    nx = np.empty(4)
+    for i in range(4):
+        dx[i] = s[0, i]
     for k in range(N):
-        acc = a[k]
-        for j in range(k + 1):
-            acc += U[k, j] * v[j]
-        Un[k] = acc
+        du = v[k]
+        for p in range(4):
+            du += K[k, p] * dx[p]
+        Un[k] = Ub[k] + du
+        for i in range(4):
+            Xn[k, i] = Xb[k, i] + dx[i]
+            # δx_{k+1} - s_{k+1} = Acl_k (δx_k - s_k) + B_k v_k
+            acc = s[k + 1, i] + B[k, i] * v[k]
+            for p in range(4):
+                acc += (A[k, i, p] + B[k, i] * K[k, p]) * (dx[p] - s[k, p])
+            nx[i] = acc
+        for i in range(4):
+            dx[i] = nx[i]
+    for i in range(4):
+        Xn[N, i] = Xb[N, i] + dx[i]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -510,7 +594,6 @@ class RTI(Controller):
         self._B = np.empty((N, 4))
         self._K = np.empty((N, 4))
         self._s = np.empty((N + 1, 4))
-        self._Gam = np.empty((N + 1, 4, N))
         self._a = np.empty(N)
         self._U = np.empty((N, N))
         self._H = np.empty((N, N))
@@ -540,7 +623,7 @@ class RTI(Controller):
         s = self.settings
         defect = _condense(self._Xb, self._Ub, X, float(x_d), float(self.u_prev), self._pm, self._w, self.P,
                            self._h, s.substeps, s.prestab_r, self._reg, self._A, self._B, self._K, self._s,
-                           self._Gam, self._a, self._U, self._H, self._g, self._lo, self._hi)
+                           self._a, self._U, self._H, self._g, self._lo, self._hi)
         # A fresh DAQP solve (set-up included) warm-started by the shifted working set: with H and
         # A new every step, daqp.Model.update cost 3-4x a fresh solve (docs/rti.md)
         v, _, flag, info = self._daqp_solve(self._H, self._g, self._U, self._hi, self._lo, self._sense,
@@ -549,7 +632,7 @@ class RTI(Controller):
         iters = int(info["iterations"])
         if not (flag >= 1 and math.isfinite(v.dot(v))):
             return False, f"exitflag {flag}", iters, defect
-        _advance(self._Xb, self._Ub, self._s, self._Gam, self._a, self._U, v, self._Xn, self._Un)
+        _advance(self._Xb, self._Ub, self._s, self._A, self._B, self._K, self._Xn, self._Un, v)
         # the working set, to warm-start the next QP (shifted by one step when the step moves on)
         lam = info["lam"]
         active = np.zeros_like(self._sense)
