@@ -159,96 +159,76 @@ RTI_FIELDS: tuple[Field, ...] = (
 
 
 @_jit
-def _f(x_dot, th, thd, u, M, m, l, eta, g, out):  # noqa: E741 - the paper's l
-    """Eq. 14 with f_m = f_M = 0 into out[0:4] (docs/conventions.md §3)."""
+def _f_jac(x_dot, th, thd, u, M, m, l, eta, g):  # noqa: E741
+    """Eq. 14 and its nonzero Jacobian entries in one (one sine, one cosine): (x_ddot, theta_ddot,
+    the row of x_ddot over [x_dot, theta, theta_dot, u], the row of theta_ddot over the same).
+    Rows x_dot and theta_dot of the Jacobian are unit selectors, and nothing depends on x."""
     s = math.sin(th)
     c = math.cos(th)
-    D = M + m * s * s
-    N = u - eta * x_dot - m * l * thd * thd * s + m * g * s * c
-    xdd = N / D
-    out[0] = x_dot
-    out[1] = xdd
-    out[2] = thd
-    out[3] = c / l * xdd + g * s / l
-
-
-@_jit
-def _jac(x_dot, th, thd, u, M, m, l, eta, g, J):  # noqa: E741
-    """[∂f/∂X | ∂f/∂u] of eq. 14 (f_m = f_M = 0) into J (4 x 5): eqs. 22-25."""
-    s = math.sin(th)
-    c = math.cos(th)
-    s2 = math.sin(2.0 * th)
-    c2 = math.cos(2.0 * th)
     D = M + m * s * s
     N = u - eta * x_dot - m * l * thd * thd * s + m * g * s * c
     f2 = N / D
     df2_dxd = -eta / D
-    df2_dth = (m * g * c2 - m * l * thd * thd * c) / D - N * m * s2 / (D * D)
+    df2_dth = (m * g * (c * c - s * s) - m * l * thd * thd * c) / D - N * m * 2.0 * s * c / (D * D)
     df2_dthd = -2.0 * m * l * thd * s / D
-    for i in range(4):
-        for j in range(5):
-            J[i, j] = 0.0
-    J[0, 1] = 1.0
-    J[1, 1] = df2_dxd
-    J[1, 2] = df2_dth
-    J[1, 3] = df2_dthd
-    J[1, 4] = 1.0 / D
-    J[2, 3] = 1.0
-    J[3, 1] = c / l * df2_dxd
-    J[3, 2] = -s / l * f2 + c / l * df2_dth + g * c / l
-    J[3, 3] = c / l * df2_dthd
-    J[3, 4] = c / (l * D)
+    return (f2, c / l * f2 + g * s / l, df2_dxd, df2_dth, df2_dthd, 1.0 / D, c / l * df2_dxd,
+            -s / l * f2 + c / l * df2_dth + g * c / l, c / l * df2_dthd, c / (l * D))
 
 
 @_jit
-def rk4_linearized(x, u, h, substeps, M, m, l, eta, g, xn, AB):  # noqa: E741
+def _stage(z, S, u, M, m, l, eta, g, k, Dk):  # noqa: E741
+    """One RK4 stage at z with sensitivity S = dz/d[x, u] (4 x 5): k = f(z, u) and
+    Dk = dk/d[x, u] = J S + J_u e_u' (J's sparse rows written out)."""
+    f2, f4, a1, a2, a3, au, b1, b2, b3, bu = _f_jac(z[1], z[2], z[3], u, M, m, l, eta, g)
+    k[0] = z[1]
+    k[1] = f2
+    k[2] = z[3]
+    k[3] = f4
+    for j in range(5):
+        Dk[0, j] = S[1, j]
+        Dk[1, j] = a1 * S[1, j] + a2 * S[2, j] + a3 * S[3, j]
+        Dk[2, j] = S[3, j]
+        Dk[3, j] = b1 * S[1, j] + b2 * S[2, j] + b3 * S[3, j]
+    Dk[1, 4] += au
+    Dk[3, 4] += bu
+
+
+@_jit
+def rk4_linearized(x, u, h, substeps, M, m, l, eta, g, xn, AB):  # noqa: E741 - the paper's l
     """RK4 over ``substeps`` steps of h with u held: the end state into xn (4) and its Jacobian
     [∂xn/∂x | ∂xn/∂u] into AB (4 x 5), by the chain rule through the RK4 stages."""
-    z = np.empty(4)
-    zs = np.empty(4)
-    k1 = np.empty(4)
-    k2 = np.empty(4)
-    k3 = np.empty(4)
-    k4 = np.empty(4)
-    S = np.zeros((4, 5))  # d z / d [x, u]
-    Ss = np.empty((4, 5))
-    D1 = np.empty((4, 5))
-    D2 = np.empty((4, 5))
-    D3 = np.empty((4, 5))
-    D4 = np.empty((4, 5))
-    J = np.empty((4, 5))
+    _rk4_lin(x, u, h, substeps, M, m, l, eta, g, xn, AB, np.empty((6, 4)), np.empty((7, 4, 5)))
+
+
+@_jit
+def _rk4_lin(x, u, h, substeps, M, m, l, eta, g, xn, AB, vw, mw):  # noqa: E741
+    """rk4_linearized on work arrays vw (6 x 4) and mw (7 x 4 x 5): no allocation (the kernel
+    calls it once per stage)."""
+    z, zs, k1, k2, k3, k4 = vw[0], vw[1], vw[2], vw[3], vw[4], vw[5]
+    S, Ss, D1, D2, D3, D4 = mw[0], mw[1], mw[2], mw[3], mw[4], mw[5]
+    for i in range(4):
+        for j in range(5):
+            S[i, j] = 0.0
     for i in range(4):
         z[i] = x[i]
         S[i, i] = 1.0
     for _ in range(substeps):
-        # stage 1
-        _f(z[1], z[2], z[3], u, M, m, l, eta, g, k1)
-        _jac(z[1], z[2], z[3], u, M, m, l, eta, g, J)
-        _chain(J, S, D1)
-        # stage 2
+        _stage(z, S, u, M, m, l, eta, g, k1, D1)
         for i in range(4):
             zs[i] = z[i] + 0.5 * h * k1[i]
             for j in range(5):
                 Ss[i, j] = S[i, j] + 0.5 * h * D1[i, j]
-        _f(zs[1], zs[2], zs[3], u, M, m, l, eta, g, k2)
-        _jac(zs[1], zs[2], zs[3], u, M, m, l, eta, g, J)
-        _chain(J, Ss, D2)
-        # stage 3
+        _stage(zs, Ss, u, M, m, l, eta, g, k2, D2)
         for i in range(4):
             zs[i] = z[i] + 0.5 * h * k2[i]
             for j in range(5):
                 Ss[i, j] = S[i, j] + 0.5 * h * D2[i, j]
-        _f(zs[1], zs[2], zs[3], u, M, m, l, eta, g, k3)
-        _jac(zs[1], zs[2], zs[3], u, M, m, l, eta, g, J)
-        _chain(J, Ss, D3)
-        # stage 4
+        _stage(zs, Ss, u, M, m, l, eta, g, k3, D3)
         for i in range(4):
             zs[i] = z[i] + h * k3[i]
             for j in range(5):
                 Ss[i, j] = S[i, j] + h * D3[i, j]
-        _f(zs[1], zs[2], zs[3], u, M, m, l, eta, g, k4)
-        _jac(zs[1], zs[2], zs[3], u, M, m, l, eta, g, J)
-        _chain(J, Ss, D4)
+        _stage(zs, Ss, u, M, m, l, eta, g, k4, D4)
         for i in range(4):
             z[i] = z[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
             for j in range(5):
@@ -257,18 +237,6 @@ def rk4_linearized(x, u, h, substeps, M, m, l, eta, g, xn, AB):  # noqa: E741
         xn[i] = z[i]
         for j in range(5):
             AB[i, j] = S[i, j]
-
-
-@_jit
-def _chain(J, S, out):
-    """out = J[:, :4] S + J[:, 4] e_u' : the stage's derivative with respect to [x, u]."""
-    for i in range(4):
-        for j in range(5):
-            acc = 0.0
-            for k in range(4):
-                acc += J[i, k] * S[k, j]
-            out[i, j] = acc
-        out[i, 4] += J[i, 4]
 
 
 @_jit
@@ -287,11 +255,13 @@ def _condense(Xb, Ub, x0, x_d, u_prev, pm, w, P, h, substeps, R_pre, reg,
     L, th_max, w_thm, v_max, w_vm = w[6], w[7], w[8], w[9], w[10]
     xn = np.empty(4)
     AB = np.empty((4, 5))
+    vw = np.empty((6, 4))
+    mw = np.empty((7, 4, 5))
     d = np.empty((N, 4))
     defect = 0.0
     # 1. linearize
     for k in range(N):
-        rk4_linearized(Xb[k], Ub[k], h, substeps, M_, m_, l_, eta, gr, xn, AB)
+        _rk4_lin(Xb[k], Ub[k], h, substeps, M_, m_, l_, eta, gr, xn, AB, vw, mw)
         for i in range(4):
             d[k, i] = xn[i] - Xb[k + 1, i]
             if abs(d[k, i]) > defect:
