@@ -54,11 +54,7 @@ def compiled() -> bool:
 
 
 def _jit(fn):
-    return numba.njit(cache=True, fastmath=False, nogil=True)(fn) if numba is not None else fn
-
-
-#: DAQP's constraint sense flags (daqp.solve's docstring): an active upper bound, an active lower bound
-_ACTIVE, _ACTIVE_LOWER = 1, 3
+    return numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")(fn) if numba is not None else fn
 
 
 class RTISettingsError(ValueError):
@@ -520,6 +516,45 @@ def _advance(Xb, Ub, s, A, B, K, Xn, Un, v):
         Xn[N, i] = Xb[N, i] + dx[i]
 
 
+@_jit
+def _working_set(lam, sense, shift):
+    """DAQP's active constraints (lam != 0; lam < 0 at the lower bound) as sense flags into sense,
+    moved ``shift`` steps earlier (1: the next step's QP; the tail's constraints start inactive)."""
+    N = sense.shape[0]
+    for k in range(N):
+        j = k + shift
+        f = 0
+        if j < N:
+            if lam[j] > 0.0:
+                f = 1  # DAQP: active (daqp.solve's docstring, "sense")
+            elif lam[j] < 0.0:
+                f = 3  # active, at the lower bound
+        sense[k] = f
+
+
+@_jit
+def _shift(Xn, Un, Kt, x_d, u_max, h, substeps, pm, Xb, Ub):
+    """The next linearization trajectory: the prediction (Xn, Un) moved one step, its last input
+    the terminal LQR u = -Kt (x_N - [x_d, 0, 0, 0]) clipped, its last state one RK4 step on."""
+    N = Un.shape[0]
+    for k in range(N):
+        for i in range(4):
+            Xb[k, i] = Xn[k + 1, i]
+    for k in range(N - 1):
+        Ub[k] = Un[k + 1]
+    u = 0.0
+    for i in range(4):
+        u -= Kt[i] * (Xn[N, i] - (x_d if i == 0 else 0.0))
+    u = min(u_max, max(-u_max, u))
+    Ub[N - 1] = u
+    xn = np.empty(4)
+    AB = np.empty((4, 5))
+    _rk4_lin(Xn[N], u, h, substeps, pm[0], pm[1], pm[2], pm[3], pm[4], xn, AB, np.empty((6, 4)),
+             np.empty((7, 4, 5)))
+    for i in range(4):
+        Xb[N, i] = xn[i]
+
+
 # ---------------------------------------------------------------------------------------------
 
 
@@ -556,7 +591,8 @@ class RTI(Controller):
                             s.theta_max, s.w_theta_max, s.v_max, s.w_v_max])
         Q = np.diag([s.w_x, s.w_xdot, s.w_theta, s.w_thetadot])
         m0 = linearize(0.0, s.Ts, "affine", p)
-        self._K_term, self.P = dlqr(m0.Ad, m0.Bu, Q, max(s.w_u + s.w_du, 1e-6))  # the NMPC's terminal
+        K_term, self.P = dlqr(m0.Ad, m0.Bu, Q, max(s.w_u + s.w_du, 1e-6))  # the NMPC's terminal cost
+        self._Kt = np.ascontiguousarray(K_term[0])  # and its gain, which extends the shifted tail
         self.P = 0.5 * (self.P + self.P.T)
         self._h = s.Ts / s.substeps
         # work arrays of the kernel
@@ -579,93 +615,73 @@ class RTI(Controller):
 
     def reset(self) -> None:
         N = self.settings.horizon
-        self._Xb: np.ndarray | None = None  # the linearization trajectory (N+1, 4)
+        self._cold = True  # no prediction yet: the next step starts from "hold the state"
+        self._Xb = np.zeros((N + 1, 4))  # the linearization trajectory
         self._Ub = np.zeros(N)
         self.u_prev = 0.0
-        self._sense = np.zeros(N, dtype=np.int32)
-        self._plan: np.ndarray | None = None
+        self._sense = np.zeros(N, dtype=np.int32)  # DAQP's working set for the next QP
+        self._plan = np.zeros(N)  # the last solved inputs (the fallback's)
+        self._has_plan = False
         self._age = 0
 
     # -- one QP -------------------------------------------------------------------------------
-    def _qp(self, X, x_d):
+    def _qp(self, X, x_d, shift):
         """Condense along (self._Xb, self._Ub) and solve: (ok, status, iterations, defect); on
-        success self._Xn, self._Un hold the new prediction."""
+        success self._Xn, self._Un hold the new prediction and self._sense the working set for
+        the next QP (moved ``shift`` steps)."""
         s = self.settings
-        defect = _condense(self._Xb, self._Ub, X, float(x_d), float(self.u_prev), self._pm, self._w, self.P,
+        defect = _condense(self._Xb, self._Ub, X, x_d, self.u_prev, self._pm, self._w, self.P,
                            self._h, s.substeps, s.prestab_r, self._reg, self._A, self._B, self._K, self._s,
                            self._a, self._U, self._H, self._g, self._lo, self._hi)
         # A fresh DAQP solve (set-up included) warm-started by the shifted working set: with H and
         # A new every step, daqp.Model.update cost 3-4x a fresh solve (docs/rti.md)
         v, _, flag, info = self._daqp_solve(self._H, self._g, self._U, self._hi, self._lo, self._sense,
                                             iter_limit=self._iter_limit)
-
-        iters = int(info["iterations"])
+        iters = info["iterations"]
         if not (flag >= 1 and math.isfinite(v.dot(v))):
             return False, f"exitflag {flag}", iters, defect
         _advance(self._Xb, self._Ub, self._s, self._A, self._B, self._K, self._Xn, self._Un, v)
-        # the working set, to warm-start the next QP (shifted by one step when the step moves on)
-        lam = info["lam"]
-        active = np.zeros_like(self._sense)
-        act = np.flatnonzero(lam != 0.0)
-        active[act] = np.where(lam[act] < 0.0, _ACTIVE_LOWER, _ACTIVE)
-        self._active = active
+        _working_set(info["lam"], self._sense, shift)
         return True, "solved", iters, defect
-
-    def _shift(self) -> None:
-        """The new prediction moved by one step, its tail extended by the terminal LQR."""
-        N, s = self.settings.horizon, self.settings
-        Xb = np.empty_like(self._Xn)
-        Xb[:N] = self._Xn[1:]
-        Ub = np.empty(N)
-        Ub[: N - 1] = self._Un[1:]
-        e = self._Xn[N] - self._ref
-        u_tail = float(np.clip(-self._K_term[0] @ e, -self.u_max, self.u_max))
-        Ub[N - 1] = u_tail
-        xn, AB = np.empty(4), np.empty((4, 5))
-        p = self.params
-        rk4_linearized(self._Xn[N], u_tail, self._h, s.substeps, p.M, p.m, p.l, p.eta, p.g, xn, AB)
-        Xb[N] = xn
-        self._Xb, self._Ub = Xb, Ub
 
     def step(self, X, x_d: float) -> Decision:
         t0 = time.perf_counter()
-        X = np.ascontiguousarray(X, dtype=float)
-        s, N = self.settings, self.settings.horizon
-        self._ref = np.array([float(x_d), 0.0, 0.0, 0.0])
+        X = np.asarray(X, dtype=float)
+        x_d = float(x_d)
+        s = self.settings
         iterations = 1
-        if self._Xb is None:  # cold start: hold the state, u = 0, and iterate to convergence
-            self._Xb = np.tile(X, (N + 1, 1))
-            self._Ub = np.zeros(N)
+        if self._cold:  # cold start: hold the state, u = 0, and iterate to convergence
+            self._Xb[:] = X
+            self._Ub[:] = 0.0
+            self._sense[:] = 0
             iterations = s.warmup_iterations
         total_iter = 0
-        ok, status, defect = False, "", 0.0
         for it in range(iterations):
-            ok, status, n_it, d = self._qp(X, x_d)
+            last = it + 1 == iterations
+            ok, status, n_it, d = self._qp(X, x_d, 1 if last else 0)
             total_iter += n_it
             defect = d if it == 0 else defect
             if not ok:
                 break
-            if it + 1 < iterations:  # iterate on the same step: the new prediction is the next linearization
-                self._Xb, self._Ub = self._Xn.copy(), self._Un.copy()
-                self._sense = self._active
+            if not last:  # iterate on the same step: the new prediction is the next linearization
+                self._Xb[:] = self._Xn
+                self._Ub[:] = self._Un
         if ok:
             u = float(self._Un[0])
-            self._plan, self._age = self._Un.copy(), 0
-            self._sense = np.concatenate([self._active[1:], np.zeros(1, np.int32)])
-            self._shift()
-            fb = False
+            self._plan[:] = self._Un
+            self._age, self._cold, fb = 0, False, False
+            _shift(self._Xn, self._Un, self._Kt, x_d, self.u_max, self._h, s.substeps, self._pm, self._Xb, self._Ub)
         else:
             self._age += 1
-            plan = self._plan
-            u = float(plan[self._age]) if plan is not None and self._age < len(plan) else 0.0
+            u = float(self._plan[self._age]) if self._has_plan and self._age < len(self._plan) else 0.0
             status, fb = f"fallback: {status}", True
-            self._Xb = None  # start afresh next step
-            self._sense = np.zeros(N, dtype=np.int32)
+            self._cold = True  # start afresh next step
+        self._has_plan = self._has_plan or ok
         u = max(-self.u_max, min(self.u_max, u))
         self.u_prev = u
-        return Decision(u, {"controller": 0, "x_target": float(x_d), "qp_status": status,
+        return Decision(u, {"controller": 0, "x_target": x_d, "qp_status": status,
                             "solve_time": time.perf_counter() - t0, "qp_iter": total_iter, "fallback": fb,
-                            "defect": float(defect)})
+                            "defect": defect})
 
     def info(self) -> dict:
         s = self.settings

@@ -193,7 +193,7 @@ def test_a_failed_qp_applies_the_shifted_plan_then_starts_cold(monkeypatch):
     d = ctrl.step(X, 1.0)
     assert d.diagnostics["fallback"] and d.diagnostics["qp_status"] == "fallback: exitflag -1"
     assert d.u == plan[1]
-    assert ctrl._Xb is None  # the next step starts from "hold the state" again
+    assert ctrl._cold  # the next step starts from "hold the state" again
     monkeypatch.setattr(ctrl, "_daqp_solve", real)
     d = ctrl.step(X, 1.0)
     assert not d.diagnostics["fallback"] and d.diagnostics["qp_iter"] >= ctrl.settings.warmup_iterations
