@@ -5,7 +5,9 @@ Usage::
 
     python -m tools.bench                       # full run, some minutes
     python -m tools.bench --quick               # smoke run: short loops, one repeat
-    python -m tools.bench --only latency,main   # some sections: latency, methods, estimators, throughput, main, paper, scaling, jobs
+    python -m tools.bench --only latency,main   # some sections: latency, methods, estimators, throughput, main, paper, scaling, jobs, rti, peers
+    python -m tools.bench --only rti            # the RTI controller's goals: its step, the 24 cases, case A beside the NMPC
+    python -m tools.bench --only peers          # optional: other MPC tools side by side (pip install ".[peers]"; skipped without)
     python -m tools.bench --baseline ../old     # also run an older checkout's tools/bench.py, side by side
     python -m tools.bench --profile             # also cProfile the OSQP step at p = 40
 """
@@ -25,7 +27,10 @@ from .common import loadavg, optional, stage
 from ..machine import machine
 from .report import goals, report
 
-SECTIONS = ("latency", "methods", "estimators", "throughput", "main", "paper", "scaling", "jobs")
+#: The sections; a full run runs every one but ``OPTIONAL`` (only by name: ``--only peers``).
+SECTIONS = ("latency", "methods", "estimators", "throughput", "main", "paper", "scaling", "jobs", "rti", "peers")
+#: Sections that need packages of no extra but their own (``peers``: lmpc, tinympc)
+OPTIONAL = ("peers",)
 
 
 @dataclass
@@ -52,6 +57,7 @@ FULL = Plan(False, 9.0, 3, 1, 20, 2, 2, 2, None, False, 6.0, 2)
 
 def run(plan: Plan, sections, profile: bool, baseline: Path | None, scaling_png: Path | None) -> dict:
     from . import endtoend, estimators, jobs, latency, methods, scaling, throughput
+    from . import rti as rti_section
 
     doc = {"machine": machine(), "plan": asdict(plan), "sections": list(sections), "latency": {}, "methods": {},
            "breakdown": {}}
@@ -128,6 +134,14 @@ def run(plan: Plan, sections, profile: bool, baseline: Path | None, scaling_png:
         stage("--jobs auto: CPU costs and the main command with --jobs 1 and 2")
         doc["jobs"] = {"cpu": jobs.cpu_costs(max(1, plan.end_to_end_repeats - 1)),
                        **jobs.jobs_evidence(max(1, plan.end_to_end_repeats - 1))}
+    if "rti" in sections:
+        stage("rti: the step on a recorded closed loop, the 24 cases, case A beside the NMPC")
+        doc["rti"] = rti_section.rti(plan.quick, plan.passes)
+    if "peers" in sections:
+        from . import peers
+
+        stage("peers: lmpc and tinympc beside the project's MPC steps")
+        doc["peers"] = peers.peers(plan.quick, plan.passes)
     doc["machine"]["loadavg_end"] = loadavg()
     doc["goals"] = goals(doc)
     return doc
@@ -137,7 +151,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m tools.bench", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="short smoke run")
-    ap.add_argument("--only", help=f"comma-separated sections (default: all): {', '.join(SECTIONS)}")
+    ap.add_argument("--only", help=f"comma-separated sections (default: all but {', '.join(OPTIONAL)}): "
+                                   f"{', '.join(SECTIONS)}")
     ap.add_argument("--skip-paper", action="store_true", help="without the whole-paper runs")
     ap.add_argument("--baseline", type=Path, metavar="CHECKOUT",
                     help="an older checkout: run its tools/bench.py in this run and compare step and throughput")
@@ -147,7 +162,8 @@ def main(argv=None) -> int:
     ap.add_argument("--scaling-figure", type=Path, default=Path("docs") / "bench_scaling.png",
                     help="the scaling figure (default: docs/bench_scaling.png)")
     a = ap.parse_args(argv)
-    sections = SECTIONS if not a.only else tuple(s.strip() for s in a.only.split(",") if s.strip())
+    sections = tuple(s for s in SECTIONS if s not in OPTIONAL) if not a.only else tuple(
+        s.strip() for s in a.only.split(",") if s.strip())
     bad = [s for s in sections if s not in SECTIONS]
     if bad:
         ap.error(f"unknown section(s) {', '.join(bad)}; valid: {', '.join(SECTIONS)}")

@@ -94,6 +94,7 @@ def goals(doc) -> list[dict]:
         ok = p["returncode"] == 0
         add(f"#14.4 whole paper ({solver}, logs off) <= 1.3x {base}", p["ratio"], 1.3, ok and p["ratio"] <= 1.3,
             f"{min(p['wall_s']):.2f} s vs {p['floor_s']:.2f} s" + ("" if ok else " (run failed)"))
+    g.extend(rti_goals(doc.get("rti")))
     for k, a in doc.get("jobs", {}).get("auto", {}).items():
         add(f"#14.1 --jobs auto picks the faster of 1 and 2 ({k})", a["auto_jobs"], a["faster"],
             a["auto_jobs"] == a["faster"], f"estimated work {a['work_cpu_s']:.2f} CPU s")
@@ -107,6 +108,73 @@ def goals(doc) -> list[dict]:
     return g
 
 
+def rti_goals(r) -> list[dict]:
+    """The RTI controller's goals (tools/bench/rti.py): its step median, the 24 cases, case A's settle."""
+    from .rti import SETTLE_SCENARIOS, SETTLE_TOLERANCE, STEP_GOAL_US
+
+    if not r:
+        return []
+    g = []
+
+    def add(goal, value, limit, ok, detail=""):
+        g.append({"goal": goal, "value": value, "limit": limit,
+                  "status": "n/a" if ok is None else ("PASS" if ok else "MISS"), "detail": detail})
+
+    goal = f"rti step median <= {STEP_GOAL_US:g} us at Ts = 20 ms (pulse_xd20 A replayed)"
+    if "missing" in r:
+        add(goal, None, STEP_GOAL_US, None, r["missing"])
+        return g
+    st = r["replay"]["step"]
+    add(goal, st["median_us"], STEP_GOAL_US, st["median_us"] <= STEP_GOAL_US,
+        f"p90 {st['p90_us']:.0f} us; in the MuJoCo loop {r['loop']['median_us']:.0f} us")
+    c = r["cases"]
+    if "missing" in c:
+        add("rti passes the 24 cases (main command, exit code and metrics.json)", None, 24, None, c["missing"])
+    else:
+        add("rti passes the 24 cases (main command, exit code and metrics.json)", c["passed"], c["cases"],
+            c["returncode"] == 0 and c["passed"] == c["cases"] == 24,
+            f"rc {c['returncode']}" + (f", failed: {', '.join(c['failed'])}" if c["failed"] else ""))
+    n = r["nmpc"]
+    for name in SETTLE_SCENARIOS:
+        goal = f"rti case A settle within {100 * SETTLE_TOLERANCE:g} % of nmpc's ({name})"
+        if "missing" in n or "missing" in c:
+            add(goal, None, SETTLE_TOLERANCE, None, n.get("missing") or c.get("missing"))
+            continue
+        a, b = c["settle_A"].get(name), n[name]["settle"]
+        ok = a is not None and b is not None and abs(a - b) <= SETTLE_TOLERANCE * b
+        add(goal, None if not ok and (a is None or b is None) else abs(a - b) / b, SETTLE_TOLERANCE, ok,
+            f"rti {a} s, nmpc {b} s")
+    return g
+
+
+def rti_report(r) -> list[str]:
+    if not r:
+        return []
+    out = ["9. The RTI controller (kind rti): pulse_xd20 case A on MuJoCo, Ts = 20 ms"]
+    if "missing" in r:
+        return out + [f"   skipped: {r['missing']}", ""]
+    rp = r["replay"]
+    out.append(fmt_table(["", "median [us]", "p90", "p99", "min", "n"],
+                         [[k, _f(s.get("median_us")), _f(s.get("p90_us")), _f(s.get("p99_us")), _f(s.get("min_us")),
+                           s.get("n", 0)] for k, s in (("step, in the MuJoCo loop", r["loop"]),
+                                                       ("step, replayed", rp["step"]),
+                                                       ("  of it: QP (condense + DAQP + prediction)", rp["qp"]),
+                                                       ("  of it: DAQP solve (set-up included)", rp["daqp"]))]))
+    out.append(f"   replayed {rp['passes']}x over {rp['steps']} steps (the first, cold step left out: "
+               f"{r['first_step_ms']:.0f} ms in the loop, warm-up QPs and Numba's cache load); u as in the loop "
+               f"to {rp['max_du_vs_loop']:.1e} N; Numba {'on' if r['numba'] else 'off'}")
+    c, n = r["cases"], r["nmpc"]
+    if "missing" not in c:
+        out.append(f"   24 cases: {c['passed']}/{c['cases']} pass, exit code {c['returncode']}, {c['wall_s']:.0f} s; "
+                   f"median of the cases' step medians {_f(c['loop_step_median_us'], 0)} us")
+        if "missing" not in n:
+            out.append("   case A settle [s], rti / nmpc: " + "; ".join(
+                f"{k} {c['settle_A'].get(k)} / {v['settle']} (nmpc step {v['step_median_us'] / 1e3:.0f} ms)"
+                for k, v in n.items()))
+    out.append("")
+    return out
+
+
 def report(doc) -> str:
     m = doc["machine"]
     out = [f"gsmpc benchmark  {m['date']}",
@@ -116,32 +184,33 @@ def report(doc) -> str:
            "versions: " + ", ".join(f"{k} {v}" for k, v in m["versions"].items()),
            f"mode: {'quick' if doc['plan']['quick'] else 'full'}; closed loops of {doc['plan']['duration']:g} s; "
            f"{doc['plan']['passes']} passes per cheap method", ""]
-    out.append("1. Controller.step latency on the MuJoCo closed loop [us] (square-wave reference, no governor)")
-    rows = []
-    for label, e in doc["latency"].items():
-        o, dq = e["osqp"], e.get("daqp")
-        rows.append([label, f"{e['Ts']:g}", e["steps"], f"{100 * e['bound_active_frac']:.1f}%", _f(o["median_us"]),
-                     _f(o["p90_us"]), _f(o["p99_us"]), f"{e['iterations_median']:.0f}/{e['iterations_max']}",
-                     _f(dq["median_us"]) if dq else "-", _f(dq["p90_us"]) if dq else "-", f"{e['peak_theta_deg']:.0f}"])
-    out.append(fmt_table(["config", "Ts", "steps", "bound act", "OSQP med", "p90", "p99", "iter med/max", "DAQP med",
-                          "p90", "peak|θ|°"], rows))
-    out.append("")
-    out.append("2. The same MPC problems replayed on the recorded states: median / p90 [us], first move vs the GSMPC")
-    for label, res in doc["methods"].items():
-        base = _med(doc, label, "GSMPC step (osqp)")
+    if doc["latency"] or doc["methods"]:
+        out.append("1. Controller.step latency on the MuJoCo closed loop [us] (square-wave reference, no governor)")
         rows = []
-        for name, r in res.items():
-            if not isinstance(r, dict):
-                rows.append([name, r, "", "", "", "", ""])
-                continue
-            extra = (f"update {r['update_us_median']:.1f} us, inside OSQP {r['inside_osqp_us_median']:.1f} us, "
-                     f"{r['iterations_median']:.0f} it") if "inside_osqp_us_median" in r else ""
-            rows.append([name, _f(r["median_us"]), _f(r["p90_us"]), r["n"],
-                         f"{r['median_us'] / base:.2f}x" if base else "-",
-                         f"{r['max_du']:.1e}" + ("" if r["n_over_tol"] == 0 else f" ({r['n_over_tol']} > 1e-4)"), extra])
-        out.append(f"  {label}")
-        out.append(fmt_table(["method", "median", "p90", "n", "vs step", "max|Δu| [N]", "note"], rows))
+        for label, e in doc["latency"].items():
+            o, dq = e["osqp"], e.get("daqp")
+            rows.append([label, f"{e['Ts']:g}", e["steps"], f"{100 * e['bound_active_frac']:.1f}%", _f(o["median_us"]),
+                         _f(o["p90_us"]), _f(o["p99_us"]), f"{e['iterations_median']:.0f}/{e['iterations_max']}",
+                         _f(dq["median_us"]) if dq else "-", _f(dq["p90_us"]) if dq else "-", f"{e['peak_theta_deg']:.0f}"])
+        out.append(fmt_table(["config", "Ts", "steps", "bound act", "OSQP med", "p90", "p99", "iter med/max", "DAQP med",
+                              "p90", "peak|θ|°"], rows))
         out.append("")
+        out.append("2. The same MPC problems replayed on the recorded states: median / p90 [us], first move vs the GSMPC")
+        for label, res in doc["methods"].items():
+            base = _med(doc, label, "GSMPC step (osqp)")
+            rows = []
+            for name, r in res.items():
+                if not isinstance(r, dict):
+                    rows.append([name, r, "", "", "", "", ""])
+                    continue
+                extra = (f"update {r['update_us_median']:.1f} us, inside OSQP {r['inside_osqp_us_median']:.1f} us, "
+                         f"{r['iterations_median']:.0f} it") if "inside_osqp_us_median" in r else ""
+                rows.append([name, _f(r["median_us"]), _f(r["p90_us"]), r["n"],
+                             f"{r['median_us'] / base:.2f}x" if base else "-",
+                             f"{r['max_du']:.1e}" + ("" if r["n_over_tol"] == 0 else f" ({r['n_over_tol']} > 1e-4)"), extra])
+            out.append(f"  {label}")
+            out.append(fmt_table(["method", "median", "p90", "n", "vs step", "max|Δu| [N]", "note"], rows))
+            out.append("")
     for label, b in doc.get("breakdown", {}).items():
         out.append(f"  where the OSQP step's time goes, {label} (medians of each part) [us]: " +
                    ", ".join(f"{k} {v:.1f}" for k, v in b.items()))
@@ -217,6 +286,7 @@ def report(doc) -> str:
         out.append("   auto: " + "; ".join(f"{k}: work {a['work_cpu_s']:.2f} CPU s -> {a['auto_jobs']} job(s), faster "
                                            f"here: {a['faster']}" for k, a in jb["auto"].items()))
         out.append("")
+    out += rti_report(doc.get("rti"))
     cmp_rows = doc.get("baseline_comparison")
     if cmp_rows:
         out.append("7. Against the older checkout's bench, run in this same run")
