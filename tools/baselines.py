@@ -1,9 +1,9 @@
-"""The 24 cases for every controller of the registry's study (GSMPC, single MPC, LQR, NMPC, tracking, swingup)
+"""The 24 cases for every controller of the registry's study (GSMPC, single MPC, LQR, NMPC, RTI, tracking, swingup)
 beside the time-optimal limit: the table of docs/comparison.md and docs/comparison_xd20.png.
 
 Usage (from the repository root)::
 
-    python -m tools.baselines --jobs 2            # all six controllers
+    python -m tools.baselines --jobs 2            # all seven controllers
     python -m tools.baselines --only nmpc --jobs 1  # one of them (the rest from the JSON)
     python -m tools.baselines --render             # table and figure from the JSON only
 
@@ -47,6 +47,7 @@ CONTROLLERS = {
     "single": ("single MPC at θ = 0", "single"),
     "lqr": ("saturated LQR at θ = 0", "lqr"),
     "nmpc": ("nonlinear MPC (IPOPT)", "nmpc"),
+    "rti": ("nonlinear MPC by real-time iteration (DAQP)", "rti"),
     "tracking": ("planned move + TV-LQR, then GSMPC", "tracking"),
     "swingup": ("swing-up (energy pump or planned), caught by GSMPC", "swingup"),
 }
