@@ -70,9 +70,10 @@ class RTISettings:
     horizon     prediction steps N: 50 x 0.02 s = 1 s (the linear MPC's p). On the ODE plant it settles
                 the 1 / 20 / 40 m steps as the NMPC's 2 s horizon does (1.74 / 4.16 / 6.94 s against
                 1.75 / 4.15 / 7.00 s); 100 steps settled the 1 m step alike at twice the step's cost
-    substeps    RK4 steps per prediction step: one 20 ms RK4 step of eq. 14 is within 1e-4 of the
-                plant's 1 ms RK4 at the 20 m move's states, well inside what one QP per step
-                corrects (docs/rti.md)
+    substeps    RK4 steps per prediction step: one 20 ms RK4 step of eq. 14 is within 2.5e-3 (largest
+                state error, over |theta| <= 60 deg, |x_dot| <= 7.5 m/s, |theta_dot| <= 6 rad/s,
+                |u| <= 100 N) of 20 steps of 1 ms, the plants' (docs/rti.md); the feedback of the
+                next step corrects that, and the closed loops settle as the NMPC's
     w_x, w_theta, w_xdot, w_thetadot, w_u, x_scale, theta_max, w_theta_max, v_max, w_v_max
                 as NMPCSettings (same values, same reasons: the pseudo-Huber position cost, the
                 soft |theta| <= 60 deg and the soft 7 m/s cart-speed bound)
