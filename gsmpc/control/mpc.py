@@ -420,8 +420,11 @@ class LinearMPC:
         return self._lo == self._hi
 
     def first_move(self, w, v) -> float:
-        """u_0 [N] of the QP solution v at w, clipped to +-u_max (what ``solve`` applies)."""
-        u = float(self._Uw0.dot(w) + v[0])
+        """u_0 [N] of the QP solution v at w (``state_vector``'s, or ``qp_vectors``'), clipped to
+        +-u_max (what ``solve`` applies)."""
+        u = float(self._Uw0.dot(w[:_NX]) + v[0])
+        if len(w) > _NX:  # the disturbance entries of w
+            u += float(self._Uw0d @ w[_W_D])
         return min(self._u_max, max(-self._u_max, u))
 
     def _plan_of(self, w, v, d=None) -> np.ndarray:

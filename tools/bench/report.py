@@ -175,6 +175,40 @@ def rti_report(r) -> list[str]:
     return out
 
 
+def peers_report(pe) -> list[str]:
+    if not pe:
+        return []
+    out = ["10. Peers: other MPC tools on the same state sequences (tools/bench/peers.py), per step [us]"]
+    if "missing" in pe:
+        return out + [f"   skipped: {pe['missing']}", ""]
+    titles = {"a": "(a) lmpc's cart-pole: Ts = 0.01, N = 50, |u| <= 2, soft |theta| <= 0.3, Δu cost, DARE terminal",
+              "b": "(b) this project's MPC: linearization at theta = 0, Ts = 0.02, p = 50, |u| <= 100 N"}
+    for key, title in titles.items():
+        r = pe.get(key)
+        if not r:
+            continue
+        extra = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in r.items() if k.endswith("steps"))
+        out.append(f"   {title} ({extra})")
+        rows = []
+        for name, v in r.items():
+            if k_is_count(name):
+                continue
+            if isinstance(v, dict):
+                rows.append([name, _f(v.get("median_us")), _f(v.get("p90_us")), _f(v.get("min_us")),
+                             f"{v['max_du']:.1e}", v["steps_over_tol"], "yes" if v["agrees"] else "NO",
+                             v.get("note", "")])
+            else:
+                rows.append([name, "-", "-", "-", "-", "-", "-", v])
+        out.append(fmt_table(["participant", "median", "p90", "min", "max|Δu0|", "steps > tol", "agrees", "note"], rows))
+    out.append(f"   agrees: every first input within {100 * 1e-2:g} % of the input bound of the reference's")
+    out.append("")
+    return out
+
+
+def k_is_count(name: str) -> bool:
+    return name.endswith("steps")
+
+
 def report(doc) -> str:
     m = doc["machine"]
     out = [f"gsmpc benchmark  {m['date']}",
@@ -287,6 +321,7 @@ def report(doc) -> str:
                                            f"here: {a['faster']}" for k, a in jb["auto"].items()))
         out.append("")
     out += rti_report(doc.get("rti"))
+    out += peers_report(doc.get("peers"))
     cmp_rows = doc.get("baseline_comparison")
     if cmp_rows:
         out.append("7. Against the older checkout's bench, run in this same run")

@@ -1,0 +1,59 @@
+"""tools/bench/peers.py and tools/bench/rti.py: the peers' reference QP is the problem it says
+(checked against gsmpc's LinearMPC on the variant both can state), a missing peer is a reason in
+the report, never an error; the sections' goals turn their figures into PASS/MISS."""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("daqp", reason="the peers' reference QPs are solved by DAQP")
+
+from gsmpc.control.mpc import LinearMPC, MPCSettings  # noqa: E402
+from gsmpc.model.linearize import linearize  # noqa: E402
+from tools.bench import peers  # noqa: E402
+from tools.bench.report import peers_report, rti_goals  # noqa: E402
+
+
+def test_problem_a_is_lmpcs_cart_pole_from_gsmpcs_model():
+    p = peers.lmpc_problem()
+    assert p["N"] == 50 and p["Ts"] == 0.01 and p["u_max"] == 2.0 and p["theta_max"] == 0.3
+    m = linearize(0.0, 0.01)
+    assert np.allclose(p["Bd"], 100.0 * m.Bu) and np.allclose(m.A, peers.LMPC_A)
+
+
+def test_the_reference_qp_variant_is_what_linear_mpc_solves():
+    """The dense QP of problem (a) without the soft bound (its LinearMPC variant) and LinearMPC on
+    the same model in newtons give the same first input along the recorded run."""
+    p = peers.lmpc_problem()
+    full, like = peers.ProblemA(p), peers.ProblemA(p, like_linear_mpc=True)
+    X, R, UP, U = peers.record_a({**p, "steps": 80, "r": p["r"][:80]}, full)
+    assert np.all(np.abs(U) <= 2.0 + 1e-9) and np.abs(U).max() == pytest.approx(2.0)  # the bound acts
+    assert np.abs(X[:, 2]).max() > 0.3  # the soft bound is passed: the variant differs from the full problem
+    ref = peers.DaqpRef(like)
+    mpc = LinearMPC(linearize(0.0, 0.01), MPCSettings(Ts=0.01, horizon=50, w_x=1.44, w_du=0.01 / 1e4,
+                                                      terminal="dare", u_max=200.0, solver="daqp"))
+    du = [abs(ref.solve_data(*like.data(X[k], R[k], UP[k])) - mpc.solve(X[k], R[k], 100.0 * UP[k]).u / 100.0)
+          for k in range(len(X))]
+    assert max(du) < 1e-8
+
+
+def test_a_missing_peer_is_reported_with_its_reason():
+    doc = {"a": {"steps": 3, "TinyMPC": "not installed (pip install 'gsmpc[peers]')",
+                 "DAQP floor (the QP's update + solve)": {"median_us": 10.0, "p90_us": 12.0, "min_us": 9.0,
+                                                         "max_du": 0.0, "steps_over_tol": 0, "agrees": True}}}
+    text = "\n".join(peers_report(doc))
+    assert "TinyMPC" in text and "not installed (pip install 'gsmpc[peers]')" in text and "yes" in text
+    assert "skipped: daqp is not installed" in "\n".join(peers_report({"missing": "daqp is not installed"}))
+
+
+def test_the_rti_goals_pass_and_miss_on_their_figures():
+    def doc(step_us, passed, settle):
+        return {"replay": {"step": {"median_us": step_us, "p90_us": step_us}}, "loop": {"median_us": step_us},
+                "cases": {"returncode": 0 if passed == 24 else 1, "passed": passed, "cases": 24, "failed": [],
+                          "settle_A": {"pulse_xd1": settle, "pulse_xd20": 4.15, "pulse_xd40": 7.0}},
+                "nmpc": {n: {"settle": s} for n, s in (("pulse_xd1", 1.75), ("pulse_xd20", 4.15), ("pulse_xd40", 7.0))}}
+
+    good = [g["status"] for g in rti_goals(doc(180.0, 24, 1.74))]
+    assert good == ["PASS"] * 5
+    bad = [g["status"] for g in rti_goals(doc(600.0, 23, 1.90))]
+    assert bad == ["MISS", "MISS", "MISS", "PASS", "PASS"]
+    assert [g["status"] for g in rti_goals({"missing": "daqp is not installed"})] == ["n/a"]
