@@ -248,3 +248,25 @@ def test_the_cli_refuses_a_bad_setting_with_exit_2(tmp_path, capsys):
               str(tmp_path), "--no-mcap", "--no-rerun", "--no-figure", "--quiet"])
     assert e.value.code == 2
     assert "RTISettings.horizon must be an integer in 2..1000" in capsys.readouterr().err
+
+
+def test_without_numba_the_kernel_runs_as_python_and_computes_the_same():
+    """The Python functions under the compiled kernel (what runs without the fast extra)."""
+    if not rti_mod.compiled():
+        pytest.skip("numba is not installed: the kernel already runs as Python")
+    ctrl = RTI(settings=RTISettings(horizon=6))
+    s, N = ctrl.settings, 6
+    rng = np.random.default_rng(5)
+    Xb = np.column_stack([rng.uniform(-1, 1, N + 1), rng.uniform(-8, 8, N + 1), rng.uniform(-1.2, 1.2, N + 1),
+                          rng.uniform(-3, 3, N + 1)])
+    Ub = rng.uniform(-100, 100, N)
+    out = {}
+    for name, fn in (("jit", rti_mod._condense), ("py", rti_mod._condense.py_func)):
+        bufs = [np.empty_like(b) for b in (ctrl._A, ctrl._B, ctrl._K, ctrl._s, ctrl._a, ctrl._U, ctrl._H, ctrl._g,
+                                           ctrl._lo, ctrl._hi)]
+        d = fn(Xb, Ub, Xb[0] + 0.01, 3.0, 10.0, ctrl._pm, ctrl._w, ctrl.P, ctrl._h, s.substeps, s.prestab_r, 1e-9,
+               *bufs)
+        out[name] = (d, bufs)
+    assert out["py"][0] == pytest.approx(out["jit"][0], rel=1e-12)
+    for a, b in zip(out["py"][1], out["jit"][1]):
+        assert np.allclose(a, b, rtol=1e-10, atol=1e-10)

@@ -1,11 +1,19 @@
-"""tools/bench/peers.py and tools/bench/rti.py: the peers' reference QP is the problem it says
+"""The benchmark's rti and peers sections (tools/bench/rti.py, tools/bench/peers.py; a test here, not in
+tests/tools, whose files each name a module tools/NAME.py): the peers' reference QP is the problem it says
 (checked against gsmpc's LinearMPC on the variant both can state), a missing peer is a reason in
 the report, never an error; the sections' goals turn their figures into PASS/MISS."""
+
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 pytest.importorskip("daqp", reason="the peers' reference QPs are solved by DAQP")
+
+ROOT = str(Path(__file__).resolve().parents[2])
+if ROOT not in sys.path:  # the tools package from the checkout, appended (tests/tools/conftest.py)
+    sys.path.append(ROOT)
 
 from gsmpc.control.mpc import LinearMPC, MPCSettings  # noqa: E402
 from gsmpc.model.linearize import linearize  # noqa: E402
