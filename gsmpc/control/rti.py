@@ -8,10 +8,10 @@ hard) on eq. 14 discretized by RK4 over Ts. Per step:
    step: A_k = ∂F/∂x, B_k = ∂F/∂u (the chain rule through the RK4 stages, with eq. 14's
    Jacobians, docs/conventions.md §3), and the defects d_k = F(x̄_k, ū_k) − x̄_{k+1}.
 2. **Prestabilize** each stage by its own gain: δu_k = K_k δx_k + v_k with K_k from the
-   time-varying Riccati recursion along (A_k, B_k). One upright gain is not enough: along a ±55°
-   swing the upright gain does not stabilize A_k + B_k K, and the condensed Hessian became
-   singular near θ = −55° (docs/rti.md). The map v -> δu is unit lower-triangular, so the optimum
-   is the same problem's; only the conditioning changes.
+   time-varying Riccati recursion along (A_k, B_k), not one upright gain for all: along the
+   40 m move's predictions the upright gain leaves the condensed Hessian 30x worse conditioned
+   (docs/rti.md). The map v -> δu is unit lower-triangular, so the optimum is the same problem's;
+   only the conditioning changes.
 3. **Condense** over v (N unknowns): δx_k = s_k + Γ_k v, u_k = a_k + U_k v, the cost's
    second-order model at x̄ (exact Hessian of the pseudo-Huber position term and the soft bounds'
    penalties, which are convex; the quadratic terms exact), the bounds |a_k + U_k v| <= u_max.
