@@ -270,3 +270,67 @@ def test_without_numba_the_kernel_runs_as_python_and_computes_the_same():
     assert out["py"][0] == pytest.approx(out["jit"][0], rel=1e-12)
     for a, b in zip(out["py"][1], out["jit"][1]):
         assert np.allclose(a, b, rtol=1e-10, atol=1e-10)
+
+
+def _hessian_with_gains(ctrl, Xb, x_d, K):
+    """The condensed Hessian of the cost model (_cost_model's terms) along Xb with the gains K
+    (N x 4, u_k = ū_k + K_k δx_k + v_k), written out densely from the kernel's A_k, B_k."""
+    s, N = ctrl.settings, ctrl.settings.horizon
+    A, B = ctrl._A, ctrl._B
+    Gx, Gu = np.zeros((N + 1, 4, N)), np.zeros((N, N))
+    for k in range(N):
+        Gu[k] = K[k] @ Gx[k]
+        Gu[k, k] += 1.0
+        Gx[k + 1] = A[k] @ Gx[k] + np.outer(B[k], Gu[k])
+    H = np.zeros((N, N))
+    for k in range(1, N + 1):
+        xb = Xb[k]
+        if k < N:
+            z = (xb[0] - x_d) / s.x_scale
+            W = np.diag([2 * s.w_x / (1 + z * z) ** 1.5, 2 * s.w_xdot, 2 * s.w_theta, 2 * s.w_thetadot])
+        else:
+            W = 2 * ctrl.P.copy()
+        W[1, 1] += 2 * s.w_v_max * (abs(xb[1]) > s.v_max)
+        W[2, 2] += 2 * s.w_theta_max * (abs(xb[2]) > s.theta_max)
+        H += Gx[k].T @ W @ Gx[k]
+    dG = Gu - np.vstack([np.zeros(N), Gu[:-1]])
+    return H + 2 * s.w_du * dG.T @ dG
+
+
+def test_stage_gains_condition_the_40m_moves_prediction_better_than_one_upright_gain():
+    """Along the prediction after the 40 m move's first step (it swings past 60 deg): the stage
+    gains' Hessian (the kernel's) is the dense one with those gains, and 10x better conditioned
+    than with the upright LQR gain at every stage."""
+    from gsmpc.control.riccati import dlqr
+    from gsmpc.model.linearize import linearize
+
+    ctrl = RTI()
+    s, N = ctrl.settings, ctrl.settings.horizon
+    ctrl.step(np.zeros(4), 40.0)
+    Xb, Ub, X = ctrl._Xb.copy(), ctrl._Ub.copy(), ctrl._Xn[1].copy()
+    assert np.abs(Xb[:, 2]).max() > math.radians(60.0)
+    rti_mod._condense(Xb, Ub, X, 40.0, ctrl.u_prev, ctrl._pm, ctrl._w, ctrl.P, ctrl._h, s.substeps, s.prestab_r, 0.0,
+                      ctrl._A, ctrl._B, ctrl._K, ctrl._s, ctrl._a, ctrl._U, ctrl._H, ctrl._g, ctrl._lo, ctrl._hi)
+    assert np.allclose(_hessian_with_gains(ctrl, Xb, 40.0, ctrl._K), ctrl._H, rtol=1e-8, atol=1e-8)
+    m0 = linearize(0.0, s.Ts)
+    K_up, _ = dlqr(m0.Ad, m0.Bu, np.diag([s.w_x, s.w_xdot, s.w_theta, s.w_thetadot]), s.prestab_r)
+    upright = _hessian_with_gains(ctrl, Xb, 40.0, np.tile(-K_up[0], (N, 1)))
+    assert 10 * np.linalg.cond(ctrl._H) < np.linalg.cond(upright)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["pulse_xd1", "pulse_xd20", "pulse_xd40", "gauss_xd1", "gauss_xd20", "gauss_xd40"])
+def test_rti_passes_the_24_cases(name):
+    from gsmpc.plant import MujocoPlant
+    from gsmpc.study.loop import run_case
+    from gsmpc.study.scenarios import SCENARIOS
+
+    sc = SCENARIOS[name]
+    ctrl = Controller(ControllerConfig(kind="rti"))
+    nmpc_settle = {1.0: 1.75, 20.0: 4.15, 40.0: 7.00}[sc.x_d]  # docs/comparison.md, the IPOPT NMPC
+    for case in "ABCD":
+        r = run_case(sc, case, MujocoPlant(), ctrl)
+        assert r.passed, (name, case, r.failures)
+        assert r.metrics["fallbacks"] == 0
+        if case == "A":
+            assert abs(r.metrics["settle_time"] - nmpc_settle) <= 0.05 * nmpc_settle
