@@ -45,11 +45,11 @@ def test_the_reference_qp_variant_is_what_linear_mpc_solves():
 
 
 def test_a_missing_peer_is_reported_with_its_reason():
-    doc = {"a": {"steps": 3, "TinyMPC": "not installed (pip install 'gsmpc[peers]')",
+    doc = {"a": {"context": "3 steps", "TinyMPC": "not installed (pip install 'gsmpc[peers]')",
                  "DAQP floor (the QP's update + solve)": {"median_us": 10.0, "p90_us": 12.0, "min_us": 9.0,
                                                          "max_du": 0.0, "steps_over_tol": 0, "agrees": True}}}
     text = "\n".join(peers_report(doc))
-    assert "TinyMPC" in text and "not installed (pip install 'gsmpc[peers]')" in text and "yes" in text
+    assert "(3 steps)" in text and "TinyMPC" in text and "not installed (pip install 'gsmpc[peers]')" in text and "yes" in text
     assert "skipped: daqp is not installed" in "\n".join(peers_report({"missing": "daqp is not installed"}))
 
 

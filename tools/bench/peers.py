@@ -10,7 +10,8 @@ Two problems, each replayed on one recorded state sequence that every participan
     for 250 steps then -0.5 m, on the linear model, driven by the reference QP below.
 (b) **this project's MPC**: ``LinearMPC`` on ``gsmpc.model.linearize(0, 0.02)`` with the shipped
     MPCSettings (p = 50, |u| <= 100 N, w_x = w_theta = 1, w_du = 0.01, no terminal cost). Its
-    states: a MuJoCo closed loop of that MPC (DAQP) on a 0 <-> 1 m square wave (no governor).
+    states: the latency section's MuJoCo closed loop (the GSMPC, a 0 <-> 3 m square wave, no
+    governor), where that MPC's input bound acts in the transients.
 
 Participants: the problem's QP solved by DAQP alone (``daqp.Model`` update + solve of the data of
 the step: the floor), this project's ``LinearMPC.solve`` on DAQP and on OSQP, TinyMPC (``pip install
@@ -36,7 +37,6 @@ from gsmpc.control.mpc import LinearMPC, MPCSettings
 from gsmpc.model.linearize import linearize
 
 from .common import ns, optional, stats
-from .latency import x_ref
 
 __all__ = ["peers", "LMPC_A", "LMPC_B", "lmpc_problem", "ProblemA", "AGREE_FRACTION"]
 
@@ -197,25 +197,15 @@ def record_a(p: dict, prob: ProblemA):
 
 
 def record_b(duration: float):
-    """Problem (b)'s states: LinearMPC (DAQP) at theta = 0 on MuJoCo, a 0 <-> 1 m square wave."""
-    from gsmpc import make_plant
+    """Problem (b)'s states: the latency section's MuJoCo closed loop at the shipped tuning (the
+    GSMPC on DAQP, a 0 <-> 3 m square wave every 3 s, no governor: the input bound acts in the
+    transients); the first inputs of the theta = 0 MPC on them are the reference."""
+    from .latency import closed_loop
 
-    s = MPCSettings(solver="daqp")
-    mpc = LinearMPC(linearize(0.0, s.Ts), s)
-    plant = make_plant("mujoco")
-    hold = [(round(s.Ts / plant.dt), 0.0, 0.0)]
-    plant.reset(np.zeros(4))
-    n = round(duration / s.Ts)
-    X, R, UP, U = np.zeros((n, 4)), np.zeros(n), np.zeros(n), np.zeros(n)
-    u_prev = 0.0
-    for k in range(n):
-        x = plant.state
-        r = x_ref(k * s.Ts, 1.0)
-        u = mpc.solve(x, r, u_prev).u
-        plant.hold(u, hold)
-        X[k], R[k], UP[k], U[k] = x, r, u_prev, u
-        u_prev = u
-    return X, R, UP, U
+    rec = closed_loop(MPCSettings(), duration, solver="daqp")
+    mpc = LinearMPC(linearize(0.0, MPCSettings().Ts), MPCSettings(solver="daqp"))
+    U = np.array([mpc.solve(x, r, up).u for x, r, up in zip(rec.X, rec.x_d, rec.u_prev)])
+    return rec.X, rec.x_d, rec.u_prev, U
 
 
 def _time(step, X, R, UP, passes, start=None):
@@ -354,8 +344,9 @@ def peers(quick: bool, passes: int) -> dict:
     X, R, UP, U = record_a(p, prob)
     if quick:
         X, R, UP, U = X[:100], R[:100], UP[:100], U[:100]
-    a: dict = {"steps": len(X), "soft_bound_active_steps": int(np.sum(np.abs(X[:, 2]) > p["theta_max"] + 1e-9)),
-               "u_at_bound_steps": int(np.sum(np.abs(U) >= p["u_max"] - 1e-6))}
+    a: dict = {"context": f"{len(X)} steps; the soft bound passed on "
+                          f"{int(np.sum(np.abs(X[:, 2]) > p['theta_max'] + 1e-9))}, the input at its bound on "
+                          f"{int(np.sum(np.abs(U) >= p['u_max'] - 1e-6))}"}
     ref = DaqpRef(prob)
     data = [prob.data(X[k], R[k], UP[k]) for k in range(len(X))]
     ns_, u0 = [], np.zeros(len(X))
@@ -403,8 +394,9 @@ def peers(quick: bool, passes: int) -> dict:
     out["a"] = a
     # (b) this project's MPC
     s = MPCSettings()
-    X, R, UP, U = record_b(3.0 if quick else 9.0)
-    b: dict = {"steps": len(X), "u_at_bound_steps": int(np.sum(np.abs(U) >= s.u_max - 1e-6))}
+    X, R, UP, U = record_b(4.0 if quick else 9.0)
+    b: dict = {"context": f"{len(X)} steps; the input at its bound on {int(np.sum(np.abs(U) >= s.u_max - 1e-6))}, "
+                          f"peak |theta| {np.degrees(np.abs(X[:, 2]).max()):.0f} deg"}
     t, u0 = _daqp_floor_b(s, X, R, UP, passes)
     b["DAQP floor (LinearMPC's QP, update + solve)"] = {**stats(t), **_agree(u0, U, s.u_max)}
     for solver in ("daqp", "osqp"):

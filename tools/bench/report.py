@@ -187,11 +187,10 @@ def peers_report(pe) -> list[str]:
         r = pe.get(key)
         if not r:
             continue
-        extra = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in r.items() if k.endswith("steps"))
-        out.append(f"   {title} ({extra})")
+        out.append(f"   {title} ({r.get('context', '')})")
         rows = []
         for name, v in r.items():
-            if k_is_count(name):
+            if name == "context":
                 continue
             if isinstance(v, dict):
                 rows.append([name, _f(v.get("median_us")), _f(v.get("p90_us")), _f(v.get("min_us")),
@@ -203,10 +202,6 @@ def peers_report(pe) -> list[str]:
     out.append(f"   agrees: every first input within {100 * 1e-2:g} % of the input bound of the reference's")
     out.append("")
     return out
-
-
-def k_is_count(name: str) -> bool:
-    return name.endswith("steps")
 
 
 def report(doc) -> str:
