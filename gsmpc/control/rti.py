@@ -12,18 +12,20 @@ hard) on eq. 14 discretized by RK4 over Ts. Per step:
    40 m move's predictions the upright gain leaves the condensed Hessian 30x worse conditioned
    (docs/rti.md). The map v -> δu is unit lower-triangular, so the optimum is the same problem's;
    only the conditioning changes.
-3. **Condense** over v (N unknowns): δx_k = s_k + Γ_k v, u_k = a_k + U_k v, the cost's
-   second-order model at x̄ (exact Hessian of the pseudo-Huber position term and the soft bounds'
-   penalties, which are convex; the quadratic terms exact), the bounds |a_k + U_k v| <= u_max.
-4. **Solve** the dense QP by DAQP (``daqp.Model``, updated in place; the working set shifted).
+3. **Condense** over v (N unknowns), in O(N^2) on the state augmented with δu_{k-1}: δx_k affine
+   in v, u_k = a_k + U_k v, the cost's second-order model at x̄ (exact Hessian of the pseudo-Huber
+   position term and of the soft bounds' penalties, which are convex; the quadratic terms
+   exact), the bounds |a_k + U_k v| <= u_max.
+4. **Solve** the dense QP by ``daqp.solve`` (set up afresh each step: H and U change), warm-started
+   by the previous step's working set shifted by one step.
 5. **Shift**: the new prediction x̄ + δx, ū + δu moved by one step; its tail extended by the
    terminal LQR and one RK4 step.
 
 The first step after ``reset`` (no prediction yet) starts from "hold the state, u = 0" and runs
 ``warmup_iterations`` QPs (a converged start); every later step runs one.
 
-The per-step numerics (Jacobians, Riccati, condensing) are one function compiled by Numba (the
-``fast`` extra); without Numba it runs as Python, correct but some 100x slower.
+The per-step numerics (Jacobians, Riccati, condensing, prediction, shift) are compiled by Numba
+(the ``fast`` extra); without Numba they run as Python, correct but some 150 ms a step (docs/rti.md).
 """
 
 from __future__ import annotations
