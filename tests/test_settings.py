@@ -46,6 +46,8 @@ def changed(v):
         return "daqp"
     if v == "gsmpc":  # the swing-up's catcher
         return "lqr"
+    if v == "momentum":  # the robust controller's adaptation signal
+        return "positions"
     if v == "gsmpc.control.policy:lqr_policy":
         return "gsmpc.control.policy:lqr_policy.__call__"  # another path to a callable
     raise AssertionError(f"no changed value for {v!r}")
