@@ -7,6 +7,7 @@ Usage (from the repository root)::
     python -m tools.baselines --jobs 2            # all eight controllers
     python -m tools.baselines --only nmpc --jobs 1  # one of them (the rest from the JSON)
     python -m tools.baselines --render             # table and figure from the JSON only
+    python -m tools.baselines --robustness-only --no-limits   # only the off-the-model runs
     python -m tools.baselines --render --sweeps runs/sweeps/eta_M.parquet runs/sweeps/roa_circle.parquet
                                                    # the off-the-model table's map and region columns
 
@@ -351,6 +352,8 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--render", action="store_true", help="no runs: table and figure from the JSON")
     ap.add_argument("--no-limits", action="store_true", help="keep the limit and planning figures of the JSON")
+    ap.add_argument("--robustness-only", action="store_true",
+                    help="run only the off-the-model runs (the 24 cases' rows from the JSON)")
     ap.add_argument("--sweeps", nargs="*", default=None, metavar="DATASET",
                     help="sweep datasets (OUT/NAME.parquet) of eta_M and roa_circle for the off-the-model table")
     a = ap.parse_args(argv)
@@ -366,6 +369,15 @@ def main(argv=None) -> int:
             print("limits:", {k: (round(v["t_min"], 3), round(v["plan_cold_s"], 2), round(v["plan_warm_s"] * 1e3, 1))
                               for k, v in data["limits"].items() if k != "machine"}, flush=True)
         for key in a.only or list(CONTROLLERS):
+            if a.robustness_only:
+                if key not in data["controllers"]:
+                    print(f"{key}: no 24-case rows in {RESULTS}; run it without --robustness-only first", flush=True)
+                    continue
+                cfg = gsmpc.ControllerConfig(kind=CONTROLLERS[key][1], mpc=gsmpc.MPCSettings(solver=SOLVER))
+                data["controllers"][key]["robustness"] = robustness_runs(cfg)
+                print(key, data["controllers"][key]["robustness"], flush=True)
+                RESULTS.write_text(json.dumps(data, default=float))
+                continue
             data["controllers"][key] = run_controller(key, a.jobs)
             s = summary(data["controllers"][key]["rows"])
             print(key, s, f"{data['controllers'][key]['wall_time']:.0f} s", flush=True)

@@ -153,7 +153,7 @@ class Robust(Controller):
             t0 = time.perf_counter()
             cfg = replace(self.config, kind="swingup", settings=self.settings.catcher)
             c = self._catchers[p] = SwingUp(cfg, p)
-            self.plan_times.append((f"catcher M={p.M:.3f} eta={p.eta:.3f}", time.perf_counter() - t0))
+            self._built(f"catcher M={p.M:.3f} eta={p.eta:.3f}", t0)
         return c
 
     def gains_for(self, distance: float, p: Params) -> TrackingGains:
@@ -164,10 +164,17 @@ class Robust(Controller):
             t0 = time.perf_counter()
             plan = self.cache.get(distance, p, self.settings.plan)
             g = self._gains[key] = tracking_gains(plan, self._tracking, p)
-            self.plan_times.append((f"plan {distance:g} m", time.perf_counter() - t0))
+            self._built(f"plan {distance:g} m", t0)
         return g
 
+    def _built(self, what: str, t0: float) -> None:
+        """Book a build (a plan, its gains, a catcher) as this step's planning time, not its step."""
+        dt = time.perf_counter() - t0
+        self.plan_times.append((what, dt))
+        self._planning += dt
+
     def reset(self) -> None:
+        self._planning = 0.0
         self.rls.reset()
         self.model = self.params
         self.catcher = self.catcher_for(self.model)
@@ -194,12 +201,14 @@ class Robust(Controller):
         s = self.settings
         wide = replace(s.plan, theta_limit=s.replan_theta_limit)
         plan = None
+        t0 = time.perf_counter()
         for settings in (s.plan, wide):  # the pole may already lean more than a plan from rest would let it
             try:
                 plan = plan_move(distance, p, settings, start=start, guess=rest, max_iter=s.replan_iterations)
                 break
             except PlanError as e:
                 why = str(e)
+        self._built(f"re-plan {distance:g} m", t0)
         if plan is None:
             return f"no re-plan for M = {p.M:.3f} kg, eta = {p.eta:.3f} kg/s ({why[:80]}); tracking on"
         self._track = tracking_gains(plan, self._tracking, p)
@@ -248,19 +257,16 @@ class Robust(Controller):
         self._X_prev2, self._u_prev2, self._X_prev = self._X_prev, self.u_prev, now
         s = self.settings
         events = []
-        planning = 0.0
+        self._planning = 0.0  # the builds of this step (``_built``)
         if x_d != self._target:
             self._target = x_d
             if abs(xd) <= s.rest_speed and abs(th) <= s.rest_theta and abs(x_d - x) > 1e-9:
-                tp = time.perf_counter()
                 self._track = self.gains_for(round(float(x_d - x), 9), self.model)
-                planning += time.perf_counter() - tp
                 self._x0, self._k = x, 0
                 self.mode = "plan"
                 self._replanned = False
             elif self.mode == "plan":
                 events.append(self._leave_plan("a new target away from rest"))
-        tp = time.perf_counter()
         ev = self._adapt_catcher()
         if ev:
             events.append(ev)
@@ -268,7 +274,6 @@ class Robust(Controller):
             self._replanned = True
             if _differs(self.rls.params(), self.model, s.replan_tolerance):
                 events.append(self._replan((x, xd, th, thd)))
-        planning += time.perf_counter() - tp
         if self.mode == "plan":
             tr, k = self._track, self._k
             if k >= tr.plan.n:
@@ -285,20 +290,23 @@ class Robust(Controller):
                     self._k = k + 1
                     self.u_prev, self._u_fb = u, u - u_ff
                     return Decision(u, self._diag(PLAN_INDEX, "plan", k, self._x0 + float(Xr[0]), V, math.nan,
-                                                  "plan", 0, False, t0, planning), "; ".join(events) or None)
+                                                  "plan", 0, False, t0), "; ".join(events) or None)
         # the catcher's own step, behind no second argument check (this step checked them)
         step = type(self.catcher).step
         step = getattr(step, "__wrapped__", step)
+        before = len(self.catcher.plan_times)
         dec = step(self.catcher, X, x_d, d)
+        self._planning += sum(dt for _, dt in self.catcher.plan_times[before:])  # its planned swing-up
         self.u_prev = dec.u
         g = dec.diagnostics
         if dec.event:
             events.append(dec.event)
         return Decision(dec.u, self._diag(1 + g["controller"], g["mode"], -1, g["x_target"], g["funnel"],
-                                          g["theta_i"], g["qp_status"], g["qp_iter"], g["fallback"], t0, planning),
+                                          g["theta_i"], g["qp_status"], g["qp_iter"], g["fallback"], t0),
                         "; ".join(events) or None)
 
-    def _diag(self, index, mode, k, x_target, V, theta_i, status, iters, fallback, t0, planning) -> dict:
+    def _diag(self, index, mode, k, x_target, V, theta_i, status, iters, fallback, t0) -> dict:
+        planning = self._planning
         M, eta, dh = self.rls.raw()
         return {"controller": index, "mode": mode, "plan_step": k, "x_target": x_target, "funnel": V,
                 "M_hat": M, "eta_hat": eta, "d_hat": dh, "M_model": self.model.M, "eta_model": self.model.eta,

@@ -102,8 +102,9 @@ random = { distribution = "uniform", low = 5.0, high = 20.0, n = 10, seed = 3 }
 def test_shipped_sweeps_parse():
     for name in shipped_sweeps():
         spec = load_sweep(name)
-        assert spec.runs > 0 and ("gsmpc" in spec.controllers or name == "roa_circle_lqr")  # that one: the catcher
-        assert name in ("horizon", "roa_circle_lqr") or "single" in spec.controllers  # the maps compare the paper's baseline
+        # the two one-controller regions: the swing-up's other catcher, and the robust controller
+        assert spec.runs > 0 and ("gsmpc" in spec.controllers or name in ("roa_circle_lqr", "roa_circle_robust"))
+        assert name in ("horizon", "roa_circle_lqr", "roa_circle_robust") or "single" in spec.controllers  # the maps compare the paper's baseline
 
 
 def test_a_sweep_refuses_list_valued_axes_and_bad_points(tmp_path):
@@ -668,7 +669,8 @@ def test_load_sweep_reads_a_file_or_a_shipped_name(tmp_path):
 
 def test_the_shipped_sweeps_are_the_toml_files_beside_the_module():
     assert shipped_sweeps() == {"eta_M": "eta_M.toml", "gauss_mc": "gauss_mc.toml", "horizon": "horizon.toml",
-                                "roa": "roa.toml", "roa_circle": "roa_circle.toml", "roa_circle_lqr": "roa_circle_lqr.toml"}
+                                "roa": "roa.toml", "roa_circle": "roa_circle.toml", "roa_circle_lqr": "roa_circle_lqr.toml",
+                                "roa_circle_robust": "roa_circle_robust.toml"}
 
 
 def test_progress_is_called_every_tenth_of_a_large_sweep(monkeypatch):
