@@ -140,10 +140,6 @@ RTI_FIELDS: tuple[Field, ...] = (
 )
 
 
-# ---------------------------------------------------------------------------------------------
-# The per-step numerics (compiled by Numba when it is installed)
-
-
 class RTI(Controller):
     """Real-time iteration on the NMPC's problem: one DAQP QP per step (module docstring).
     When DAQP fails, the previous plan's next input is applied (``fallback``)."""
@@ -246,7 +242,8 @@ class RTI(Controller):
             last = it + 1 == iterations
             ok, status, n_it, d = self._qp(X, x_d, 1 if last else 0)
             total_iter += n_it
-            defect = d if it == 0 else defect
+            if it == 0:  # the defect of the trajectory this step was linearized along
+                defect = d
             if not ok:
                 break
             if not last:  # iterate on the same step: the new prediction is the next linearization

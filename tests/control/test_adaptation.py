@@ -1,5 +1,5 @@
-"""The estimate of M and eta from the momentum balance: exact on eq. 14, checked against an
-integration of eq. 14 that knows nothing of the regression."""
+"""The estimate of M and eta from the momentum balance: exact on eq. 14, checked on the ODE plant
+(eq. 14 by RK4 at 1 ms), which knows nothing of the regression."""
 
 import math
 
@@ -7,33 +7,30 @@ import numpy as np
 import pytest
 
 from gsmpc.control.adaptation import AdaptationSettings, ParameterRLS, quantize
-from gsmpc.model.dynamics import f
 from gsmpc.model.params import PARAMS
+from gsmpc.plant import OdePlant
 
 TS = 0.02
 
 
-def rk4_period(X, U, p, n=20):
-    """One control period of eq. 14 by RK4 at 1 ms with the inputs held."""
-    h = TS / n
-    for _ in range(n):
-        k1 = f(X, U, p)
-        k2 = f(X + h / 2 * k1, U, p)
-        k3 = f(X + h / 2 * k2, U, p)
-        k4 = f(X + h * k3, U, p)
-        X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return X
+def period(plant, u, disturbance):
+    """One control period of the ODE plant (eq. 14 by RK4 at 1 ms) with the inputs held."""
+    for _ in range(round(TS / plant.dt)):
+        plant.step(u, *disturbance)
+    return plant.state.copy()
 
 
 def excite(p, n, disturbance=(0.0, 0.0), seed=0, noise=20.0):
     """(X_k, u_k) of a plant p driven by a random, held input with the pole in a band."""
     rng = np.random.default_rng(seed)
     X = np.array([0.0, 0.0, 0.05, 0.0])
+    plant = OdePlant(p)
+    plant.reset(X)
     out = []
     for k in range(n):  # a balancing law, a slow swing of the cart (speed excites eta) and noise
         swing = 80.0 * math.sin(2 * math.pi * k * TS / 1.6)
         u = float(np.clip(-600.0 * X[2] - 5.0 * X[3] + swing + rng.normal(0, noise), -100, 100))
-        X1 = rk4_period(X, np.array([u, *disturbance]), p)
+        X1 = period(plant, u, disturbance)
         out.append((X, u, X1))
         X = X1
     return out

@@ -332,6 +332,20 @@ def _lmpc_status() -> str:
               "Julia and the Julia packages, outside the Python package index")
 
 
+
+def _time_reference(prob, X, R, UP, passes: int):
+    """The DAQP reference's update + solve on every recorded step, ``passes`` times: the
+    per-solve times [ns] and the first inputs of the last pass."""
+    data = [prob.data(X[k], R[k], UP[k]) for k in range(len(X))]
+    times, u0 = [], np.zeros(len(X))
+    for _ in range(passes):
+        ref = DaqpRef(prob)
+        for k, d in enumerate(data):
+            t0 = ns()
+            u0[k] = ref.solve_data(*d)
+            times.append(ns() - t0)
+    return times, u0
+
 def peers(quick: bool, passes: int) -> dict:
     out: dict = {}
     if optional("daqp") is None:
@@ -347,26 +361,11 @@ def peers(quick: bool, passes: int) -> dict:
     a: dict = {"context": f"{len(X)} steps; the soft bound passed on "
                           f"{int(np.sum(np.abs(X[:, 2]) > p['theta_max'] + 1e-9))}, the input at its bound on "
                           f"{int(np.sum(np.abs(U) >= p['u_max'] - 1e-6))}"}
-    ref = DaqpRef(prob)
-    data = [prob.data(X[k], R[k], UP[k]) for k in range(len(X))]
-    ns_, u0 = [], np.zeros(len(X))
-    for _ in range(passes):
-        ref = DaqpRef(prob)
-        for k, d in enumerate(data):
-            t0 = ns()
-            u0[k] = ref.solve_data(*d)
-            ns_.append(ns() - t0)
+    ns_, u0 = _time_reference(prob, X, R, UP, passes)
     a["DAQP floor (the QP's update + solve)"] = {**stats(ns_), **_agree(u0, U, p["u_max"]),
                                                 "note": "the reference: 100 unknowns (u, slacks), 200 bounds"}
     like = ProblemA(p, like_linear_mpc=True)
-    data_l = [like.data(X[k], R[k], UP[k]) for k in range(len(X))]
-    ns_, u_like = [], np.zeros(len(X))
-    for _ in range(passes):
-        ref_l = DaqpRef(like)
-        for k, d in enumerate(data_l):
-            t0 = ns()
-            u_like[k] = ref_l.solve_data(*d)
-            ns_.append(ns() - t0)
+    ns_, u_like = _time_reference(like, X, R, UP, passes)
     a["DAQP floor, the variant LinearMPC solves"] = {
         **stats(ns_), **_agree(u_like, U, p["u_max"]),
         "note": "no soft bound, stage cost at k = N too, the 4-state DARE terminal"}
