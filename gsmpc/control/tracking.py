@@ -3,6 +3,7 @@ LQR, handed over to the paper's GSMPC when the plan is spent or the state is far
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -10,7 +11,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..model.fields import CONTROLLER_FIELD, Field
-from ..model.dynamics import jacobians
+from ..model.dynamics import jacobians, jacobians_along
 from ..model.linearize import zoh_series
 from ..model.params import PARAMS, Params
 from .base import Controller, ControllerConfig, Decision
@@ -18,7 +19,8 @@ from .gsmpc import GSMPC
 from .riccati import dlqr
 from .trajectory import Plan, PlanCache, PlanSettings
 
-__all__ = ["TrackingSettings", "Tracking", "TRACKING_FIELDS", "TrackingGains", "tracking_gains", "TRACKER"]
+__all__ = ["TrackingSettings", "Tracking", "TRACKING_FIELDS", "TrackingGains", "tracking_gains", "upright_cost_to_go",
+           "TRACKER"]
 
 #: The ``controller`` index while the plan is tracked; GSMPC's MPC i is reported as 1 + i.
 TRACKER = 0
@@ -67,20 +69,34 @@ class TrackingGains:
     P: np.ndarray | None = None  # (n, 4, 4)
 
 
+@functools.lru_cache(maxsize=64)
+def upright_cost_to_go(p: Params, Ts: float, q: tuple, r: float) -> np.ndarray:
+    """The upright LQR's DARE cost-to-go P for (p, Ts, q, r): the TV-LQR's terminal cost, solved
+    once per process and model (a DARE costs milliseconds; a plan's recursion reuses it). Read-only."""
+    A0, B0 = jacobians(np.zeros(4), np.zeros(3), p)
+    Ad, Bd = zoh_series(A0, B0[:, :1], Ts)
+    _, P = dlqr(Ad, Bd, np.diag(q), np.array([[r]]))
+    P.setflags(write=False)
+    return P
+
+
 def tracking_gains(plan: Plan, s: TrackingSettings = TrackingSettings(), p: Params = PARAMS) -> TrackingGains:
     """TV-LQR along the plan: the ZOH of eq. 14's Jacobians at each planned (X_k, u_k), and the
     backward Riccati recursion from the upright LQR's P at the target. Every gain is the LQR of its
     own model along the move: no single prestabilizing gain is used anywhere on it."""
-    Q, R = np.diag(s.q), np.array([[s.r]])
-    A0, B0 = jacobians(np.zeros(4), np.zeros(3), p)
-    Ad, Bd = zoh_series(A0, B0[:, :1], plan.Ts)
-    _, P = dlqr(Ad, Bd, Q, R)
+    Q = np.diag(s.q)
+    P = upright_cost_to_go(p, plan.Ts, tuple(s.q), float(s.r))
     K = np.zeros((plan.n, 4))
     Ps = np.zeros((plan.n, 4, 4))
+    U = np.zeros((plan.n, 3))
+    U[:, 0] = plan.u
+    A, B = jacobians_along(plan.X[:plan.n], U, p)  # every step's model at once
+    Ads, Bds = zoh_series(A, B[:, :, :1], plan.Ts)
+    r = float(s.r)
     for k in range(plan.n - 1, -1, -1):
-        A, B = jacobians(plan.X[k], np.array([plan.u[k], 0.0, 0.0]), p)
-        Ad, Bd = zoh_series(A, B[:, :1], plan.Ts)
-        Kk = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
+        Ad, Bd = Ads[k], Bds[k]
+        BtP = Bd.T @ P
+        Kk = (BtP @ Ad) / (r + (BtP @ Bd).item())
         P = Q + Ad.T @ P @ (Ad - Bd @ Kk)
         P = (P + P.T) / 2
         K[k] = Kk[0]

@@ -14,7 +14,7 @@ import numpy as np
 
 from .params import PARAMS, Params
 
-__all__ = ["f", "jacobians", "rest_angle", "N_STATE", "N_INPUT"]
+__all__ = ["f", "jacobians", "jacobians_along", "rest_angle", "N_STATE", "N_INPUT"]
 
 N_STATE = 4
 N_INPUT = 3
@@ -55,8 +55,18 @@ def jacobians(X, U, p: Params = PARAMS) -> tuple[np.ndarray, np.ndarray]:
     Columns of B are ordered as U = [u, f_m, f_M].
     """
     X, U = _split(X, U)
-    _, xd, th, thd = X
-    u, fm, fM = U
+    A, B = jacobians_along(X[None], U[None], p)
+    return A[0], B[0]
+
+
+def jacobians_along(X, U, p: Params = PARAMS) -> tuple[np.ndarray, np.ndarray]:
+    """``jacobians`` at n points at once: X (n, 4), U (n, 3) -> A (n, 4, 4), B (n, 4, 3) (a plan's
+    time-varying LQR linearizes at every step of the plan)."""
+    X, U = np.asarray(X, dtype=float), np.asarray(U, dtype=float)
+    if X.ndim != 2 or X.shape[1] != N_STATE or U.shape != (len(X), N_INPUT):
+        raise ValueError(f"jacobians_along needs X (n, 4) and U (n, 3), got {X.shape} and {U.shape}")
+    xd, th, thd = X[:, 1], X[:, 2], X[:, 3]
+    u, fm, fM = U[:, 0], U[:, 1], U[:, 2]
     M, m, l, eta, g = p.M, p.m, p.l, p.eta, p.g
     s, c = np.sin(th), np.cos(th)
     s2, c2 = np.sin(2 * th), np.cos(2 * th)
@@ -69,19 +79,19 @@ def jacobians(X, U, p: Params = PARAMS) -> tuple[np.ndarray, np.ndarray]:
     df2_dthd = -2.0 * m * l * thd * s / D
     df2_du, df2_dfm, df2_dfM = 1.0 / D, -s * s / D, -1.0 / D
 
-    A = np.zeros((4, 4))
-    A[0, 1] = 1.0
-    A[1, 1] = df2_dxd
-    A[1, 2] = df2_dth
-    A[1, 3] = df2_dthd
-    A[2, 3] = 1.0
-    A[3, 1] = c / l * df2_dxd
-    A[3, 2] = -s / l * f2 + c / l * df2_dth - fm * s / (m * l) + g * c / l
-    A[3, 3] = c / l * df2_dthd
+    A = np.zeros((len(X), 4, 4))
+    A[:, 0, 1] = 1.0
+    A[:, 1, 1] = df2_dxd
+    A[:, 1, 2] = df2_dth
+    A[:, 1, 3] = df2_dthd
+    A[:, 2, 3] = 1.0
+    A[:, 3, 1] = c / l * df2_dxd
+    A[:, 3, 2] = -s / l * f2 + c / l * df2_dth - fm * s / (m * l) + g * c / l
+    A[:, 3, 3] = c / l * df2_dthd
 
-    B = np.zeros((4, 3))
-    B[1] = [df2_du, df2_dfm, df2_dfM]
-    B[3] = [c / (l * D), c / (m * l) - c * s * s / (l * D), -c / (l * D)]
+    B = np.zeros((len(X), 4, 3))
+    B[:, 1, 0], B[:, 1, 1], B[:, 1, 2] = df2_du, df2_dfm, df2_dfM
+    B[:, 3, 0], B[:, 3, 1], B[:, 3, 2] = c / (l * D), c / (m * l) - c * s * s / (l * D), -c / (l * D)
     return A, B
 
 

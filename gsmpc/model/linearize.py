@@ -75,7 +75,7 @@ def zoh_series(A, B, Ts: float, terms: int = ZOH_TERMS) -> tuple[np.ndarray, np.
     The same result as ``zoh`` (tests compare them) without scipy's expm,
     whose LAPACK calls took ~20 ms on a 5 x 5 matrix with multithreaded BLAS on a busy machine
     (against 0.1 ms here); the tracking TV-LQR needs one per plan step and the EKF one per period."""
-    n = A.shape[0]
+    n = A.shape[-1]  # A (n, n), or a stack (k, n, n) of them: each step is a matrix product
     Ad, P, G = np.eye(n), np.eye(n), np.eye(n) * Ts
     for k in range(1, terms):
         P = P @ A * (Ts / k)

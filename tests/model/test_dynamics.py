@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from gsmpc.model.dynamics import f, jacobians, rest_angle
+from gsmpc.model.dynamics import f, jacobians, jacobians_along, rest_angle
 from gsmpc.model.params import PARAMS
 
 from lagrangian import P, fd_jacobians, lagrange, points, random_points
@@ -89,3 +89,17 @@ def test_jacobians_against_finite_differences_at_other_parameters(rng):
         Af, Bf = fd_jacobians(X, U, P)
         np.testing.assert_allclose(A, Af, rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(B, Bf, rtol=1e-6, atol=1e-6)
+
+
+def test_jacobians_along_are_jacobians_at_each_point():
+    rng = np.random.default_rng(3)
+    X = rng.uniform([-5, -8, -3, -6], [5, 8, 3, 6], (7, 4))
+    U = rng.uniform(-50, 50, (7, 3))
+    A, B = jacobians_along(X, U)
+    assert A.shape == (7, 4, 4) and B.shape == (7, 4, 3)
+    for k in range(7):
+        Ak, Bk = jacobians(X[k], U[k])
+        np.testing.assert_array_equal(A[k], Ak)  # the same arithmetic, point by point
+        np.testing.assert_array_equal(B[k], Bk)
+    with pytest.raises(ValueError, match=r"needs X \(n, 4\) and U \(n, 3\)"):
+        jacobians_along(X[0], U[0])
