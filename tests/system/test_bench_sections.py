@@ -65,3 +65,23 @@ def test_the_rti_goals_pass_and_miss_on_their_figures():
     bad = [g["status"] for g in rti_goals(doc(600.0, 23, 1.90))]
     assert bad == ["MISS", "MISS", "MISS", "PASS", "PASS"]
     assert [g["status"] for g in rti_goals({"missing": "daqp is not installed"})] == ["n/a"]
+
+
+def test_the_planning_goals_pass_and_miss_on_their_figures():
+    from tools.bench.planning import COLD_PLAN_GOAL_S, GAINS_GOAL_S, STEP_GOAL_US, planning_goals, planning_report
+    from tools.bench.report import goal_row
+
+    def doc(gains_s, cold_s, step_us):
+        return {"gains": {"20": {"steps": 146, "median_s": gains_s, "min_s": gains_s}},
+                "cold_40": {"seconds": cold_s, "steps": 258},
+                "robust": {"model": {"median_us": step_us, "p90_us": step_us, "plan_time_s": 0.0, "passed": True,
+                                     "settle_time": 2.92}}}
+
+    ok = planning_goals(doc(GAINS_GOAL_S, COLD_PLAN_GOAL_S, STEP_GOAL_US), goal_row)
+    assert [g["status"] for g in ok] == ["PASS"] * 3  # the limits themselves pass
+    miss = planning_goals(doc(GAINS_GOAL_S * 1.01, COLD_PLAN_GOAL_S * 1.01, STEP_GOAL_US * 1.01), goal_row)
+    assert [g["status"] for g in miss] == ["MISS"] * 3
+    assert miss[0]["value"] == pytest.approx(GAINS_GOAL_S * 1.01e3)  # reported in ms
+    assert "20 m (146 steps)" in "\n".join(planning_report(doc(0.001, 3.0, 40.0)))
+    assert [g["status"] for g in planning_goals({"missing": "CasADi is not installed"}, goal_row)] == ["n/a"]
+    assert planning_goals(None, goal_row) == [] and planning_report(None) == []

@@ -5,8 +5,9 @@ Usage::
 
     python -m tools.bench                       # full run, some minutes
     python -m tools.bench --quick               # smoke run: short loops, one repeat
-    python -m tools.bench --only latency,main   # some sections: latency, methods, estimators, throughput, main, paper, scaling, jobs, rti, peers
+    python -m tools.bench --only latency,main   # some sections: latency, methods, estimators, throughput, main, paper, scaling, jobs, rti, peers, planning
     python -m tools.bench --only rti            # the RTI controller's goals: its step, the 24 cases, case A beside the NMPC
+    python -m tools.bench --only planning       # a cached plan's gains, a cold 40 m plan, the robust controller's step
     python -m tools.bench --only peers          # optional: other MPC tools side by side (pip install ".[peers]"; skipped without)
     python -m tools.bench --baseline ../old     # also run an older checkout's tools/bench.py, side by side
     python -m tools.bench --profile             # also cProfile the OSQP step at p = 40
@@ -28,7 +29,8 @@ from ..machine import machine
 from .report import goals, report
 
 #: The sections; a full run runs every one but ``OPTIONAL`` (only by name: ``--only peers``).
-SECTIONS = ("latency", "methods", "estimators", "throughput", "main", "paper", "scaling", "jobs", "rti", "peers")
+SECTIONS = ("latency", "methods", "estimators", "throughput", "main", "paper", "scaling", "jobs", "rti", "peers",
+            "planning")
 #: Sections that need packages of no extra but their own (``peers``: lmpc, tinympc)
 OPTIONAL = ("peers",)
 
@@ -137,6 +139,11 @@ def run(plan: Plan, sections, profile: bool, baseline: Path | None, scaling_png:
     if "rti" in sections:
         stage("rti: the step on a recorded closed loop, the 24 cases, case A beside the NMPC")
         doc["rti"] = rti_section.rti(plan.quick, plan.passes)
+    if "planning" in sections:
+        from . import planning
+
+        stage("planning: a cached plan's gains, a cold 40 m plan, the robust controller's step")
+        doc["planning"] = planning.planning(plan.quick)
     if "peers" in sections:
         from . import peers
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from .common import NOT_INSTALLED, TOL_U
 from .latency import CONFIGS, MAIN
 from .methods import DaqpModel, DaqpSolve, DoMpc, OsqpBare
+from .planning import planning_goals, planning_report
 
 __all__ = ["goals", "report", "fmt_table", "NO_WORSE_NOISE"]
 
@@ -29,12 +30,17 @@ def _med(doc, label, name):
     return r["median_us"] if isinstance(r, dict) and "median_us" in r else None
 
 
+def goal_row(goal, value, limit, ok, detail="") -> dict:
+    """One goal of the table: its value against its limit, PASS / MISS (n/a when not measured)."""
+    return {"goal": goal, "value": value, "limit": limit,
+            "status": "n/a" if ok is None else ("PASS" if ok else "MISS"), "detail": detail}
+
+
 def goals(doc) -> list[dict]:
     g = []
 
     def add(goal, value, limit, ok, detail=""):
-        g.append({"goal": goal, "value": value, "limit": limit,
-                  "status": "n/a" if ok is None else ("PASS" if ok else "MISS"), "detail": detail})
+        g.append(goal_row(goal, value, limit, ok, detail))
 
     labels = [label for label, _ in CONFIGS if label in doc["methods"]]
     for label in labels:
@@ -95,6 +101,7 @@ def goals(doc) -> list[dict]:
         add(f"#14.4 whole paper ({solver}, logs off) <= 1.3x {base}", p["ratio"], 1.3, ok and p["ratio"] <= 1.3,
             f"{min(p['wall_s']):.2f} s vs {p['floor_s']:.2f} s" + ("" if ok else " (run failed)"))
     g.extend(rti_goals(doc.get("rti")))
+    g.extend(planning_goals(doc.get("planning"), goal_row))
     for k, a in doc.get("jobs", {}).get("auto", {}).items():
         add(f"#14.1 --jobs auto picks the faster of 1 and 2 ({k})", a["auto_jobs"], a["faster"],
             a["auto_jobs"] == a["faster"], f"estimated work {a['work_cpu_s']:.2f} CPU s")
@@ -117,8 +124,7 @@ def rti_goals(r) -> list[dict]:
     g = []
 
     def add(goal, value, limit, ok, detail=""):
-        g.append({"goal": goal, "value": value, "limit": limit,
-                  "status": "n/a" if ok is None else ("PASS" if ok else "MISS"), "detail": detail})
+        g.append(goal_row(goal, value, limit, ok, detail))
 
     goal = f"rti step median <= {STEP_GOAL_US:g} us at Ts = 20 ms (pulse_xd20 A replayed)"
     if "missing" in r:
@@ -316,6 +322,7 @@ def report(doc) -> str:
                                            f"here: {a['faster']}" for k, a in jb["auto"].items()))
         out.append("")
     out += rti_report(doc.get("rti"))
+    out += planning_report(doc.get("planning"))
     out += peers_report(doc.get("peers"))
     cmp_rows = doc.get("baseline_comparison")
     if cmp_rows:

@@ -1,0 +1,102 @@
+"""Planning and the planned controllers' steps against their goals (``--only planning``):
+
+- the TV-LQR gains of a plan already on disk (``tracking_gains``), at 1 / 20 / 40 m: what the first
+  step of a move costs once the plan is cached (goal: a tenth of the 20 ms control period);
+- a cold plan at 40 m (goal 0.5 s; the planner's two IPOPT solves, no cache);
+- the robust controller's step (``solve_time``: planning and builds excluded, ``plan_time`` apart)
+  on pulse_xd20 case D, on the model and with the cart 19 % heavier (goal 50 us median).
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from .common import optional
+
+__all__ = ["planning", "planning_goals", "GAINS_GOAL_S", "COLD_PLAN_GOAL_S", "STEP_GOAL_US", "DISTANCES"]
+
+#: A cached plan's gains: at most a tenth of the 20 ms control period [s].
+GAINS_GOAL_S = 0.002
+#: A cold plan at 40 m [s].
+COLD_PLAN_GOAL_S = 0.5
+#: The robust controller's step, median, planning excluded [us].
+STEP_GOAL_US = 50.0
+DISTANCES = (1.0, 20.0, 40.0)
+
+
+def planning(quick: bool) -> dict:
+    if optional("casadi") is None:
+        return {"missing": "CasADi is not installed (pip install '.[plan]')"}
+    import gsmpc
+    from gsmpc.control.tracking import tracking_gains
+    from gsmpc.control.trajectory import PlanCache, PlanSettings, plan_move
+
+    out: dict = {"gains": {}, "robust": {}}
+    with tempfile.TemporaryDirectory() as tmp:
+        cache = PlanCache(Path(tmp))
+        for d in DISTANCES:
+            plan = cache.get(d)  # planned here, then read back as a cached plan
+            plan = cache.get(d)
+            tracking_gains(plan)  # the process's first call (imports, the DARE) is not the loop's
+            times = []
+            for _ in range(3 if quick else 10):
+                t0 = time.perf_counter()
+                tracking_gains(plan)
+                times.append(time.perf_counter() - t0)
+            out["gains"][f"{d:g}"] = {"steps": plan.n, "median_s": float(np.median(times)), "min_s": float(np.min(times))}
+    t0 = time.perf_counter()
+    plan = plan_move(40.0, gsmpc.PARAMS, PlanSettings())
+    out["cold_40"] = {"seconds": time.perf_counter() - t0, "steps": plan.n}
+    base = gsmpc.get_scenario("pulse_xd20")
+    for label, plant in (("model", ()), ("M x 1.19", (("M", 1.189207115002721),))):
+        sc = replace(base, plant=plant) if plant else base
+        cfg = gsmpc.ControllerConfig(kind="robust", mpc=gsmpc.MPCSettings(solver="daqp"))
+        ctrl = gsmpc.Controller(cfg)
+        res = gsmpc.run_case(sc, "D", gsmpc.make_plant("mujoco", sc.plant_params), ctrl)
+        st = np.asarray(res.trace["solve_time"]) * 1e6
+        pt = np.asarray(res.trace["plan_time"])
+        out["robust"][label] = {"median_us": float(np.median(st)), "p90_us": float(np.percentile(st, 90)),
+                                "plan_time_s": float(pt.sum()), "passed": res.passed,
+                                "settle_time": res.metrics["settle_time"]}
+    return out
+
+
+def planning_goals(r, row) -> list[dict]:
+    """The section's goals as ``row(goal, value, limit, ok, detail)`` gives them."""
+    if not r:
+        return []
+    if "missing" in r:
+        return [row("planning goals", None, None, None, r["missing"])]
+    g = []
+    for d, v in r["gains"].items():
+        g.append(row(f"#22.3 a cached plan's gains <= {GAINS_GOAL_S * 1e3:g} ms ({d} m, {v['steps']} steps)",
+                     v["median_s"] * 1e3, GAINS_GOAL_S * 1e3, v["median_s"] <= GAINS_GOAL_S))
+    c = r["cold_40"]
+    g.append(row(f"#22.3 a cold plan at 40 m <= {COLD_PLAN_GOAL_S:g} s", c["seconds"], COLD_PLAN_GOAL_S,
+                 c["seconds"] <= COLD_PLAN_GOAL_S, f"{c['steps']} steps"))
+    for label, v in r["robust"].items():
+        g.append(row(f"#20 robust step median <= {STEP_GOAL_US:g} us, planning excluded (pulse_xd20 D, {label})",
+                     v["median_us"], STEP_GOAL_US, v["median_us"] <= STEP_GOAL_US,
+                     f"p90 {v['p90_us']:.0f} us; planning {v['plan_time_s']:.2f} s over the run; "
+                     f"passed {v['passed']}, settled {v['settle_time']:.2f} s"))
+    return g
+
+
+def planning_report(r) -> list[str]:
+    if not r:
+        return []
+    if "missing" in r:
+        return ["10. Planning: " + r["missing"], ""]
+    out = ["10. Planning: a cached plan's TV-LQR gains, a cold 40 m plan, the robust controller's step",
+           "   gains [ms], median / min: " + "; ".join(f"{d} m ({v['steps']} steps) {v['median_s'] * 1e3:.2f} / "
+                                                    f"{v['min_s'] * 1e3:.2f}" for d, v in r["gains"].items()),
+           f"   cold plan at 40 m: {r['cold_40']['seconds']:.2f} s ({r['cold_40']['steps']} steps)"]
+    for label, v in r["robust"].items():
+        out.append(f"   robust, pulse_xd20 D, {label}: step median {v['median_us']:.1f} us, p90 {v['p90_us']:.1f} us; "
+                   f"planning {v['plan_time_s']:.2f} s; passed {v['passed']}")
+    return out + [""]
