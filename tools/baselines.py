@@ -280,7 +280,8 @@ def render(data: dict) -> None:
                   "settings, Table 1 in the controller). The map and the region come from the sweeps "
                   "`eta_M` and `roa_circle` (docs/robustness.md; their datasets given by `--sweeps`); \"falls "
                   "where another stands\" counts the map's cells where this controller drops the pole and "
-                  "another controller of the map keeps it. Exact state (the estimator of each row: none).", ""]
+                  "another controller of the map keeps it; \"-\": not in that sweep (the NMPCs cost minutes a run there). "
+                  "Exact state (the estimator of each row: none).", ""]
         lines += robustness_table(results, data.get("sweeps", {}))
         lines.append("")
     if lim:
