@@ -113,7 +113,7 @@ class ParameterRLS:
     def __init__(self, Ts: float, p: Params = PARAMS, settings: AdaptationSettings = AdaptationSettings()):
         self.Ts, self.model, self.settings = float(Ts), p, settings
         s = settings
-        # P is the covariance over noise^2 (plain floats: a 3 x 3 update per control step)
+        # P is the covariance over noise^2 (``_fuse``: its six entries as plain floats)
         self.P0 = ((s.prior_M * p.M) ** 2 / s.noise ** 2, (s.prior_eta * p.eta) ** 2 / s.noise ** 2,
                    s.prior_d ** 2 / s.noise ** 2)
         self._trust2 = ((s.trust * p.M / s.noise) ** 2, (s.trust * p.eta / s.noise) ** 2)
@@ -123,9 +123,9 @@ class ParameterRLS:
 
     def reset(self) -> None:
         p = self.model
-        self.theta = [p.M, p.eta, 0.0]
+        self.theta = (p.M, p.eta, 0.0)
         a, b, c = self.P0
-        self.P = [[a, 0.0, 0.0], [0.0, b, 0.0], [0.0, 0.0, c]]
+        self.P = (a, 0.0, 0.0, b, 0.0, c)
         self.n = 0
 
     def update(self, X_prev, u: float, X) -> None:
@@ -151,47 +151,51 @@ class ParameterRLS:
         self._fuse(y, dd, (x2 - x0) / 2.0)
 
     def _fuse(self, y: float, f0: float, f1: float) -> None:
-        """The Kalman update of [M, eta, d] with y = f0 M + f1 eta + T_s d."""
+        """The Kalman update of [M, eta, d] with y = f0 M + f1 eta + T_s d. P is kept as its six
+        distinct entries (p00, p01, p02, p11, p12, p22): plain floats, no allocation but the result."""
         Ts = self.Ts
-        P, t = self.P, self.theta
-        Q = self.Q
-        P[0][0] += Q[0]  # the random walk: the parameters may have moved since the last period
-        P[1][1] += Q[1]
-        P[2][2] += Q[2]
-        q0 = P[0][0] * f0 + P[0][1] * f1 + P[0][2] * Ts
-        q1 = P[1][0] * f0 + P[1][1] * f1 + P[1][2] * Ts
-        q2 = P[2][0] * f0 + P[2][1] * f1 + P[2][2] * Ts
+        p00, p01, p02, p11, p12, p22 = self.P
+        Q0, Q1, Q2 = self.Q
+        p00 += Q0  # the random walk: the parameters may have moved since the last period
+        p11 += Q1
+        p22 += Q2
+        q0 = p00 * f0 + p01 * f1 + p02 * Ts
+        q1 = p01 * f0 + p11 * f1 + p12 * Ts
+        q2 = p02 * f0 + p12 * f1 + p22 * Ts
         den = 1.0 + f0 * q0 + f1 * q1 + Ts * q2
-        err = (y - f0 * t[0] - f1 * t[1] - Ts * t[2]) / den
-        self.theta = [t[0] + q0 * err, t[1] + q1 * err, t[2] + q2 * err]
+        t0, t1, t2 = self.theta
+        err = (y - f0 * t0 - f1 * t1 - Ts * t2) / den
+        self.theta = (t0 + q0 * err, t1 + q1 * err, t2 + q2 * err)
         # P <- P - q q' / den, then no wind-up: no direction's variance above its prior (at
         # rest only d is excited), by scaling rows and columns: P_ij s_i s_j
         c = 1.0 / den
-        a00 = P[0][0] - q0 * q0 * c
-        a11 = P[1][1] - q1 * q1 * c
-        a22 = P[2][2] - q2 * q2 * c
-        a01 = P[0][1] - q0 * q1 * c
-        a02 = P[0][2] - q0 * q2 * c
-        a12 = P[1][2] - q1 * q2 * c
+        a00 = p00 - q0 * q0 * c
+        a11 = p11 - q1 * q1 * c
+        a22 = p22 - q2 * q2 * c
         P0 = self.P0
         s0 = 1.0 if a00 <= P0[0] else math.sqrt(P0[0] / a00)
         s1 = 1.0 if a11 <= P0[1] else math.sqrt(P0[1] / a11)
         s2 = 1.0 if a22 <= P0[2] else math.sqrt(P0[2] / a22)
-        a01, a02, a12 = a01 * s0 * s1, a02 * s0 * s2, a12 * s1 * s2
-        self.P = [[a00 * s0 * s0, a01, a02], [a01, a11 * s1 * s1, a12], [a02, a12, a22 * s2 * s2]]
+        self.P = (a00 * s0 * s0, (p01 - q0 * q1 * c) * s0 * s1, (p02 - q0 * q2 * c) * s0 * s2, a11 * s1 * s1,
+                  (p12 - q1 * q2 * c) * s1 * s2, a22 * s2 * s2)
         self.n += 1
+
+    def covariance(self) -> np.ndarray:
+        """The covariance of [M, eta, d] (3 x 3) [kg^2, ...]."""
+        p00, p01, p02, p11, p12, p22 = self.P
+        return np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]]) * self.settings.noise ** 2
 
     def std(self) -> np.ndarray:
         """Standard deviations of [M, eta, d] [kg, kg/s, N]."""
-        return np.sqrt(np.diag(np.array(self.P))) * self.settings.noise
+        return np.sqrt(np.diag(self.covariance()))
 
     @property
     def trusted(self) -> bool:
-        return self.P[0][0] <= self._trust2[0] and self.P[1][1] <= self._trust2[1]
+        return self.P[0] <= self._trust2[0] and self.P[3] <= self._trust2[1]
 
     def raw(self) -> tuple[float, float, float]:
         """The estimate (M [kg], eta [kg/s], d [N]), unclamped."""
-        return float(self.theta[0]), float(self.theta[1]), float(self.theta[2])
+        return self.theta
 
     def params(self) -> Params:
         """The model with the estimated M and eta, each on the settings' grid and clamped."""
