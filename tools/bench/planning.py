@@ -91,8 +91,8 @@ def planning_report(r) -> list[str]:
     if not r:
         return []
     if "missing" in r:
-        return ["10. Planning: " + r["missing"], ""]
-    out = ["10. Planning: a cached plan's TV-LQR gains, a cold 40 m plan, the robust controller's step",
+        return ["11. Planning: " + r["missing"], ""]
+    out = ["11. Planning: a cached plan's TV-LQR gains, a cold 40 m plan, the robust controller's step",
            "   gains [ms], median / min: " + "; ".join(f"{d} m ({v['steps']} steps) {v['median_s'] * 1e3:.2f} / "
                                                     f"{v['min_s'] * 1e3:.2f}" for d, v in r["gains"].items()),
            f"   cold plan at 40 m: {r['cold_40']['seconds']:.2f} s ({r['cold_40']['steps']} steps)"]
