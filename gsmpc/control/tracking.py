@@ -16,7 +16,7 @@ from ..model.linearize import zoh_series
 from ..model.params import PARAMS, Params
 from .base import Controller, ControllerConfig, Decision
 from .gsmpc import GSMPC
-from .riccati import dlqr
+from .riccati import dlqr, tv_riccati
 from .trajectory import Plan, PlanCache, PlanSettings
 
 __all__ = ["TrackingSettings", "Tracking", "TRACKING_FIELDS", "TrackingGains", "tracking_gains", "upright_cost_to_go",
@@ -86,21 +86,11 @@ def tracking_gains(plan: Plan, s: TrackingSettings = TrackingSettings(), p: Para
     own model along the move: no single prestabilizing gain is used anywhere on it."""
     Q = np.diag(s.q)
     P = upright_cost_to_go(p, plan.Ts, tuple(s.q), float(s.r))
-    K = np.zeros((plan.n, 4))
-    Ps = np.zeros((plan.n, 4, 4))
     U = np.zeros((plan.n, 3))
     U[:, 0] = plan.u
     A, B = jacobians_along(plan.X[:plan.n], U, p)  # every step's model at once
     Ads, Bds = zoh_series(A, B[:, :, :1], plan.Ts)
-    r = float(s.r)
-    for k in range(plan.n - 1, -1, -1):
-        Ad, Bd = Ads[k], Bds[k]
-        BtP = Bd.T @ P
-        Kk = (BtP @ Ad) / (r + (BtP @ Bd).item())
-        P = Q + Ad.T @ P @ (Ad - Bd @ Kk)
-        P = (P + P.T) / 2
-        K[k] = Kk[0]
-        Ps[k] = P
+    K, Ps = tv_riccati(Ads, Bds[:, :, 0], Q, float(s.r), P)
     return TrackingGains(plan, K, Ps)
 
 
