@@ -4,7 +4,8 @@
   step of a move costs once the plan is cached (goal: a tenth of the 20 ms control period);
 - a cold plan at 40 m (goal 0.5 s; the planner's two IPOPT solves, no cache);
 - the robust controller's step (``solve_time``: planning and builds excluded, ``plan_time`` apart)
-  on pulse_xd20 case D, on the model and with the cart 19 % heavier (goal 50 us median).
+  on pulse_xd20 case D, on the model and with the cart 19 % heavier (goal 50 us median): the
+  second run of each in the process (the first warms DAQP's and the interpreter's caches).
 """
 
 from __future__ import annotations
@@ -57,7 +58,9 @@ def planning(quick: bool) -> dict:
         sc = replace(base, plant=plant) if plant else base
         cfg = gsmpc.ControllerConfig(kind="robust", mpc=gsmpc.MPCSettings(solver="daqp"))
         ctrl = gsmpc.Controller(cfg)
-        res = gsmpc.run_case(sc, "D", gsmpc.make_plant("mujoco", sc.plant_params), ctrl)
+        plant = gsmpc.make_plant("mujoco", sc.plant_params)
+        gsmpc.run_case(sc, "D", plant, ctrl)  # the process's first run warms its caches (the loop's second is timed)
+        res = gsmpc.run_case(sc, "D", plant, ctrl)
         st = np.asarray(res.trace["solve_time"]) * 1e6
         pt = np.asarray(res.trace["plan_time"])
         out["robust"][label] = {"median_us": float(np.median(st)), "p90_us": float(np.percentile(st, 90)),
