@@ -100,6 +100,35 @@ def test_the_local_cluster_has_single_threaded_worker_processes_that_hold_the_st
         assert local.dashboard_link.startswith("http://127.0.0.1:")
 
 
+def test_the_start_runs_in_a_named_daemon_thread_and_the_dashboard_on_a_free_port(monkeypatch):
+    """The start's own thread is named (thread dumps, py-spy) and a daemon (a Ctrl-C that ends the
+    command does not wait for a start still under way); the dashboard takes a free port, not
+    Dask's fixed 8787, so that two sweeps at once each have one."""
+    import distributed
+
+    seen = []
+    real = distributed.LocalCluster
+
+    class Recording(real):
+        def __init__(self, *args, **kw):
+            t = threading.current_thread()
+            seen.append((t.name, t.daemon, t is threading.main_thread()))
+            super().__init__(*args, **kw)
+
+    monkeypatch.setattr(distributed, "LocalCluster", Recording)
+    clusters = [local_cluster(0), local_cluster(0)]
+    try:
+        assert seen == [("gsmpc-cluster-start", True, False)] * 2
+        if dashboard_available():
+            ports = [int(c.dashboard_link.split(":")[2].split("/")[0]) for c in clusters]
+            assert 8787 not in ports and ports[0] != ports[1]
+        else:
+            assert [c.dashboard_link for c in clusters] == [None, None]
+    finally:
+        for c in clusters:
+            c.close()
+
+
 # -- an existing scheduler --------------------------------------------------------------------------
 
 def test_the_documented_timeout():
@@ -138,6 +167,22 @@ def test_a_peer_that_hangs_up_or_answers_garbage_is_not_a_scheduler():
             s.close()
         assert str(e.value).startswith(f"{address} is not a Dask scheduler that answers ({cause}")
         assert str(e.value).endswith(")") and len(str(e.value)) <= len(address) + 45 + 200
+
+
+def test_an_error_without_a_message_is_named_alone(monkeypatch):
+    """A failure whose text is empty (a reset without a message) is named by its type alone, not
+    "ConnectionResetError: "."""
+    import distributed.comm
+
+    async def reset(*args, **kw):
+        raise ConnectionResetError()
+
+    monkeypatch.setattr(distributed.comm, "connect", reset)
+    address = free_address()
+    with pytest.raises(SchedulerError) as e:
+        check_scheduler(address, timeout=0.5)
+    assert str(e.value) == f"{address} is not a Dask scheduler that answers (ConnectionResetError)"
+    assert e.value.__cause__ is None and e.value.__suppress_context__
 
 
 def test_a_long_cause_is_cut_to_200_characters():
