@@ -50,9 +50,17 @@ def write(tmp_path, text=ONE, name="s.toml"):
 
 
 class Flushed(io.StringIO):
-    """A stream that keeps what it held at its last flush."""
+    """A stream that keeps what it held at its last flush, and each line that more output followed
+    before a flush (``late``: a line not flushed as it was written)."""
 
     flushed = ""
+    late: tuple = ()
+
+    def write(self, s):
+        pending = self.getvalue()[len(self.flushed):]
+        if pending.endswith("\n"):  # a whole line, then more output without a flush
+            self.late = (*self.late, pending)
+        return super().write(s)
 
     def flush(self):
         self.flushed = self.getvalue()
@@ -74,10 +82,12 @@ class CapFlush:
     def readouterr(self):
         err, out = self.err.getvalue(), self.out.getvalue()
         assert self.err.flushed == err, "a line on stderr was not flushed"
+        assert self.err.late == (), f"lines on stderr not flushed before the next: {self.err.late}"
         for s in (self.out, self.err):
             s.seek(0)
             s.truncate()
         self.err.flushed = ""
+        self.err.late = ()
         return type("Captured", (), {"out": out, "err": err})
 
 
@@ -100,6 +110,7 @@ def done(tmp_path_factory):
     with contextlib.redirect_stderr(err):
         code = main([str(spec), "--out", str(tmp / "out"), "--workers", "1", "--quiet"])
     assert err.flushed == err.getvalue(), "a line on stderr was not flushed"
+    assert err.late == (), f"lines on stderr not flushed before the next: {err.late}"
     return code, err.getvalue(), dataset.dataset_path(tmp / "out", "one"), load_sweep(spec)
 
 
@@ -369,6 +380,26 @@ def test_progress_off_a_terminal_is_a_line_per_tenth(capflush):
     p.stop()
 
 
+def test_progress_lines_come_at_each_tenth_exactly(capflush):
+    """Of 101 runs, 10 are 9.9 %: no line; 20 are 19.8 %, past the first tenth: a line, and the
+    next is due at 20 %, which 21 runs (20.8 %) pass."""
+    capflush.start()
+    p = cli._Progress(quiet=False)
+    for done in (10, 20, 21):
+        p.update(done, 101)
+    lines = capflush.readouterr().err.splitlines()
+    assert [ln.split(" (")[0] for ln in lines] == ["gsmpc.sweep: 20/101 runs", "gsmpc.sweep: 21/101 runs"]
+    assert p.next_pct == 30
+
+
+def test_progress_lines_say_the_time_since_the_start(capflush):
+    capflush.start()
+    p = cli._Progress(quiet=False)
+    p.t0 = time.perf_counter() - 42.2  # started 42 s ago
+    p.update(5, 10)
+    assert capflush.readouterr().err == "gsmpc.sweep: 5/10 runs (42 s)\n"
+
+
 class Terminal(io.StringIO):
     def isatty(self):
         return True
@@ -427,11 +458,14 @@ def test_the_summary_counts_the_rows_of_each_controller(tmp_path):
                          "      single: 1 rows, 1 fell, 0 passed the study's criteria"]
 
 
-def test_building_the_points_is_said(capflush):
+def test_building_the_points_is_said(capflush, monkeypatch):
     capflush.start()
     cli._building_points(2000, 20000)
     line = capflush.readouterr().err
     assert line.startswith("gsmpc.sweep: building the points: 2000/20000 (") and line.endswith(" s)\n")
+    monkeypatch.setattr(cli, "_T_START", time.perf_counter() - 42.2)  # the command started 42 s ago
+    cli._building_points(3000, 20000)
+    assert capflush.readouterr().err == "gsmpc.sweep: building the points: 3000/20000 (42 s)\n"
 
 
 # -- the parsers ------------------------------------------------------------------------------------
@@ -510,6 +544,25 @@ def test_plot_refuses_a_bad_axis_or_dataset_with_exit_2(done, tmp_path, capflush
     assert main(["plot", str(tmp_path / "none.parquet")]) == 2
     assert errors(capflush.readouterr().err) == [
         f"gsmpc.sweep: error: {tmp_path / 'none.parquet'}: no such sweep dataset (a folder OUT/NAME.parquet)"]
+
+
+def test_plot_passes_both_axes_on(tmp_path, capflush):
+    """A dataset of two axes (written here, no cluster): --x and --y reach the figure; a --y that
+    is not an axis is refused by name."""
+    capflush.start()
+    root = dataset.dataset_path(tmp_path / "out", "two")
+    metrics = {k: (False if t == "bool" else "none" if t == "string" else 1.0)
+               for k, (t, _, _) in dataset.METRICS.items()}
+    axes = {"plant.M": "float64", "plant.m": "float64"}
+    dataset.write_part(root, "gsmpc", [{**metrics, "plant.M": M, "plant.m": m} for M in (1.0, 2.0) for m in (0.5, 1.0)],
+                       axes)
+    dataset.write_meta(root, {"name": "two", "axes": axes, "controllers": ["gsmpc"]})
+    assert main(["plot", str(root), "--kind", "heatmap", "--x", "plant.m", "--y", "nope"]) == 2
+    assert errors(capflush.readouterr().err) == [
+        f"gsmpc.sweep: error: --y 'nope' is not an axis of {root}; axes: plant.M, plant.m"]
+    assert main(["plot", str(root), "--kind", "heatmap", "--x", "plant.m", "--y", "plant.M", "--out",
+                 str(tmp_path)]) == 0
+    assert capflush.readouterr().out == f"{tmp_path / 'two-heatmap.png'}\n"
 
 
 def test_main_reads_sys_argv_by_default(tmp_path, capflush, monkeypatch):
