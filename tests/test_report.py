@@ -21,6 +21,7 @@ import pytest
 from gsmpc.cli import main as sim_main
 from gsmpc.report import main as report_main
 from gsmpc.report import report_html, write_report
+from sweep_util import ETA, sweep_file
 
 
 def test_every_study_run_writes_the_report(tmp_path):
@@ -61,22 +62,7 @@ def test_text_is_escaped(tmp_path):
 
 # -- in Chromium (the viewer suite) -------------------------------------------------------------
 
-SWEEP = """
-[sweep]
-name = "tiny"
-scenario = "pulse_xd1"
-case = "A"
-controllers = ["gsmpc", "lqr"]
-set = { duration = 2.0 }
-
-[[sweep.axis]]
-key = "plant.eta"
-values = [5.0, 10.0]
-
-[[sweep.axis]]
-key = "initial.theta"
-values = [-0.2, 0.2]
-"""
+SWEEP = sweep_file("tiny", [ETA, ("initial.theta", "values = [-0.2, 0.2]")], controllers=("gsmpc", "lqr"))
 
 
 @pytest.fixture(scope="module")

@@ -28,6 +28,7 @@ from gsmpc.logs.files import WriteError  # noqa: E402
 from gsmpc.sweep import dataset  # noqa: E402
 from gsmpc.sweep.engine import run_sweep  # noqa: E402
 from gsmpc.sweep.spec import load_sweep  # noqa: E402
+from sweep_util import BASE, seed_sweep  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -283,25 +284,7 @@ def test_the_lock_dies_with_its_process(tmp_path):
         pass
 
 
-BASE = """
-[[scenario]]
-name = "base"
-x_d = 1.0
-"""
-
-CONCURRENT = """
-[sweep]
-name = "ds"
-scenario = "base"
-scenario_file = "base.toml"
-case = "A"
-controllers = ["gsmpc", "single"]
-set = { duration = 0.5 }
-
-[[sweep.axis]]
-key = "seed"
-grid = { start = 0, stop = 39, num = 40 }
-"""
+CONCURRENT = seed_sweep(40)
 
 
 def keys_of(root: Path) -> list:

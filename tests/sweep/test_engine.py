@@ -51,51 +51,17 @@ from gsmpc.sweep.cluster import child_pids  # noqa: E402
 from gsmpc.sweep.engine import (WORKER_CACHE, Batch, batch_size, options, plan, row_of, run_batch,  # noqa: E402
                                 run_one, run_sweep)
 from gsmpc.sweep.spec import load_sweep, parse_sweep  # noqa: E402
+from sweep_util import BASE, SMALL, SMALL_ROWS, seed_sweep  # noqa: E402
 
 STIFF = PARAMS.replace(eta=1e12)  # eta / M = 1e12 1/s: RK4 at 1 ms diverges in its first step
 
 TILTED = Scenario("tilted", 0.0, cases=("A",), duration=2.0, initial=(0.0, 0.0, 0.3, 0.0))
 
-# 2 s runs: short, but long enough for a tilted start to either settle or fall.
-SMALL = """
-[sweep]
-name = "small"
-scenario = "pulse_xd1"
-case = "A"
-controllers = ["gsmpc", "single"]
-set = { duration = 2.0 }
-
-[[sweep.axis]]
-key = "plant.eta"
-values = [5.0, 10.0]
-
-[[sweep.axis]]
-key = "initial.theta"
-grid = { start = -0.3, stop = 0.3, num = 3 }
-"""
-SMALL_ROWS = 2 * 2 * 3
 #: The dataset's wall-clock columns: they differ between two runs of the same case.
 WALL_CLOCK = ("wall_time", "step_time_median")
 
 #: A sweep on a scenario file of its own (0.5 s runs): what the dataset tests replace and resume.
-BASE = """
-[[scenario]]
-name = "base"
-x_d = 1.0
-"""
-SPEC = """
-[sweep]
-name = "ds"
-scenario = "base"
-scenario_file = "base.toml"
-case = "A"
-controllers = ["gsmpc", "single"]
-set = { duration = 0.5 }
-
-[[sweep.axis]]
-key = "seed"
-grid = { start = 0, stop = 5, num = 6 }
-"""
+SPEC = seed_sweep(6)
 ROWS = 6 * 2
 
 

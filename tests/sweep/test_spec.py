@@ -10,25 +10,7 @@ pytest.importorskip("pyarrow", reason="the sweep extra is not installed: pip ins
 from gsmpc.control.base import CONTROLLERS  # noqa: E402
 from gsmpc.sweep.cli import main  # noqa: E402
 from gsmpc.sweep.spec import SweepFileError, load_sweep, shipped_sweeps  # noqa: E402
-
-
-# 2 s runs: short, but long enough for a tilted start to either settle or fall.
-SMALL = """
-[sweep]
-name = "small"
-scenario = "pulse_xd1"
-case = "A"
-controllers = ["gsmpc", "single"]
-set = { duration = 2.0 }
-
-[[sweep.axis]]
-key = "plant.eta"
-values = [5.0, 10.0]
-
-[[sweep.axis]]
-key = "initial.theta"
-grid = { start = -0.3, stop = 0.3, num = 3 }
-"""
+from sweep_util import SMALL  # noqa: E402
 
 
 def write(tmp_path, text, name="s.toml"):
