@@ -253,6 +253,98 @@ def test_more_workers_than_cores_are_capped_and_said(tmp_path, capflush):
         assert "note:" not in capflush.readouterr().err
 
 
+# -- what reaches the engine (its run_sweep replaced: no cluster) ------------------------------------
+
+@pytest.fixture
+def engine_calls(monkeypatch):
+    """run_sweep replaced by one that records its arguments and returns a result of 2 rows (or
+    raises ``calls.raises``)."""
+    from gsmpc.sweep import engine
+
+    calls = []
+
+    def record(spec, out, scheduler, workers, resume, stop, on_start, on_batch, batch, flush_seconds):
+        calls.append({"spec": spec, "out": out, "scheduler": scheduler, "workers": workers, "resume": resume,
+                      "stop": stop, "on_start": on_start, "on_batch": on_batch, "batch": batch,
+                      "flush": flush_seconds})
+        if getattr(record, "raises", None) is not None:
+            raise record.raises
+        return SweepResult(dataset.dataset_path(out, spec.name), written=2, total=2, wall=0.5,
+                           stopped=getattr(record, "stopped", False))
+
+    monkeypatch.setattr(engine, "run_sweep", record)
+    record.calls = calls
+    return record
+
+
+def test_the_options_reach_the_engine(tmp_path, capflush, engine_calls):
+    capflush.start()
+    spec = write(tmp_path)
+    assert main([str(spec), "--out", str(tmp_path / "o"), "--workers", "1", "--resume", "--batch", "3",
+                 "--flush", "2.5", "--quiet"]) == 0
+    assert main([str(spec), "--scheduler", "tcp://h:1", "--workers", str((os.cpu_count() or 1) + 3)]) == 0
+    from gsmpc.study.loop import StopToken
+    from gsmpc.sweep.engine import FLUSH_SECONDS
+
+    given, default = engine_calls.calls
+    assert given["spec"] == load_sweep(spec) and given["out"] == tmp_path / "o"
+    assert (given["scheduler"], given["workers"], given["resume"], given["batch"], given["flush"]) == (
+        None, 1, True, 3, 2.5)
+    assert (default["out"], default["scheduler"], default["workers"], default["resume"], default["batch"],
+            default["flush"]) == (Path("runs") / "sweeps", "tcp://h:1", (os.cpu_count() or 1) + 3, False, None,
+                                  FLUSH_SECONDS)
+    for call, quiet in ((given, True), (default, False)):
+        assert isinstance(call["stop"], StopToken) and not call["stop"].is_set()
+        progress = call["on_start"].__self__
+        assert isinstance(progress, cli._Progress) and progress.quiet is quiet
+        assert call["on_start"].__func__ is cli._Progress.start
+        assert call["on_batch"].__self__ is progress and call["on_batch"].__func__ is cli._Progress.update
+    assert given["stop"] is not default["stop"]
+    err = capflush.readouterr().err.splitlines()
+    assert err[0] == "gsmpc.sweep: one: 2 point(s) x 1 controller(s) (gsmpc) on pulse_xd1 case A"
+    assert err[1] == f"gsmpc.sweep: 2 row(s) written in 0.5 s -> {dataset.dataset_path(tmp_path / 'o', 'one')}"
+
+
+def test_a_run_stopped_without_a_signal_here_exits_130(tmp_path, capflush, engine_calls):
+    """A run that says it was stopped (a KeyboardInterrupt in a helper) but no signal reached the
+    command: 128 + SIGINT."""
+    capflush.start()
+    engine_calls.stopped = True
+    assert main([str(write(tmp_path)), "--out", str(tmp_path / "o"), "--quiet"]) == 128 + signal.SIGINT
+
+
+@pytest.mark.parametrize("error, code, message", [
+    (OSError("disk full"), 1, "disk full"),
+    (dataset.DatasetMismatch("another sweep"), 2, "another sweep"),
+    (dataset.DatasetBusy("held"), 1, "held"),
+])
+def test_each_failure_of_the_engine_exits_with_its_status_and_stops_the_bar(tmp_path, monkeypatch, engine_calls,
+                                                                           error, code, message):
+    term = Terminal()
+    monkeypatch.setattr(sys, "stderr", term)
+    bars = []
+    real_start = cli._Progress.start
+
+    def start(self, info):
+        real_start(self, info)
+        bars.append(self.bar)
+
+    monkeypatch.setattr(cli._Progress, "start", start)
+
+    def failing(*args):
+        engine_calls(*args)
+        args[6]({"workers": 1, "scheduler": "tcp://h:1", "dashboard": None, "todo": 2, "batches": 1, "skipped": 0})
+        raise error
+
+    from gsmpc.sweep import engine
+
+    monkeypatch.setattr(engine, "run_sweep", failing)
+    assert main([str(write(tmp_path)), "--out", str(tmp_path / "o")]) == code
+    (bar,) = bars
+    assert bar is not None and not bar.live.is_started  # stopped: the terminal's cursor is back
+    assert f"gsmpc.sweep: error: {message}\n" in term.getvalue()
+
+
 # -- 128 + N: a signal ---------------------------------------------------------------------------------
 
 def test_a_signal_stops_the_sweep_with_128_plus_its_number(tmp_path, capflush):
