@@ -756,6 +756,8 @@ def test_a_dask_scheduler_and_two_dask_workers_give_the_same_rows(small, tmp_pat
     (("stop = 5, num = 6", "stop = 15, num = 6"), "the points (6 each, but not the same values)"),
     (('controllers = ["gsmpc", "single"]', 'controllers = ["gsmpc"]'), "the controllers (gsmpc, single there, "
                                                                          "gsmpc here)"),
+    (('controllers = ["gsmpc", "single"]', 'controllers = ["lqr", "gsmpc"]'), "the controllers (gsmpc, single "
+                                                                                "there, gsmpc, lqr here)"),
     (("x_d = 1.0", "x_d = 3.0"), "the contents of the base scenario 'base' (its scenario file was edited, or a "
                                  "shipped scenario changed)"),
     (("duration = 0.5", "duration = 0.6"), "the settings sweep.set ({'duration': 0.5} there, {'duration': 0.6} here)"),
@@ -810,6 +812,10 @@ def test_resume_refuses_other_axis_types_or_columns(finished, tmp_path):
     with pytest.raises(dataset.DatasetMismatch) as e:
         engine._check_resumable(root, spec)
     assert f"the columns (fell, settle_time there, {', '.join(dataset.METRICS)} here) differ" in str(e.value)
+    dataset.write_meta(root, {k: v for k, v in meta.items() if k != "metrics"})  # no columns at all
+    with pytest.raises(dataset.DatasetMismatch) as e:
+        engine._check_resumable(root, spec)
+    assert f"holds a different sweep: the columns ( there, {', '.join(dataset.METRICS)} here) differ;" in str(e.value)
     dataset.write_meta(root, meta)
     assert engine._check_resumable(root, spec) is True
     assert engine._check_resumable(tmp_path / "none.parquet", spec) is False
