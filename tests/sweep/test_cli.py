@@ -305,6 +305,26 @@ def test_the_options_reach_the_engine(tmp_path, capflush, engine_calls):
     assert err[1] == f"gsmpc.sweep: 2 row(s) written in 0.5 s -> {dataset.dataset_path(tmp_path / 'o', 'one')}"
 
 
+def test_a_big_sweep_says_how_its_points_are_built(tmp_path, capflush, engine_calls, monkeypatch):
+    """From PROGRESS_POINTS points on, building them is said every tenth (here from 2 points)."""
+    from gsmpc.sweep import spec
+
+    capflush.start()
+    monkeypatch.setattr(spec, "PROGRESS_POINTS", 2)
+    assert main([str(write(tmp_path)), "--out", str(tmp_path / "o"), "--quiet"]) == 0
+    built = [ln.split(" (")[0] for ln in capflush.readouterr().err.splitlines() if "building the points" in ln]
+    assert built == ["gsmpc.sweep: building the points: 0/2", "gsmpc.sweep: building the points: 1/2"]
+
+
+def test_where_the_cores_are_unknown_one_is_assumed(tmp_path, capflush, engine_calls, monkeypatch):
+    capflush.start()
+    monkeypatch.setattr(os, "cpu_count", lambda: None)
+    assert main([str(write(tmp_path)), "--out", str(tmp_path / "o"), "--workers", "2", "--quiet"]) == 0
+    assert ("gsmpc.sweep: note: --workers 2 is more than the 1 cores here: using 1"
+            in capflush.readouterr().err.splitlines())
+    assert engine_calls.calls[0]["workers"] == 1
+
+
 def test_a_run_stopped_without_a_signal_here_exits_130(tmp_path, capflush, engine_calls):
     """A run that says it was stopped (a KeyboardInterrupt in a helper) but no signal reached the
     command: 128 + SIGINT."""

@@ -236,6 +236,33 @@ def test_the_connectors_log_is_quiet_and_restored(silent):
     assert all(lv >= logging.CRITICAL for lv in seen), seen
 
 
+def test_the_connector_logs_at_critical_only_while_it_checks():
+    """While the peer is contacted, Dask's loggers ("distributed" and below) let only CRITICAL
+    through; the level set before is back after."""
+    log = logging.getLogger("distributed")
+    log.setLevel(logging.INFO)
+    seen = []
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    s.listen(1)
+
+    def serve():
+        c, _ = s.accept()
+        seen.append(logging.getLogger("distributed.comm").getEffectiveLevel())  # as the connector sees it
+        c.close()
+
+    t = threading.Thread(target=serve, daemon=True)
+    t.start()
+    try:
+        with pytest.raises(SchedulerError):
+            check_scheduler(f"tcp://127.0.0.1:{s.getsockname()[1]}", timeout=2.0)
+        t.join(5)
+        assert seen == [logging.CRITICAL] and log.level == logging.INFO
+    finally:
+        s.close()
+        log.setLevel(logging.NOTSET)
+
+
 def test_a_scheduler_is_one_and_a_worker_is_not(local):
     assert check_scheduler(local.scheduler_address) is True
     assert check_scheduler(local.scheduler_address, StopToken()) is True
