@@ -280,6 +280,19 @@ def test_run_one_runs_the_case_on_the_workshops_plant_and_controller():
     assert run_one(batch.runs[0], batch, cache)[1] == "none"  # the exact sensor
 
 
+def test_run_one_stops_a_falling_run_only_when_the_sweep_says_so():
+    """stop_on_fall (the sweep's default): a run that falls ends there; without it, it runs on to
+    its duration."""
+    spec = spec_of({"key": "initial.theta", "values": [1.2]}, controllers=["single"], set={"duration": 2.0})
+    (batch,) = plan(spec)
+    assert batch.stop_on_fall is True
+    cache = Workshop()
+    stopped, _ = run_one(batch.runs[0], batch, cache)
+    full, _ = run_one(batch.runs[0], dataclasses.replace(batch, stop_on_fall=False), cache)
+    assert stopped.metrics["fell"] and full.metrics["fell"]
+    assert stopped.metrics["duration"] < 1.5 and full.metrics["duration"] == pytest.approx(2.0, abs=1e-9)
+
+
 def test_a_batch_builds_each_plant_and_controller_once(tmp_path):
     spec = load_sweep(write(tmp_path, SMALL.replace("duration = 2.0", "duration = 0.2")))
     (batch,) = plan(spec, size=SMALL_ROWS)

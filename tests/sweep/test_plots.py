@@ -352,6 +352,16 @@ def test_lines_without_a_fall_have_no_crosses(tmp_path, drawn):
     assert str(e.value) == "'plant.M' is not an axis of x; axes: x_d"
 
 
+def test_lines_over_an_angle_axis_are_in_degrees(tmp_path, drawn):
+    """An angle axis (initial.theta) is drawn in degrees on x, as in the other figures."""
+    rows = [row(**{"initial.theta": math.radians(d), "peak_theta": math.radians(2 * d)}) for d in (20, -10)]
+    root = make(tmp_path, "th", {"initial.theta": "float64"}, {"gsmpc": rows})
+    plots.line(Results(root), metrics=("peak_theta",))
+    (fig,) = drawn
+    ((label, xs, ys),) = fig["panels"][0]["lines"]
+    assert label == "gsmpc" and xs.tolist() == pytest.approx([-10.0, 20.0]) and ys.tolist() == pytest.approx([-20.0, 40.0])
+
+
 # -- which figure, and the refusals ---------------------------------------------------------------
 
 def test_auto_picks_the_figure_of_the_axes(tmp_path, roa, drawn):
