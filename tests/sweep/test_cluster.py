@@ -12,6 +12,7 @@ import signal
 import socket
 import threading
 import time
+import warnings
 
 import pytest
 
@@ -100,7 +101,7 @@ def test_the_local_cluster_has_single_threaded_worker_processes_that_hold_the_st
         assert local.dashboard_link.startswith("http://127.0.0.1:")
 
 
-def test_the_start_runs_in_a_named_daemon_thread_and_the_dashboard_on_a_free_port(monkeypatch):
+def test_the_start_runs_in_a_named_daemon_thread_and_the_dashboard_on_a_free_port(local, monkeypatch):
     """The start's own thread is named (thread dumps, py-spy) and a daemon (a Ctrl-C that ends the
     command does not wait for a start still under way); the dashboard takes a free port, not
     Dask's fixed 8787, so that two sweeps at once each have one."""
@@ -116,14 +117,26 @@ def test_the_start_runs_in_a_named_daemon_thread_and_the_dashboard_on_a_free_por
             super().__init__(*args, **kw)
 
     monkeypatch.setattr(distributed, "LocalCluster", Recording)
-    clusters = [local_cluster(0), local_cluster(0)]
+    held = socket.socket()  # Dask's fixed port taken: a start that asked for it would say so and move
+    try:
+        held.bind(("", 8787))
+        held.listen(1)
+    except OSError:  # another process holds it: as good
+        pass
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            clusters = [local_cluster(0), local_cluster(0)]
+    finally:
+        held.close()
     try:
         assert seen == [("gsmpc-cluster-start", True, False)] * 2
-        if dashboard_available():
-            ports = [int(c.dashboard_link.split(":")[2].split("/")[0]) for c in clusters]
-            assert 8787 not in ports and ports[0] != ports[1]
+        assert not [w for w in caught if "8787" in str(w.message)], [str(w.message) for w in caught]
+        if dashboard_available():  # the fixture's cluster too: the first to start would get a fixed port
+            ports = [int(c.dashboard_link.split(":")[2].split("/")[0]) for c in (local, *clusters)]
+            assert 8787 not in ports and len(set(ports)) == 3
         else:
-            assert [c.dashboard_link for c in clusters] == [None, None]
+            assert [c.dashboard_link for c in (local, *clusters)] == [None, None, None]
     finally:
         for c in clusters:
             c.close()
