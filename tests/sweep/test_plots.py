@@ -181,6 +181,8 @@ def test_a_controller_that_never_settles_has_no_outline(tmp_path, drawn):
     (fig,) = drawn
     assert fig["panels"][1]["title"] == "lqr: settled 0/6"
     assert fig["panels"][2]["collections"] == 1 and fig["panels"][2]["legend"] == ["gsmpc", "lqr"]
+    # the one outline is gsmpc's, around the whole grid (it settled everywhere)
+    assert fig["panels"][2]["contours"] == [([0.5], [to_rgba("C0")], [2], [(-0.5, -0.5, 3.0, 2.0)])]
     assert fig["suptitle"] == "r"  # no description: the name
 
 
