@@ -26,6 +26,7 @@ from gsmpc.sweep import cli, dataset  # noqa: E402
 from gsmpc.sweep.cli import build_parser, build_plot_parser, main  # noqa: E402
 from gsmpc.sweep.engine import SweepResult  # noqa: E402
 from gsmpc.sweep.spec import load_sweep, shipped_sweeps  # noqa: E402
+from sweep_util import SMALL  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -323,6 +324,13 @@ def test_where_the_cores_are_unknown_one_is_assumed(tmp_path, capflush, engine_c
     assert ("gsmpc.sweep: note: --workers 2 is more than the 1 cores here: using 1"
             in capflush.readouterr().err.splitlines())
     assert engine_calls.calls[0]["workers"] == 1
+
+
+def test_the_plan_names_every_controller(tmp_path, capflush, engine_calls):
+    capflush.start()
+    assert main([str(write(tmp_path, SMALL)), "--out", str(tmp_path / "o"), "--quiet"]) == 0
+    assert capflush.readouterr().err.splitlines()[0] == (
+        "gsmpc.sweep: small: 6 point(s) x 2 controller(s) (gsmpc, single) on pulse_xd1 case A")
 
 
 def test_a_run_stopped_without_a_signal_here_exits_130(tmp_path, capflush, engine_calls):
