@@ -49,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "for N workers")
     p.add_argument("--resume", action="store_true", help="keep the rows already in the dataset and run the rest")
     p.add_argument("--batch", type=int, metavar="N", help="runs per task (default: sized to ~4 s of compute)")
-    p.add_argument("--flush", type=float, metavar="S", default=None,
+    p.add_argument("--flush", type=float, metavar="S",
                    help="write the finished rows every S seconds (default 10; 0: after every batch)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p

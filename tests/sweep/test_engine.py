@@ -358,6 +358,10 @@ def test_the_fingerprint_ignores_where_a_scenario_was_read_and_its_text():
     assert "source" not in d and "text" not in d and "figure" not in d and d["name"] == "pulse_xd1"
     assert d["seed"] == 0 and d["duration"] == 1.0
     assert engine._digest({"b": 1, "a": [1.5]}) == engine._digest({"a": [1.5], "b": 1})  # canonical JSON
+    # the canonical form datasets already written were fingerprinted with: sorted keys, no spaces
+    import hashlib
+
+    assert engine._digest({"b": 1, "a": [1.5]}) == hashlib.sha256(b'{"a":[1.5],"b":1}').hexdigest()
     assert engine._digest({"a": 1}) != engine._digest({"a": 2})
 
 
