@@ -401,6 +401,25 @@ def test_kill_children_waits_for_a_starting_thread():
     t.join()
 
 
+def test_kill_children_gives_a_start_5_seconds_by_default(monkeypatch):
+    """A start that does not end: the passes stop once 5 s of the clock (here a clock that moves
+    1 s per reading) have gone by."""
+    import types
+
+    clock = iter(range(100))
+    monkeypatch.setattr(cluster, "time", types.SimpleNamespace(monotonic=lambda: float(next(clock))))
+    done = threading.Event()
+    t = threading.Thread(target=done.wait, args=(30,))
+    t.start()
+    try:
+        kill_children(until=t)
+        assert next(clock) == 7  # the deadline's reading (0), then a pass at 1, ..., 5, and the last at 6 > 5
+        assert t.is_alive()
+    finally:
+        done.set()
+        t.join()
+
+
 def test_a_worker_leaves_the_terminals_process_group():
     with CTX.Pool(1) as pool:
         pid = pool.apply(leave_terminal_group)
