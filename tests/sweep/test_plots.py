@@ -3,6 +3,7 @@ cluster): what each figure shows (its cells, curves, titles, labels and ticks, r
 figure as it is saved), which figure ``auto`` draws, and each refusal by its message."""
 
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -155,7 +156,8 @@ def test_a_region_of_attraction_shows_each_runs_outcome(roa, saved):
     assert g["xticks"] == ["-11.5", "0", "11.5"] and g["yticks"] == ["-1", "1"]  # theta in degrees
     assert over["title"] == "settled region, outlined" and over["legend"] == ["gsmpc", "single"]
     assert over["collections"] >= 2 and over["images"] == []  # one outline per controller
-    assert over["xticks"] == g["xticks"]
+    assert over["xticks"] == g["xticks"] and (over["xlabel"], over["ylabel"], over["yticks"]) == (
+        g["xlabel"], g["ylabel"], g["yticks"])
     assert fig["legends"] == [["settled", "up, not settled", "fell"]]  # a sweep without a cart bound
     assert list(plots.OUTCOME_COLOURS) == ["settled", "up, not settled", "fell", "settled, cart beyond the bound"]
     # how it is drawn: the outcome colours cell by cell, each controller's settled region outlined
@@ -211,13 +213,16 @@ def test_a_heatmap_shows_the_share_that_fell_and_the_median_settle_time(tmp_path
     root = make(tmp_path, "h", HEAT_AXES, {
         "gsmpc": heat_rows(fell_at={(20.0, 1.0, 0), (20.0, 1.0, 1), (5.0, 0.5, 1)}),
         "single": heat_rows(settle=lambda e, m, s: 2.0 * (1 + s))})
-    assert plot_results(root, out=tmp_path / "figs") == [tmp_path / "figs" / "h-heatmap.png"]
+    with warnings.catch_warnings():  # a cell where no run settled: no "All-NaN slice" warning
+        warnings.simplefilter("error", RuntimeWarning)
+        assert plot_results(root, out=tmp_path / "figs") == [tmp_path / "figs" / "h-heatmap.png"]
     (fig,) = drawn
     assert fig["size"] == pytest.approx((3.6 * 2 + 1.2, 6.6)) and fig["suptitle"] == "h"
     fell_g, fell_s, settle_g, settle_s = [p for p in fig["panels"] if p["images"]]
     assert fell_g["title"] == "gsmpc: fell (2/6 cells)" and fell_s["title"] == "single: fell (0/6 cells)"
     (z, clim), = fell_g["images"]
     assert z.tolist() == [[0.5, 0.0, 0.0], [0.0, 0.0, 1.0]] and clim == (0.0, 1.0)  # Z[M, eta], seeds pooled
+    assert fell_s["images"][0][1] == (0.0, 1.0)  # the same 0..1 scale where none fell
     assert settle_g["title"] == "gsmpc: settle time (grey: never)"
     (z, clim), = settle_g["images"]
     # the median over the seeds that settled; NaN where none did
