@@ -231,6 +231,8 @@ def test_a_heatmap_shows_the_share_that_fell_and_the_median_settle_time(tmp_path
     assert settle_s["images"][0][0].tolist() == [[3.0] * 3] * 2 and settle_s["images"][0][1] == (0.0, 3.5)
     assert fell_g["xlabel"] == "eta [kg/s]" and fell_g["ylabel"] == "M [kg]"
     assert fell_g["xticks"] == ["5", "10", "20"] and fell_g["yticks"] == ["0.5", "1"]
+    axes_of = lambda p: (p["xlabel"], p["ylabel"], p["xticks"], p["yticks"])  # noqa: E731
+    assert axes_of(settle_g) == axes_of(settle_s) == axes_of(fell_s) == axes_of(fell_g)  # every panel's axes
     bars = [p for p in fig["panels"] if not p["images"]]
     assert [p["colorbar"] for p in bars] == [("share of runs that fell", "single: fell (0/6 cells)"),
                                              ("median settle time [s]", "single: settle time (grey: never)")]
