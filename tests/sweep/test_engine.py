@@ -365,6 +365,17 @@ def test_the_fingerprint_ignores_where_a_scenario_was_read_and_its_text():
     assert engine._digest({"a": 1}) != engine._digest({"a": 2})
 
 
+def test_the_keys_newer_than_the_fingerprint_are_left_out_at_their_defaults():
+    """allow_fall and cart_bound came after the fingerprint: at their defaults they are not in a
+    scenario's doc (a dataset fingerprinted before them still resumes); set, they are."""
+    a = spec_of({"key": "seed", "values": [0]})
+    plain = engine._scenario_doc(a.scenarios[0])
+    assert "allow_fall" not in plain and "cart_bound" not in plain
+    changed = engine._scenario_doc(dataclasses.replace(a.scenarios[0], allow_fall=True, cart_bound=2.0))
+    assert changed["allow_fall"] is True and changed["cart_bound"] == 2.0
+    assert {k: v for k, v in changed.items() if k not in ("allow_fall", "cart_bound")} == plain
+
+
 def test_the_sweeps_meta_file():
     spec = spec_of({"key": "seed", "values": [0, 1, 2]}, {"key": "x_d", "values": [1.0, 2.0]}, description="d")
     meta = engine._meta(spec, "tcp://h:1", 3, complete=True)
