@@ -365,6 +365,13 @@ def test_the_fingerprint_ignores_where_a_scenario_was_read_and_its_text():
     assert engine._digest({"a": 1}) != engine._digest({"a": 2})
 
 
+def test_the_fingerprints_points_are_compact_json():
+    """A point's text in the fingerprint is compact JSON of its values, in the axes' order (what
+    the datasets already written hold)."""
+    spec = spec_of({"key": "seed", "values": [3]}, {"key": "x_d", "values": [1.5]})
+    assert engine._fingerprint(spec)["points"] == engine._digest({"keys": ["seed", "x_d"], "points": ["[3,1.5]"]})
+
+
 def test_the_keys_newer_than_the_fingerprint_are_left_out_at_their_defaults():
     """allow_fall and cart_bound came after the fingerprint: at their defaults they are not in a
     scenario's doc (a dataset fingerprinted before them still resumes); set, they are."""
