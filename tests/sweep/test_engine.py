@@ -206,6 +206,11 @@ def test_plan_cuts_the_runs_into_batches_and_skips_the_rows_done():
     assert plan(spec, {dataset.row_key(c, p) for c in spec.controllers for p in spec.points}) == []
 
 
+def test_plan_sizes_its_batches_for_one_worker_by_default():
+    spec = spec_of({"key": "seed", "values": [0, 1, 2, 3]})  # 8 runs of 1 s: 4 batches per worker
+    assert [len(b.runs) for b in plan(spec)] == [len(b.runs) for b in plan(spec, workers=1)] == [2, 2, 2, 2]
+
+
 def test_plan_sizes_its_batches_by_the_longest_run_and_the_workers():
     spec = spec_of({"key": "duration", "values": [1.0, 30.0]}, {"key": "seed", "grid": {"start": 0, "stop": 99,
                                                                                        "num": 100}},
