@@ -26,6 +26,7 @@ from gsmpc.sweep import cli, dataset  # noqa: E402
 from gsmpc.sweep.cli import build_parser, build_plot_parser, main  # noqa: E402
 from gsmpc.sweep.engine import SweepResult  # noqa: E402
 from gsmpc.sweep.spec import load_sweep, shipped_sweeps  # noqa: E402
+from sweep_util import SMALL  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -50,9 +51,17 @@ def write(tmp_path, text=ONE, name="s.toml"):
 
 
 class Flushed(io.StringIO):
-    """A stream that keeps what it held at its last flush."""
+    """A stream that keeps what it held at its last flush, and each line that more output followed
+    before a flush (``late``: a line not flushed as it was written)."""
 
     flushed = ""
+    late: tuple = ()
+
+    def write(self, s):
+        pending = self.getvalue()[len(self.flushed):]
+        if pending.endswith("\n"):  # a whole line, then more output without a flush
+            self.late = (*self.late, pending)
+        return super().write(s)
 
     def flush(self):
         self.flushed = self.getvalue()
@@ -74,10 +83,12 @@ class CapFlush:
     def readouterr(self):
         err, out = self.err.getvalue(), self.out.getvalue()
         assert self.err.flushed == err, "a line on stderr was not flushed"
+        assert self.err.late == (), f"lines on stderr not flushed before the next: {self.err.late}"
         for s in (self.out, self.err):
             s.seek(0)
             s.truncate()
         self.err.flushed = ""
+        self.err.late = ()
         return type("Captured", (), {"out": out, "err": err})
 
 
@@ -100,6 +111,7 @@ def done(tmp_path_factory):
     with contextlib.redirect_stderr(err):
         code = main([str(spec), "--out", str(tmp / "out"), "--workers", "1", "--quiet"])
     assert err.flushed == err.getvalue(), "a line on stderr was not flushed"
+    assert err.late == (), f"lines on stderr not flushed before the next: {err.late}"
     return code, err.getvalue(), dataset.dataset_path(tmp / "out", "one"), load_sweep(spec)
 
 
@@ -242,6 +254,125 @@ def test_more_workers_than_cores_are_capped_and_said(tmp_path, capflush):
         assert "note:" not in capflush.readouterr().err
 
 
+# -- what reaches the engine (its run_sweep replaced: no cluster) ------------------------------------
+
+@pytest.fixture
+def engine_calls(monkeypatch):
+    """run_sweep replaced by one that records its arguments and returns a result of 2 rows (or
+    raises ``calls.raises``)."""
+    from gsmpc.sweep import engine
+
+    calls = []
+
+    def record(spec, out, scheduler, workers, resume, stop, on_start, on_batch, batch, flush_seconds):
+        calls.append({"spec": spec, "out": out, "scheduler": scheduler, "workers": workers, "resume": resume,
+                      "stop": stop, "on_start": on_start, "on_batch": on_batch, "batch": batch,
+                      "flush": flush_seconds})
+        if getattr(record, "raises", None) is not None:
+            raise record.raises
+        return SweepResult(dataset.dataset_path(out, spec.name), written=2, total=2, wall=0.5,
+                           stopped=getattr(record, "stopped", False))
+
+    monkeypatch.setattr(engine, "run_sweep", record)
+    record.calls = calls
+    return record
+
+
+def test_the_options_reach_the_engine(tmp_path, capflush, engine_calls):
+    capflush.start()
+    spec = write(tmp_path)
+    assert main([str(spec), "--out", str(tmp_path / "o"), "--workers", "1", "--resume", "--batch", "3",
+                 "--flush", "2.5", "--quiet"]) == 0
+    assert main([str(spec), "--scheduler", "tcp://h:1", "--workers", str((os.cpu_count() or 1) + 3)]) == 0
+    from gsmpc.study.loop import StopToken
+    from gsmpc.sweep.engine import FLUSH_SECONDS
+
+    given, default = engine_calls.calls
+    assert given["spec"] == load_sweep(spec) and given["out"] == tmp_path / "o"
+    assert (given["scheduler"], given["workers"], given["resume"], given["batch"], given["flush"]) == (
+        None, 1, True, 3, 2.5)
+    assert (default["out"], default["scheduler"], default["workers"], default["resume"], default["batch"],
+            default["flush"]) == (Path("runs") / "sweeps", "tcp://h:1", (os.cpu_count() or 1) + 3, False, None,
+                                  FLUSH_SECONDS)
+    for call, quiet in ((given, True), (default, False)):
+        assert isinstance(call["stop"], StopToken) and not call["stop"].is_set()
+        progress = call["on_start"].__self__
+        assert isinstance(progress, cli._Progress) and progress.quiet is quiet
+        assert call["on_start"].__func__ is cli._Progress.start
+        assert call["on_batch"].__self__ is progress and call["on_batch"].__func__ is cli._Progress.update
+    assert given["stop"] is not default["stop"]
+    err = capflush.readouterr().err.splitlines()
+    assert err[0] == "gsmpc.sweep: one: 2 point(s) x 1 controller(s) (gsmpc) on pulse_xd1 case A"
+    assert err[1] == f"gsmpc.sweep: 2 row(s) written in 0.5 s -> {dataset.dataset_path(tmp_path / 'o', 'one')}"
+
+
+def test_a_big_sweep_says_how_its_points_are_built(tmp_path, capflush, engine_calls, monkeypatch):
+    """From PROGRESS_POINTS points on, building them is said every tenth (here from 2 points)."""
+    from gsmpc.sweep import spec
+
+    capflush.start()
+    monkeypatch.setattr(spec, "PROGRESS_POINTS", 2)
+    assert main([str(write(tmp_path)), "--out", str(tmp_path / "o"), "--quiet"]) == 0
+    built = [ln.split(" (")[0] for ln in capflush.readouterr().err.splitlines() if "building the points" in ln]
+    assert built == ["gsmpc.sweep: building the points: 0/2", "gsmpc.sweep: building the points: 1/2"]
+
+
+def test_where_the_cores_are_unknown_one_is_assumed(tmp_path, capflush, engine_calls, monkeypatch):
+    capflush.start()
+    monkeypatch.setattr(os, "cpu_count", lambda: None)
+    assert main([str(write(tmp_path)), "--out", str(tmp_path / "o"), "--workers", "2", "--quiet"]) == 0
+    assert ("gsmpc.sweep: note: --workers 2 is more than the 1 cores here: using 1"
+            in capflush.readouterr().err.splitlines())
+    assert engine_calls.calls[0]["workers"] == 1
+
+
+def test_the_plan_names_every_controller(tmp_path, capflush, engine_calls):
+    capflush.start()
+    assert main([str(write(tmp_path, SMALL)), "--out", str(tmp_path / "o"), "--quiet"]) == 0
+    assert capflush.readouterr().err.splitlines()[0] == (
+        "gsmpc.sweep: small: 6 point(s) x 2 controller(s) (gsmpc, single) on pulse_xd1 case A")
+
+
+def test_a_run_stopped_without_a_signal_here_exits_130(tmp_path, capflush, engine_calls):
+    """A run that says it was stopped (a KeyboardInterrupt in a helper) but no signal reached the
+    command: 128 + SIGINT."""
+    capflush.start()
+    engine_calls.stopped = True
+    assert main([str(write(tmp_path)), "--out", str(tmp_path / "o"), "--quiet"]) == 128 + signal.SIGINT
+
+
+@pytest.mark.parametrize("error, code, message", [
+    (OSError("disk full"), 1, "disk full"),
+    (dataset.DatasetMismatch("another sweep"), 2, "another sweep"),
+    (dataset.DatasetBusy("held"), 1, "held"),
+])
+def test_each_failure_of_the_engine_exits_with_its_status_and_stops_the_bar(tmp_path, monkeypatch, engine_calls,
+                                                                           error, code, message):
+    term = Terminal()
+    monkeypatch.setattr(sys, "stderr", term)
+    bars = []
+    real_start = cli._Progress.start
+
+    def start(self, info):
+        real_start(self, info)
+        bars.append(self.bar)
+
+    monkeypatch.setattr(cli._Progress, "start", start)
+
+    def failing(*args):
+        engine_calls(*args)
+        args[6]({"workers": 1, "scheduler": "tcp://h:1", "dashboard": None, "todo": 2, "batches": 1, "skipped": 0})
+        raise error
+
+    from gsmpc.sweep import engine
+
+    monkeypatch.setattr(engine, "run_sweep", failing)
+    assert main([str(write(tmp_path)), "--out", str(tmp_path / "o")]) == code
+    (bar,) = bars
+    assert bar is not None and not bar.live.is_started  # stopped: the terminal's cursor is back
+    assert f"gsmpc.sweep: error: {message}\n" in term.getvalue()
+
+
 # -- 128 + N: a signal ---------------------------------------------------------------------------------
 
 def test_a_signal_stops_the_sweep_with_128_plus_its_number(tmp_path, capflush):
@@ -369,6 +500,26 @@ def test_progress_off_a_terminal_is_a_line_per_tenth(capflush):
     p.stop()
 
 
+def test_progress_lines_come_at_each_tenth_exactly(capflush):
+    """Of 101 runs, 10 are 9.9 %: no line; 20 are 19.8 %, past the first tenth: a line, and the
+    next is due at 20 %, which 21 runs (20.8 %) pass."""
+    capflush.start()
+    p = cli._Progress(quiet=False)
+    for done in (10, 20, 21):
+        p.update(done, 101)
+    lines = capflush.readouterr().err.splitlines()
+    assert [ln.split(" (")[0] for ln in lines] == ["gsmpc.sweep: 20/101 runs", "gsmpc.sweep: 21/101 runs"]
+    assert p.next_pct == 30
+
+
+def test_progress_lines_say_the_time_since_the_start(capflush):
+    capflush.start()
+    p = cli._Progress(quiet=False)
+    p.t0 = time.perf_counter() - 42.2  # started 42 s ago
+    p.update(5, 10)
+    assert capflush.readouterr().err == "gsmpc.sweep: 5/10 runs (42 s)\n"
+
+
 class Terminal(io.StringIO):
     def isatty(self):
         return True
@@ -427,11 +578,14 @@ def test_the_summary_counts_the_rows_of_each_controller(tmp_path):
                          "      single: 1 rows, 1 fell, 0 passed the study's criteria"]
 
 
-def test_building_the_points_is_said(capflush):
+def test_building_the_points_is_said(capflush, monkeypatch):
     capflush.start()
     cli._building_points(2000, 20000)
     line = capflush.readouterr().err
     assert line.startswith("gsmpc.sweep: building the points: 2000/20000 (") and line.endswith(" s)\n")
+    monkeypatch.setattr(cli, "_T_START", time.perf_counter() - 42.2)  # the command started 42 s ago
+    cli._building_points(3000, 20000)
+    assert capflush.readouterr().err == "gsmpc.sweep: building the points: 3000/20000 (42 s)\n"
 
 
 # -- the parsers ------------------------------------------------------------------------------------
@@ -510,6 +664,25 @@ def test_plot_refuses_a_bad_axis_or_dataset_with_exit_2(done, tmp_path, capflush
     assert main(["plot", str(tmp_path / "none.parquet")]) == 2
     assert errors(capflush.readouterr().err) == [
         f"gsmpc.sweep: error: {tmp_path / 'none.parquet'}: no such sweep dataset (a folder OUT/NAME.parquet)"]
+
+
+def test_plot_passes_both_axes_on(tmp_path, capflush):
+    """A dataset of two axes (written here, no cluster): --x and --y reach the figure; a --y that
+    is not an axis is refused by name."""
+    capflush.start()
+    root = dataset.dataset_path(tmp_path / "out", "two")
+    metrics = {k: (False if t == "bool" else "none" if t == "string" else 1.0)
+               for k, (t, _, _) in dataset.METRICS.items()}
+    axes = {"plant.M": "float64", "plant.m": "float64"}
+    dataset.write_part(root, "gsmpc", [{**metrics, "plant.M": M, "plant.m": m} for M in (1.0, 2.0) for m in (0.5, 1.0)],
+                       axes)
+    dataset.write_meta(root, {"name": "two", "axes": axes, "controllers": ["gsmpc"]})
+    assert main(["plot", str(root), "--kind", "heatmap", "--x", "plant.m", "--y", "nope"]) == 2
+    assert errors(capflush.readouterr().err) == [
+        f"gsmpc.sweep: error: --y 'nope' is not an axis of {root}; axes: plant.M, plant.m"]
+    assert main(["plot", str(root), "--kind", "heatmap", "--x", "plant.m", "--y", "plant.M", "--out",
+                 str(tmp_path)]) == 0
+    assert capflush.readouterr().out == f"{tmp_path / 'two-heatmap.png'}\n"
 
 
 def test_main_reads_sys_argv_by_default(tmp_path, capflush, monkeypatch):

@@ -12,6 +12,7 @@ import signal
 import socket
 import threading
 import time
+import warnings
 
 import pytest
 
@@ -100,6 +101,47 @@ def test_the_local_cluster_has_single_threaded_worker_processes_that_hold_the_st
         assert local.dashboard_link.startswith("http://127.0.0.1:")
 
 
+def test_the_start_runs_in_a_named_daemon_thread_and_the_dashboard_on_a_free_port(local, monkeypatch):
+    """The start's own thread is named (thread dumps, py-spy) and a daemon (a Ctrl-C that ends the
+    command does not wait for a start still under way); the dashboard takes a free port, not
+    Dask's fixed 8787, so that two sweeps at once each have one."""
+    import distributed
+
+    seen = []
+    real = distributed.LocalCluster
+
+    class Recording(real):
+        def __init__(self, *args, **kw):
+            t = threading.current_thread()
+            seen.append((t.name, t.daemon, t is threading.main_thread()))
+            super().__init__(*args, **kw)
+
+    monkeypatch.setattr(distributed, "LocalCluster", Recording)
+    held = socket.socket()  # Dask's fixed port taken: a start that asked for it would say so and move
+    try:
+        held.bind(("", 8787))
+        held.listen(1)
+    except OSError:  # another process holds it: as good
+        pass
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            clusters = [local_cluster(0), local_cluster(0)]
+    finally:
+        held.close()
+    try:
+        assert seen == [("gsmpc-cluster-start", True, False)] * 2
+        assert not [w for w in caught if "8787" in str(w.message)], [str(w.message) for w in caught]
+        if dashboard_available():  # the fixture's cluster too: the first to start would get a fixed port
+            ports = [int(c.dashboard_link.split(":")[2].split("/")[0]) for c in (local, *clusters)]
+            assert 8787 not in ports and len(set(ports)) == 3
+        else:
+            assert [c.dashboard_link for c in (local, *clusters)] == [None, None, None]
+    finally:
+        for c in clusters:
+            c.close()
+
+
 # -- an existing scheduler --------------------------------------------------------------------------
 
 def test_the_documented_timeout():
@@ -138,6 +180,22 @@ def test_a_peer_that_hangs_up_or_answers_garbage_is_not_a_scheduler():
             s.close()
         assert str(e.value).startswith(f"{address} is not a Dask scheduler that answers ({cause}")
         assert str(e.value).endswith(")") and len(str(e.value)) <= len(address) + 45 + 200
+
+
+def test_an_error_without_a_message_is_named_alone(monkeypatch):
+    """A failure whose text is empty (a reset without a message) is named by its type alone, not
+    "ConnectionResetError: "."""
+    import distributed.comm
+
+    async def reset(*args, **kw):
+        raise ConnectionResetError()
+
+    monkeypatch.setattr(distributed.comm, "connect", reset)
+    address = free_address()
+    with pytest.raises(SchedulerError) as e:
+        check_scheduler(address, timeout=0.5)
+    assert str(e.value) == f"{address} is not a Dask scheduler that answers (ConnectionResetError)"
+    assert e.value.__cause__ is None and e.value.__suppress_context__
 
 
 def test_a_long_cause_is_cut_to_200_characters():
@@ -189,6 +247,33 @@ def test_the_connectors_log_is_quiet_and_restored(silent):
         log.removeHandler(spy)
         log.setLevel(logging.NOTSET)
     assert all(lv >= logging.CRITICAL for lv in seen), seen
+
+
+def test_the_connector_logs_at_critical_only_while_it_checks():
+    """While the peer is contacted, Dask's loggers ("distributed" and below) let only CRITICAL
+    through; the level set before is back after."""
+    log = logging.getLogger("distributed")
+    log.setLevel(logging.INFO)
+    seen = []
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    s.listen(1)
+
+    def serve():
+        c, _ = s.accept()
+        seen.append(logging.getLogger("distributed.comm").getEffectiveLevel())  # as the connector sees it
+        c.close()
+
+    t = threading.Thread(target=serve, daemon=True)
+    t.start()
+    try:
+        with pytest.raises(SchedulerError):
+            check_scheduler(f"tcp://127.0.0.1:{s.getsockname()[1]}", timeout=2.0)
+        t.join(5)
+        assert seen == [logging.CRITICAL] and log.level == logging.INFO
+    finally:
+        s.close()
+        log.setLevel(logging.NOTSET)
 
 
 def test_a_scheduler_is_one_and_a_worker_is_not(local):
@@ -314,6 +399,25 @@ def test_kill_children_waits_for_a_starting_thread():
     kill_children(until=t, grace=0.3)
     assert 0.25 < time.monotonic() - t0 < 0.9 and t.is_alive()
     t.join()
+
+
+def test_kill_children_gives_a_start_5_seconds_by_default(monkeypatch):
+    """A start that does not end: the passes stop once 5 s of the clock (here a clock that moves
+    1 s per reading) have gone by."""
+    import types
+
+    clock = iter(range(100))
+    monkeypatch.setattr(cluster, "time", types.SimpleNamespace(monotonic=lambda: float(next(clock))))
+    done = threading.Event()
+    t = threading.Thread(target=done.wait, args=(30,))
+    t.start()
+    try:
+        kill_children(until=t)
+        assert next(clock) == 7  # the deadline's reading (0), then a pass at 1, ..., 5, and the last at 6 > 5
+        assert t.is_alive()
+    finally:
+        done.set()
+        t.join()
 
 
 def test_a_worker_leaves_the_terminals_process_group():

@@ -51,51 +51,17 @@ from gsmpc.sweep.cluster import child_pids  # noqa: E402
 from gsmpc.sweep.engine import (WORKER_CACHE, Batch, batch_size, options, plan, row_of, run_batch,  # noqa: E402
                                 run_one, run_sweep)
 from gsmpc.sweep.spec import load_sweep, parse_sweep  # noqa: E402
+from sweep_util import BASE, SMALL, SMALL_ROWS, seed_sweep  # noqa: E402
 
 STIFF = PARAMS.replace(eta=1e12)  # eta / M = 1e12 1/s: RK4 at 1 ms diverges in its first step
 
 TILTED = Scenario("tilted", 0.0, cases=("A",), duration=2.0, initial=(0.0, 0.0, 0.3, 0.0))
 
-# 2 s runs: short, but long enough for a tilted start to either settle or fall.
-SMALL = """
-[sweep]
-name = "small"
-scenario = "pulse_xd1"
-case = "A"
-controllers = ["gsmpc", "single"]
-set = { duration = 2.0 }
-
-[[sweep.axis]]
-key = "plant.eta"
-values = [5.0, 10.0]
-
-[[sweep.axis]]
-key = "initial.theta"
-grid = { start = -0.3, stop = 0.3, num = 3 }
-"""
-SMALL_ROWS = 2 * 2 * 3
 #: The dataset's wall-clock columns: they differ between two runs of the same case.
 WALL_CLOCK = ("wall_time", "step_time_median")
 
 #: A sweep on a scenario file of its own (0.5 s runs): what the dataset tests replace and resume.
-BASE = """
-[[scenario]]
-name = "base"
-x_d = 1.0
-"""
-SPEC = """
-[sweep]
-name = "ds"
-scenario = "base"
-scenario_file = "base.toml"
-case = "A"
-controllers = ["gsmpc", "single"]
-set = { duration = 0.5 }
-
-[[sweep.axis]]
-key = "seed"
-grid = { start = 0, stop = 5, num = 6 }
-"""
+SPEC = seed_sweep(6)
 ROWS = 6 * 2
 
 
@@ -240,6 +206,11 @@ def test_plan_cuts_the_runs_into_batches_and_skips_the_rows_done():
     assert plan(spec, {dataset.row_key(c, p) for c in spec.controllers for p in spec.points}) == []
 
 
+def test_plan_sizes_its_batches_for_one_worker_by_default():
+    spec = spec_of({"key": "seed", "values": [0, 1, 2, 3]})  # 8 runs of 1 s: 4 batches per worker
+    assert [len(b.runs) for b in plan(spec)] == [len(b.runs) for b in plan(spec, workers=1)] == [2, 2, 2, 2]
+
+
 def test_plan_sizes_its_batches_by_the_longest_run_and_the_workers():
     spec = spec_of({"key": "duration", "values": [1.0, 30.0]}, {"key": "seed", "grid": {"start": 0, "stop": 99,
                                                                                        "num": 100}},
@@ -314,6 +285,19 @@ def test_run_one_runs_the_case_on_the_workshops_plant_and_controller():
     assert run_one(batch.runs[0], batch, cache)[1] == "none"  # the exact sensor
 
 
+def test_run_one_stops_a_falling_run_only_when_the_sweep_says_so():
+    """stop_on_fall (the sweep's default): a run that falls ends there; without it, it runs on to
+    its duration."""
+    spec = spec_of({"key": "initial.theta", "values": [1.2]}, controllers=["single"], set={"duration": 2.0})
+    (batch,) = plan(spec)
+    assert batch.stop_on_fall is True
+    cache = Workshop()
+    stopped, _ = run_one(batch.runs[0], batch, cache)
+    full, _ = run_one(batch.runs[0], dataclasses.replace(batch, stop_on_fall=False), cache)
+    assert stopped.metrics["fell"] and full.metrics["fell"]
+    assert stopped.metrics["duration"] < 1.5 and full.metrics["duration"] == pytest.approx(2.0, abs=1e-9)
+
+
 def test_a_batch_builds_each_plant_and_controller_once(tmp_path):
     spec = load_sweep(write(tmp_path, SMALL.replace("duration = 2.0", "duration = 0.2")))
     (batch,) = plan(spec, size=SMALL_ROWS)
@@ -379,7 +363,29 @@ def test_the_fingerprint_ignores_where_a_scenario_was_read_and_its_text():
     assert "source" not in d and "text" not in d and "figure" not in d and d["name"] == "pulse_xd1"
     assert d["seed"] == 0 and d["duration"] == 1.0
     assert engine._digest({"b": 1, "a": [1.5]}) == engine._digest({"a": [1.5], "b": 1})  # canonical JSON
+    # the canonical form datasets already written were fingerprinted with: sorted keys, no spaces
+    import hashlib
+
+    assert engine._digest({"b": 1, "a": [1.5]}) == hashlib.sha256(b'{"a":[1.5],"b":1}').hexdigest()
     assert engine._digest({"a": 1}) != engine._digest({"a": 2})
+
+
+def test_the_fingerprints_points_are_compact_json():
+    """A point's text in the fingerprint is compact JSON of its values, in the axes' order (what
+    the datasets already written hold)."""
+    spec = spec_of({"key": "seed", "values": [3]}, {"key": "x_d", "values": [1.5]})
+    assert engine._fingerprint(spec)["points"] == engine._digest({"keys": ["seed", "x_d"], "points": ["[3,1.5]"]})
+
+
+def test_the_keys_newer_than_the_fingerprint_are_left_out_at_their_defaults():
+    """allow_fall and cart_bound came after the fingerprint: at their defaults they are not in a
+    scenario's doc (a dataset fingerprinted before them still resumes); set, they are."""
+    a = spec_of({"key": "seed", "values": [0]})
+    plain = engine._scenario_doc(a.scenarios[0])
+    assert "allow_fall" not in plain and "cart_bound" not in plain
+    changed = engine._scenario_doc(dataclasses.replace(a.scenarios[0], allow_fall=True, cart_bound=2.0))
+    assert changed["allow_fall"] is True and changed["cart_bound"] == 2.0
+    assert {k: v for k, v in changed.items() if k not in ("allow_fall", "cart_bound")} == plain
 
 
 def test_the_sweeps_meta_file():
@@ -790,6 +796,8 @@ def test_a_dask_scheduler_and_two_dask_workers_give_the_same_rows(small, tmp_pat
     (("stop = 5, num = 6", "stop = 15, num = 6"), "the points (6 each, but not the same values)"),
     (('controllers = ["gsmpc", "single"]', 'controllers = ["gsmpc"]'), "the controllers (gsmpc, single there, "
                                                                          "gsmpc here)"),
+    (('controllers = ["gsmpc", "single"]', 'controllers = ["lqr", "gsmpc"]'), "the controllers (gsmpc, single "
+                                                                                "there, gsmpc, lqr here)"),
     (("x_d = 1.0", "x_d = 3.0"), "the contents of the base scenario 'base' (its scenario file was edited, or a "
                                  "shipped scenario changed)"),
     (("duration = 0.5", "duration = 0.6"), "the settings sweep.set ({'duration': 0.5} there, {'duration': 0.6} here)"),
@@ -844,6 +852,10 @@ def test_resume_refuses_other_axis_types_or_columns(finished, tmp_path):
     with pytest.raises(dataset.DatasetMismatch) as e:
         engine._check_resumable(root, spec)
     assert f"the columns (fell, settle_time there, {', '.join(dataset.METRICS)} here) differ" in str(e.value)
+    dataset.write_meta(root, {k: v for k, v in meta.items() if k != "metrics"})  # no columns at all
+    with pytest.raises(dataset.DatasetMismatch) as e:
+        engine._check_resumable(root, spec)
+    assert f"holds a different sweep: the columns ( there, {', '.join(dataset.METRICS)} here) differ;" in str(e.value)
     dataset.write_meta(root, meta)
     assert engine._check_resumable(root, spec) is True
     assert engine._check_resumable(tmp_path / "none.parquet", spec) is False
