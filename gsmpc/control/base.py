@@ -249,13 +249,17 @@ class Controller:
         if "step" in cls.__dict__:
             cls.step = _checked(cls.__dict__["step"])
 
-    def __new__(cls, config: ControllerConfig | None = None, p: Params = PARAMS):
+    def __new__(cls, config: ControllerConfig | None = None, p: Params = PARAMS, **kwargs):
         if cls is Controller:
             cls = controller_class((config or ControllerConfig()).kind)
-        return super().__new__(cls)
+        return super().__new__(cls)  # the keywords (settings=, a kind's own) are __init__'s
 
-    def __init__(self, config: ControllerConfig | None = None, p: Params = PARAMS):
+    def __init__(self, config: ControllerConfig | None = None, p: Params = PARAMS, settings: Any = None):
+        """``settings``, given apart from the config (a kind's SETTINGS instance), becomes the
+        config's, as the logs record it."""
         self.config = config or ControllerConfig(kind=self.kind_name())
+        if settings is not None:
+            self.config = replace(self.config, settings=settings)
         self.params = p
 
     @classmethod

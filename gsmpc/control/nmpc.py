@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -79,14 +79,9 @@ class NMPC(Controller):
     SETTINGS = NMPCSettings
     CONFIG_KEYS = ("mpc.u_max",)  # its own period, horizon and weights; no governor
 
-    def __new__(cls, config: ControllerConfig | None = None, p: Params = PARAMS, **settings):
-        return super().__new__(cls, config, p)  # the settings keywords are __init__'s
-
     def __init__(self, config: ControllerConfig | None = None, p: Params = PARAMS,
                  settings: NMPCSettings | None = None):
-        super().__init__(config, p)
-        if settings is not None:  # given apart: it becomes the config's, as the logs record it
-            self.config = replace(self.config, settings=settings)
+        super().__init__(config, p, settings)
         settings = self.config.settings
         try:
             import casadi  # noqa: F401

@@ -36,7 +36,7 @@ from .adaptation import AdaptationSettings, ParameterRLS
 from .base import Controller, ControllerConfig, Decision
 from .swingup import SwingUp, SwingUpSettings
 from .tracking import TrackingGains, TrackingSettings, tracking_gains
-from .trajectory import Plan, PlanCache, PlanError, PlanSettings, plan_move
+from .trajectory import PlanCache, PlanError, PlanSettings, plan_move
 
 __all__ = ["RobustSettings", "Robust", "ROBUST_FIELDS", "PLAN_INDEX"]
 

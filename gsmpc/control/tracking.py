@@ -127,14 +127,9 @@ class Tracking(Controller):
     ESTIMATOR = "ekf"
     SETTINGS = TrackingSettings
 
-    def __new__(cls, config: ControllerConfig | None = None, p: Params = PARAMS, **settings):
-        return super().__new__(cls, config, p)  # the settings keywords are __init__'s
-
     def __init__(self, config: ControllerConfig | None = None, p: Params = PARAMS,
                  settings: TrackingSettings | None = None, cache: PlanCache | None = None):
-        super().__init__(config, p)
-        if settings is not None:  # given apart: it becomes the config's, as the logs record it
-            self.config = replace(self.config, settings=settings)
+        super().__init__(config, p, settings)
         settings = self.config.settings
         self.Ts = self.config.mpc.Ts
         plan = settings.plan if settings.plan.Ts == self.Ts else \
