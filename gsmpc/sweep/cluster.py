@@ -56,8 +56,9 @@ def local_cluster(n: int, stop=None, spare: frozenset = frozenset()):
 
     from ..study.pool import helpers_ignore_signals
 
-    kw = dict(n_workers=n, threads_per_worker=1, processes=True, silence_logs=logging.ERROR,
-              dashboard_address=":0" if dashboard_available() else None)
+    # ":0": the scheduler's HTTP server on a free port, not Dask's fixed 8787, so that two sweeps at
+    # once do not clash; without bokeh it serves no dashboard but binds the port all the same
+    kw = dict(n_workers=n, threads_per_worker=1, processes=True, silence_logs=logging.ERROR, dashboard_address=":0")
     if threading.current_thread() is not threading.main_thread():
         return LocalCluster(**kw)
     box: dict[str, Any] = {}

@@ -96,9 +96,9 @@ def test_the_local_cluster_has_single_threaded_worker_processes_that_hold_the_st
     assert pid != os.getpid() and pid in child_pids()
     assert set(STOP_SIGNALS) <= set(held), held
     assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, [])  # this thread: as it was
-    assert (local.dashboard_link is not None) == dashboard_available()
-    if dashboard_available():
-        assert local.dashboard_link.startswith("http://127.0.0.1:")
+    # a link with or without bokeh (distributed formats it either way; the engine reports it only
+    # where dashboard_available()), on a free port
+    assert local.dashboard_link.startswith("http://127.0.0.1:") and ":8787/" not in local.dashboard_link
 
 
 def test_the_start_runs_in_a_named_daemon_thread_and_the_dashboard_on_a_free_port(local, monkeypatch):
@@ -132,11 +132,10 @@ def test_the_start_runs_in_a_named_daemon_thread_and_the_dashboard_on_a_free_por
     try:
         assert seen == [("gsmpc-cluster-start", True, False)] * 2
         assert not [w for w in caught if "8787" in str(w.message)], [str(w.message) for w in caught]
-        if dashboard_available():  # the fixture's cluster too: the first to start would get a fixed port
-            ports = [int(c.dashboard_link.split(":")[2].split("/")[0]) for c in (local, *clusters)]
-            assert 8787 not in ports and len(set(ports)) == 3
-        else:
-            assert [c.dashboard_link for c in (local, *clusters)] == [None, None, None]
+        # the fixture's cluster too: the first to start would get a fixed port (with or without
+        # bokeh the scheduler's HTTP server binds one)
+        ports = [int(c.dashboard_link.split(":")[2].split("/")[0]) for c in (local, *clusters)]
+        assert 8787 not in ports and len(set(ports)) == 3
     finally:
         for c in clusters:
             c.close()
