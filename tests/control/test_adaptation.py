@@ -130,3 +130,35 @@ def test_the_positions_alone_find_them_too(M, eta):
 def test_an_unknown_signal_names_the_valid_ones():
     with pytest.raises(ValueError, match="signal must be one of 'momentum', 'positions', got 'velocity'"):
         AdaptationSettings(signal="velocity")
+
+
+def test_trusted_is_the_documented_relative_deviation():
+    """trust = 0.1: a prior of 8 % on M and eta is trusted before any data, one of 12 % is not."""
+    assert ParameterRLS(TS, settings=AdaptationSettings(prior_M=0.08, prior_eta=0.08)).trusted
+    assert not ParameterRLS(TS, settings=AdaptationSettings(prior_M=0.12, prior_eta=0.08)).trusted
+    assert not ParameterRLS(TS, settings=AdaptationSettings(prior_M=0.08, prior_eta=0.12)).trusted
+
+
+def test_the_model_built_on_is_clamped_to_a_quarter_and_four_times():
+    rls = ParameterRLS(TS)
+    rls.theta = (0.3, 50.0, 0.0)  # 0.3 x M (inside 0.25 x), 5 x eta (beyond 4 x)
+    p = rls.params()
+    assert p.M == pytest.approx(quantize(0.3, 1.0, 0.05, 0.25, 4.0)) and p.M < 0.32
+    assert p.eta == pytest.approx(10.0 * 1.05 ** round(math.log(4.0) / math.log(1.05)))
+
+
+def test_at_rest_after_a_move_m_and_eta_may_drift_by_the_documented_walk():
+    """drift_M = 1e-4 per period: after n periods of rest the variance of M has grown by
+    n (1e-4 M)^2 (rest observes only d, which M is not tied to; eta is, through the speed's
+    column, so rest's view of d narrows eta too)."""
+    p = PARAMS.replace(M=1.3, eta=12.0)
+    rls = ParameterRLS(TS)
+    for X0, u, X1 in excite(p, 200):
+        rls.update(X0, u, X1)
+    before = rls.std()
+    X = (0.0, 0.0, 0.0, 0.0)
+    n = 2000
+    for _ in range(n):
+        rls.update(X, 0.0, X)
+    after = rls.std()
+    assert after[0] ** 2 == pytest.approx(before[0] ** 2 + n * (1e-4 * PARAMS.M) ** 2, rel=0.02)
