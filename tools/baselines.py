@@ -66,10 +66,15 @@ FIGURE_XLIM = 9.0  # [s] drawn: GSMPC, the slowest that holds the pole, settles 
 LIMIT = PlanSettings(force_reserve=0.0, theta_limit=math.radians(85.0), free_intervals=200)
 
 
+def config_of(key: str):
+    """The shipped settings of a compared controller, its linear MPCs on SOLVER."""
+    return gsmpc.ControllerConfig(kind=CONTROLLERS[key][1], mpc=gsmpc.MPCSettings(solver=SOLVER))
+
+
 def run_controller(key: str, jobs: int) -> dict:
     """The 24 cases of one controller: per-case rows and the figure case's trace."""
-    title, kind = CONTROLLERS[key]
-    cfg = gsmpc.ControllerConfig(kind=kind, mpc=gsmpc.MPCSettings(solver=SOLVER))
+    title, _ = CONTROLLERS[key]
+    cfg = config_of(key)
     scenarios = list(gsmpc.SCENARIOS.values())
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
@@ -374,8 +379,7 @@ def main(argv=None) -> int:
                 if key not in data["controllers"]:
                     print(f"{key}: no 24-case rows in {RESULTS}; run it without --robustness-only first", flush=True)
                     continue
-                cfg = gsmpc.ControllerConfig(kind=CONTROLLERS[key][1], mpc=gsmpc.MPCSettings(solver=SOLVER))
-                data["controllers"][key]["robustness"] = robustness_runs(cfg)
+                data["controllers"][key]["robustness"] = robustness_runs(config_of(key))
                 print(key, data["controllers"][key]["robustness"], flush=True)
                 RESULTS.write_text(json.dumps(data, default=float))
                 continue

@@ -114,6 +114,10 @@ ROBUST_FIELDS: tuple[Field, ...] = (
 )
 
 
+#: The catcher's own step, behind no second argument check (``Robust.step`` checked them).
+_CATCH_STEP = getattr(SwingUp.step, "__wrapped__", SwingUp.step)
+
+
 def _differs(a: Params, b: Params, tol: float) -> bool:
     return abs(a.M / b.M - 1.0) > tol or abs(a.eta / b.eta - 1.0) > tol
 
@@ -291,11 +295,8 @@ class Robust(Controller):
                     self.u_prev, self._u_fb = u, u - u_ff
                     return Decision(u, self._diag(PLAN_INDEX, "plan", k, self._x0 + float(Xr[0]), V, math.nan,
                                                   "plan", 0, False, t0), "; ".join(events) or None)
-        # the catcher's own step, behind no second argument check (this step checked them)
-        step = type(self.catcher).step
-        step = getattr(step, "__wrapped__", step)
         before = len(self.catcher.plan_times)
-        dec = step(self.catcher, X, x_d, d)
+        dec = _CATCH_STEP(self.catcher, X, x_d, d)
         self._planning += sum(dt for _, dt in self.catcher.plan_times[before:])  # its planned swing-up
         self.u_prev = dec.u
         g = dec.diagnostics
