@@ -14,11 +14,12 @@ order may differ in the last bit (tests/control/test_affine.py holds it to 1e-14
 
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 import numpy as np
 
-__all__ = ["affine_function", "correction_function"]
+__all__ = ["affine_function", "correction_function", "filter_function"]
 
 
 def affine_function(A, b=None, name: str = "affine") -> Callable[..., tuple[float, ...]]:
@@ -54,6 +55,41 @@ def correction_function(L, measured, name: str = "correct") -> Callable[..., tup
     rows = [_sum([(1.0, f"z{r}")] + [(float(L[r, j]), f"e{j}") for j in range(k)], 0.0) for r in range(n)]
     args = ", ".join([f"z{r}" for r in range(n)] + [f"y{j}" for j in range(k)])
     return _define(name, args, setup, rows, f"(z, y) -> z + L (y - z[measured]), L {n} x {k}")
+
+
+def filter_function(A, b, L, measured, index: int, bounds: tuple[float, float], name: str = "filter"):
+    """One period of a fixed-gain Kalman filter, for a gain that holds only in a region:
+    ``f(v..., y...) -> z + L (y - z[measured])`` with the prediction ``z = A v + b``, when
+    ``bounds[0] < z[index] < bounds[1]`` (an open interval: a NaN is outside it); else None,
+    and the caller corrects with the gain of the region z is in.
+
+    It is ``affine_function(A, b)`` followed by ``correction_function(L, measured)`` in one call:
+    the same expressions in the same order, so the same floats, bit for bit, with one call and
+    one tuple fewer on the hot path."""
+    A, L = np.asarray(A, dtype=float), np.asarray(L, dtype=float)
+    if A.ndim != 2 or L.ndim != 2 or L.shape[0] != A.shape[0]:
+        raise ValueError(f"filter_function needs an m x n matrix and an m x k gain, got {A.shape} and {L.shape}")
+    m, n = A.shape
+    k = L.shape[1]
+    b = np.asarray(b, dtype=float).reshape(-1)
+    measured = [int(i) for i in measured]
+    if b.shape != (m,) or len(measured) != k or not all(0 <= i < m for i in measured) or not 0 <= index < m:
+        raise ValueError(f"filter_function: b of {m} entries, {k} measured entries and the region's entry "
+                         f"among 0..{m - 1} needed, got {b.shape[0]}, {measured}, {index}")
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(b)) and np.all(np.isfinite(L))):
+        raise ValueError("filter_function: the matrix, the offset and the gain must be finite")
+    lo, hi = (float(v) for v in bounds)
+    if not lo < hi:
+        raise ValueError(f"filter_function: the region must be an interval lo < hi, got {bounds}")
+    inside = " and ".join([f"{lo!r} < z{index}"] * (lo > -math.inf) + [f"z{index} < {hi!r}"] * (hi < math.inf))
+    setup = [f"z{r} = {_sum([(float(A[r, c]), f'v{c}') for c in range(n)], float(b[r]))}" for r in range(m)]
+    setup.append(f"if not ({inside or f'z{index} == z{index}'}):")
+    setup.append("    return None")
+    setup += [f"e{j} = y{j} - z{measured[j]}" for j in range(k)]
+    rows = [_sum([(1.0, f"z{r}")] + [(float(L[r, j]), f"e{j}") for j in range(k)], 0.0) for r in range(m)]
+    args = ", ".join([f"v{c}" for c in range(n)] + [f"y{j}" for j in range(k)])
+    return _define(name, args, setup, rows, f"v, y -> z = A v + b -> z + L (y - z[measured]) while z[{index}] is in "
+                                            f"({lo!r}, {hi!r}), A {m} x {n}, L {m} x {k}")
 
 
 def _sum(terms: list[tuple[float, str]], offset: float) -> str:

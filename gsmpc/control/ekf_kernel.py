@@ -88,18 +88,63 @@ def jacobian(z, u, M, m, l, eta, g, Ac):  # noqa: E741
 
 
 @_jit
-def ekf_step(z, P, y, u, idx, Q, R, M, m, l, eta, g, Ts, substeps, terms):  # noqa: E741
+def _matmul(A, B, out, scale=1.0):
+    """out = scale * A @ B, by loops: on 6 x 6 matrices a call of BLAS costs more than its
+    arithmetic."""
+    n, k = A.shape
+    m = B.shape[1]
+    for i in range(n):
+        for j in range(m):
+            acc = 0.0
+            for q in range(k):
+                acc += A[i, q] * B[q, j]
+            out[i, j] = acc * scale
+
+
+@_jit
+def _cholesky_solve(S, B, out):
+    """out = S^-1 B for a symmetric positive definite S (k x k, small), by its Cholesky factor."""
+    k = S.shape[0]
+    Lc = np.zeros((k, k))
+    for i in range(k):
+        for j in range(i + 1):
+            acc = S[i, j]
+            for q in range(j):
+                acc -= Lc[i, q] * Lc[j, q]
+            Lc[i, j] = math.sqrt(acc) if i == j else acc / Lc[j, j]
+    for c in range(B.shape[1]):
+        for i in range(k):  # forward: Lc w = b
+            acc = B[i, c]
+            for q in range(i):
+                acc -= Lc[i, q] * out[q, c]
+            out[i, c] = acc / Lc[i, i]
+        for i in range(k - 1, -1, -1):  # back: Lc' x = w
+            acc = out[i, c]
+            for q in range(i + 1, k):
+                acc -= Lc[q, i] * out[q, c]
+            out[i, c] = acc / Lc[i, i]
+
+
+@_jit
+def ekf_step(z, P, y, u, idx, Q, R, phys, Ts, substeps, terms, z_out, P_out):
     """One period of the EKF: (z, P) predicted with u over Ts and corrected with the reading y of
-    z[idx]. Returns the new (z, P); the arguments are not changed."""
+    z[idx], written into (z_out, P_out); phys = [M, m, l, eta, g]. The inputs are not changed.
+    (Outputs passed in, and the parameters in one array: a returned array and each argument cost
+    the call some tenths of a microsecond to box, more than most of the arithmetic.)"""
+    M, m, l, eta, g = phys[0], phys[1], phys[2], phys[3], phys[4]  # noqa: E741
     n = 6
     # the transition: e^(Ac Ts) by its series (EXPM_TERMS terms), at the period's start
     Ac = np.empty((n, n))
     jacobian(z, u, M, m, l, eta, g, Ac)
     F = np.eye(n)
     T = np.eye(n)
+    T2 = np.empty((n, n))
     for k in range(1, terms):
-        T = (T @ Ac) * (Ts / k)
-        F = F + T
+        _matmul(T, Ac, T2, Ts / k)
+        T, T2 = T2, T
+        for i in range(n):
+            for j in range(n):
+                F[i, j] += T[i, j]
     # the mean: RK4 on eq. 14, d held
     X = z[:4].copy()
     fm, fM = z[5], z[4]
@@ -117,15 +162,41 @@ def ekf_step(z, P, y, u, idx, Q, R, M, m, l, eta, g, Ts, substeps, terms):  # no
             X[i] = X[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     zp = z.copy()
     zp[:4] = X
-    # the covariance, then the Joseph-form correction
-    Pp = F @ P @ F.T + Q
+    # the covariance: Pp = F P F' + Q
+    FP = np.empty((n, n))
+    _matmul(F, P, FP)
+    Pp = np.empty((n, n))
+    _matmul(FP, F.T, Pp)
+    for i in range(n):
+        for j in range(n):
+            Pp[i, j] += Q[i, j]
+    # the gain K = Pp C' S^-1 with S = C Pp C' + R; C selects the entries idx
     k = idx.shape[0]
-    C = np.zeros((k, n))
-    for j in range(k):
-        C[j, idx[j]] = 1.0
-    S = C @ Pp @ C.T + R
-    K = np.linalg.solve(S, C @ Pp).T
-    IKC = np.eye(n) - K @ C
-    Pn = IKC @ Pp @ IKC.T + K @ R @ K.T
-    innov = y - C @ zp
-    return zp + K @ innov, Pn
+    S = np.empty((k, k))
+    CP = np.empty((k, n))
+    for a in range(k):
+        for j in range(n):
+            CP[a, j] = Pp[idx[a], j]
+        for b in range(k):
+            S[a, b] = Pp[idx[a], idx[b]] + R[a, b]
+    Kt = np.empty((k, n))
+    _cholesky_solve(S, CP, Kt)  # K' = S^-1 C Pp (S and Pp symmetric)
+    # the Joseph form: (I - K C) Pp (I - K C)' + K R K'
+    IKC = np.eye(n)
+    for i in range(n):
+        for a in range(k):
+            IKC[i, idx[a]] -= Kt[a, i]
+    A1 = np.empty((n, n))
+    _matmul(IKC, Pp, A1)
+    _matmul(A1, IKC.T, P_out)
+    RK = np.empty((k, n))
+    _matmul(R, Kt, RK)
+    KRK = np.empty((n, n))
+    _matmul(Kt.T, RK, KRK)
+    for i in range(n):
+        for j in range(n):
+            P_out[i, j] += KRK[i, j]
+        acc = 0.0
+        for a in range(k):
+            acc += Kt[a, i] * (y[a] - zp[idx[a]])
+        z_out[i] = zp[i] + acc

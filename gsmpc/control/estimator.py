@@ -23,6 +23,7 @@ is of (n periods old) and predicts it forward through the n inputs applied since
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import asdict, dataclass
 from typing import ClassVar, NamedTuple
@@ -37,7 +38,7 @@ from ..model.params import PARAMS, Params
 from ..plant.sensors import SensorSettings
 from ..registry import Entry, Registry
 from .mpc import DISTURBANCE_COLUMNS
-from .affine import affine_function, correction_function
+from .affine import affine_function, correction_function, filter_function
 from .schedule import NearestPoint, nearest_index
 
 __all__ = ["Estimate", "EstimatorSettings", "Estimator", "ExactState", "ScheduledKalman", "ExtendedKalman",
@@ -199,8 +200,9 @@ class Estimator:
         inputs = self._inputs
         inputs.append(float(u_last))
         if self.z is None:  # the first reading: positions (and velocities if read), d = 0
-            self.z = np.zeros(N_AUG)
-            self.z[self.idx] = y
+            z = np.zeros(N_AUG)
+            z[self.idx] = y
+            self.z = z
             self.start()
         else:
             self.z = self.filter(self.z, np.asarray(y, dtype=float), inputs[0])
@@ -221,8 +223,7 @@ class Estimator:
     def row(self, y, est: Estimate) -> dict:
         """This step's logged values (``fields``)."""
         out = {} if self.exact else {"x_meas": y[0], "theta_meas": y[self._theta]}
-        X, d = est.X, est.d
-        out.update(x_hat=X[0], x_dot_hat=X[1], theta_hat=X[2], theta_dot_hat=X[3], d_cart_hat=d[0], d_pole_hat=d[1])
+        out.update(zip(ESTIMATE_KEYS, est.X.tolist() + est.d.tolist()))
         return out
 
     def info(self) -> dict:
@@ -278,6 +279,12 @@ class ScheduledKalman(Estimator):
         self.nearest = NearestPoint(self.points)
         self._predictions = [affine_function(np.column_stack([Aa, Ba]), ca, "predict") for Aa, Ba, ca in self.models]
         self._corrections = [correction_function(L, self.idx) for L, _ in self.gains]
+        # Each point's prediction and its own correction in one call, for a prediction that stays
+        # in the point's region (away from its midpoints by REGION_MARGIN; else the two steps).
+        mids = self.nearest.mids
+        edges = [-math.inf] + [m_ + REGION_MARGIN for m_ in mids], [m_ - REGION_MARGIN for m_ in mids] + [math.inf]
+        self._filters = [filter_function(np.column_stack([Aa, Ba]), ca, L, self.idx, 2, (lo, hi), "filter")
+                         for (Aa, Ba, ca), (L, _), lo, hi in zip(self.models, self.gains, *edges)]
 
     def active(self, z) -> int:
         return nearest_index(z[2], self.points)
@@ -297,29 +304,43 @@ class ScheduledKalman(Estimator):
         return np.array(self._filter(_floats(z), _floats(y), float(u)))
 
     def update(self, y, u_last: float) -> Estimate:
-        if self.n_delay or self.z is None:  # the delay line and the first reading: the general path
+        zl = self._zl
+        if zl is None or self.n_delay:  # the first reading and the delay line: the general path
             return Estimator.update(self, y, u_last)
-        zl = self._zl = self._filter(self._zl, y.tolist() if type(y) is np.ndarray else _floats(y), float(u_last))
-        z = self._z = np.array(zl)
-        est = self._last = Estimate(z[:4], z[4:])
+        yl = y.tolist() if type(y) is np.ndarray else _floats(y)
+        u = float(u_last)
+        new = self._filters[self.nearest(zl[2])](*zl, u, *yl)
+        if new is None:  # the prediction left its point's region: predict, then correct apart
+            new = self._filter(zl, yl, u)
+        self._zl = new
+        est = self._last = Estimate(np.array(new[:4]), np.array(new[4:]))
         return est
 
     def row(self, y, est: Estimate) -> dict:
         if est is not self._last:  # not this step's: the general row
             return Estimator.row(self, y, est)
-        out = {} if self.exact else {"x_meas": float(y[0]), "theta_meas": float(y[self._theta])}
-        out.update(zip(ESTIMATE_KEYS, self._zl))  # the same floats, without indexing the arrays
+        if self.exact:  # the same floats, without indexing the arrays
+            return dict(zip(ESTIMATE_KEYS, self._zl))
+        out = {"x_meas": float(y[0]), "theta_meas": float(y[self._theta])}
+        out.update(zip(ESTIMATE_KEYS, self._zl))
         return out
 
     @property
     def z(self):
-        return self._z
+        """The estimate of the state the readings are of, [X, d] (a new array: the filter keeps
+        it as floats, ``_zl``)."""
+        return None if self._zl is None else np.array(self._zl)
 
     @z.setter
     def z(self, value) -> None:
-        self._z = value
-        self._zl = None if value is None else _floats(value)
+        self._zl = None if value is None else tuple(_floats(value))
         self._last = None
+
+
+#: [rad] How far inside its region (between the midpoints of the operating angles) a prediction
+#: must be for the fused step (``filter_function``): far above the midpoints' rounding (1e-16),
+#: where a tie is decided by ``NearestPoint``, and far below any angle that matters.
+REGION_MARGIN = 1e-9
 
 
 def _floats(v) -> list[float]:
@@ -345,6 +366,8 @@ class ExtendedKalman(Estimator):
         self._kernel = ekf_kernel.ekf_step if self.compiled else None
         super().__init__(sensor, Ts, settings)
         self._idx = np.asarray(self.idx, dtype=np.int64)
+        self._phys = np.array([params.M, params.m, params.l, params.eta, params.g])
+        self._P_next = np.empty((N_AUG, N_AUG))  # the compiled step writes the next P here
         # The initial covariance: the steady state of the linear filter at theta = 0.
         (m0,) = model_bank(Ts, ModelKind.AFFINE, [0.0], params)
         self.Q = settings.Q(m0.Bd[:, DISTURBANCE_COLUMNS])  # the white forces as at theta = 0
@@ -378,11 +401,11 @@ class ExtendedKalman(Estimator):
 
     def filter(self, z, y, u) -> np.ndarray:
         if self._kernel is not None:
-            p = self.params
-            z, self.P = self._kernel(np.asarray(z, dtype=float), self.P, np.asarray(y, dtype=float), float(u),
-                                     self._idx, self.Q, self.R, p.M, p.m, p.l, p.eta, p.g, self.Ts,
-                                     self.settings.ekf_substeps, EXPM_TERMS)
-            return z
+            z_next, P_next = np.empty(N_AUG), self._P_next
+            self._kernel(np.asarray(z, dtype=float), self.P, np.asarray(y, dtype=float), float(u), self._idx,
+                         self.Q, self.R, self._phys, self.Ts, self.settings.ekf_substeps, EXPM_TERMS, z_next, P_next)
+            self.P, self._P_next = P_next, self.P
+            return z_next
         F = self.transition(z, u)
         z = self.predict(z, u)
         P = F @ self.P @ F.T + self.Q

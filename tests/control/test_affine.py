@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from gsmpc.control.affine import affine_function, correction_function
+from gsmpc.control.affine import affine_function, correction_function, filter_function
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -66,3 +66,56 @@ def test_correction_function_refuses_bad_measured_entries_and_gains():
 def test_the_generated_function_says_what_it_is():
     assert "A 2 x 3" in affine_function(np.ones((2, 3))).__doc__
     assert "L 6 x 2" in correction_function(np.ones((6, 2)), [0, 2]).__doc__
+    doc = filter_function(np.ones((6, 7)), np.zeros(6), np.ones((6, 4)), [0, 1, 2, 3], 2, (-1.0, 0.5)).__doc__
+    assert "A 6 x 7, L 6 x 4" in doc and "z[2] is in (-1.0, 0.5)" in doc
+
+
+def test_filter_is_the_prediction_then_the_correction_bit_for_bit_inside_its_region():
+    rng = np.random.default_rng(11)
+    A, b, L = rng.normal(size=(6, 7)), rng.normal(size=6), rng.normal(size=(6, 4))
+    idx = [0, 1, 2, 3]
+    predict, correct = affine_function(A, b), correction_function(L, idx)
+    f = filter_function(A, b, L, idx, 2, (-0.5, 0.5))
+    inside = outside = 0
+    for _ in range(200):
+        v, y = (rng.normal(size=7) * 0.3).tolist(), rng.normal(size=4).tolist()
+        zp = predict(*v)
+        got = f(*v, *y)
+        if -0.5 < zp[2] < 0.5:
+            assert got == correct(*zp, *y)  # the same floats, not merely close
+            inside += 1
+        else:
+            assert got is None
+            outside += 1
+    assert inside > 20 and outside > 20
+
+
+def test_a_filter_region_is_open_and_may_be_unbounded_on_either_side():
+    A = np.zeros((3, 1))
+    A[1, 0] = 1.0  # z = [0, v, 0]: the region's entry is z[1] = v
+    L = np.ones((3, 1))
+    f = filter_function(A, np.zeros(3), L, [0], 1, (0.0, 1.0))
+    assert f(0.0, 2.0) is None and f(1.0, 2.0) is None  # both ends are outside
+    assert f(0.5, 2.0) == (2.0, 2.5, 2.0)
+    assert f(math.nan, 2.0) is None
+    below = filter_function(A, np.zeros(3), L, [0], 1, (-math.inf, 1.0))
+    assert below(-1e300, 0.0) == (0.0, -1e300, 0.0) and below(1.0, 0.0) is None
+    above = filter_function(A, np.zeros(3), L, [0], 1, (0.0, math.inf))
+    assert above(1e300, 0.0) == (0.0, 1e300, 0.0) and above(0.0, 0.0) is None
+    anywhere = filter_function(A, np.zeros(3), L, [0], 1, (-math.inf, math.inf))
+    assert anywhere(7.0, 1.0) == (1.0, 8.0, 1.0) and anywhere(math.nan, 1.0) is None
+
+
+@pytest.mark.parametrize("args, message", [
+    ((np.zeros((6, 7)), np.zeros(6), np.zeros((5, 4)), [0, 1, 2, 3], 2, (0, 1)), "an m x n matrix and an m x k gain"),
+    ((np.zeros((6, 7)), np.zeros(5), np.zeros((6, 4)), [0, 1, 2, 3], 2, (0, 1)), "b of 6 entries"),
+    ((np.zeros((6, 7)), np.zeros(6), np.zeros((6, 4)), [0, 1, 2], 2, (0, 1)), "4 measured entries"),
+    ((np.zeros((6, 7)), np.zeros(6), np.zeros((6, 4)), [0, 1, 2, 6], 2, (0, 1)), "got 6, \\[0, 1, 2, 6\\], 2"),
+    ((np.zeros((6, 7)), np.zeros(6), np.zeros((6, 4)), [0, 1, 2, 3], 6, (0, 1)), "among 0..5"),
+    ((np.zeros((6, 7)), np.zeros(6), np.full((6, 4), math.inf), [0, 1, 2, 3], 2, (0, 1)), "must be finite"),
+    ((np.zeros((6, 7)), np.full(6, math.nan), np.zeros((6, 4)), [0, 1, 2, 3], 2, (0, 1)), "must be finite"),
+    ((np.zeros((6, 7)), np.zeros(6), np.zeros((6, 4)), [0, 1, 2, 3], 2, (1, 1)), "an interval lo < hi"),
+])
+def test_filter_function_refuses_what_it_cannot_write(args, message):
+    with pytest.raises(ValueError, match=message):
+        filter_function(*args)

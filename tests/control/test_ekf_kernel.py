@@ -51,10 +51,16 @@ def test_the_compiled_filter_follows_the_numpy_filter(sensor):
     np.testing.assert_allclose(fast.P, ref.P, rtol=1e-7, atol=1e-14)
 
 
-def test_the_kernel_leaves_its_arguments_unchanged():
+def test_the_kernel_writes_its_outputs_only():
     est = ExtendedKalman(SensorSettings(), 0.02, compiled=True)
     z, P, y = np.array([0.1, 0.2, 0.3, -0.1, 0.5, 0.1]), est.P0.copy(), np.zeros(4)
     z0, P0 = z.copy(), P.copy()
     p = PARAMS
-    ekf_kernel.ekf_step(z, P, y, 1.0, np.arange(4), est.Q, est.R, p.M, p.m, p.l, p.eta, p.g, 0.02, 2, 9)
+    phys = np.array([p.M, p.m, p.l, p.eta, p.g])
+    z_out, P_out = np.full(6, np.nan), np.full((6, 6), np.nan)
+    ekf_kernel.ekf_step(z, P, y, 1.0, np.arange(4), est.Q, est.R, phys, 0.02, 2, 9, z_out, P_out)
     assert np.array_equal(z, z0) and np.array_equal(P, P0)
+    ref = ExtendedKalman(SensorSettings(), 0.02, compiled=False)
+    ref.P = P0.copy()
+    np.testing.assert_allclose(z_out, ref.filter(z0, y, 1.0), rtol=1e-9, atol=1e-11)  # rounding, with cancellation
+    np.testing.assert_allclose(P_out, ref.P, rtol=1e-9, atol=1e-16)

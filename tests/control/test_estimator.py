@@ -10,7 +10,7 @@ import pytest
 import scipy.linalg as sla
 
 from gsmpc.control import Controller
-from gsmpc.control.estimator import (DEFAULT_ESTIMATOR, ESTIMATE_FIELDS, ESTIMATORS, EXPM_TERMS, MEASURE_FIELDS,
+from gsmpc.control.estimator import (DEFAULT_ESTIMATOR, ESTIMATE_FIELDS, ESTIMATE_KEYS, ESTIMATORS, EXPM_TERMS, MEASURE_FIELDS,
                                      Estimate, Estimator, EstimatorSettings, ExactState, ExtendedKalman,
                                      ScheduledKalman, augmented, make_estimator, steady_state_gain, taylor_expm)
 from gsmpc.control.mpc import DISTURBANCE_COLUMNS, dlqr
@@ -418,6 +418,28 @@ def test_scheduled_kalman_step_uses_the_model_nearest_the_angle():
     y = np.array([0.15, 0.38])
     L = kf.gains[kf.active(pred)][0]
     np.testing.assert_allclose(kf.filter(z, y, 3.0), pred + L @ (y - pred[[0, 2]]), rtol=1e-12)
+
+
+def test_scheduled_kalman_fast_step_is_the_two_step_filter_also_across_the_midpoints():
+    """The loop's step (one fused call while the prediction stays in its point's region) gives
+    the very floats of predict-then-correct, on a run that crosses every midpoint of the default
+    bank and sits on one within the margin."""
+    kf, ref = ScheduledKalman(NOISY_ENC, TS), ScheduledKalman(NOISY_ENC, TS)
+    mids = kf.nearest.mids
+    thetas = np.concatenate([np.linspace(-1.6, 1.6, 60), [mids[2], mids[4] + 0.5e-9, mids[1] - 2e-9]])
+    kf.update(np.array([0.0, 0.0]), 0.0)
+    ref.update(np.array([0.0, 0.0]), 0.0)
+    fused = {"yes": 0, "no": 0}
+    for k, th in enumerate(thetas):
+        y, u = np.array([0.01 * k, th]), 5.0 * math.sin(k)
+        zl = kf._zl
+        fused["yes" if kf._filters[kf.nearest(zl[2])](*zl, u, *y.tolist()) is not None else "no"] += 1
+        est = kf.update(y, u)
+        want = ref.filter(ref.z, y, u)
+        ref.z = want
+        assert np.concatenate([est.X, est.d]).tolist() == want.tolist()
+        assert kf.row(y, est) == {**{"x_meas": y[0], "theta_meas": y[1]}, **dict(zip(ESTIMATE_KEYS, want.tolist()))}
+    assert fused["yes"] > 30 and fused["no"] >= 3  # both paths ran
 
 
 # -- the EKF, one step by hand ------------------------------------------------------------------------
