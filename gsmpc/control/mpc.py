@@ -305,9 +305,11 @@ class LinearMPC:
         M = np.vstack([self.F, Ml, Mu])
         self._M = np.ascontiguousarray(M[:, :_NX])  # a step without d uses these columns only
         self._Md = np.ascontiguousarray(M[:, _W_D])  # ... and these when d is given
+        self._Mall = np.ascontiguousarray(M)  # a step with d: every column in one mat-vec
         self._nq, self._nc = p, len(self._lo)
         self._Uw0 = np.ascontiguousarray(Uw[0, :_NX])  # u_0 = Uw_0 w + v_0 (Uv_0 = e_0)
         self._Uw0d = np.ascontiguousarray(Uw[0, _W_D])
+        self._Uw0all = np.ascontiguousarray(Uw[0])
         self.T = T
 
     @staticmethod
@@ -359,7 +361,8 @@ class LinearMPC:
     def solve(self, X, x_target: float, u_prev: float = 0.0, d=None) -> MPCResult:
         """One MPC step at measured state X with target x_t; u_prev enters the Δu cost; d =
         [d_cart, d_pole] [N] are the estimated constant input disturbances (None: none, the
-        step of a model without d, bit for bit).
+        step of a model without d, bit for bit; d = 0 gives the same step to rounding, its
+        columns entering the same mat-vec).
 
         If the QP solver does not report "solved" the result is a *fallback*: the previous plan
         shifted by the steps since it was made (clipped to ±u_max) while it lasts, then the
@@ -374,19 +377,25 @@ class LinearMPC:
             raise
         if not math.isfinite(x + xd + th + thd + x_target + u_prev):  # NaN and inf propagate
             self._w(X, x_target, u_prev)  # raises, naming the bad input
-        w = np.array((x - x_target, xd, th, thd, u_prev, x_target, 1.0))
-        np.dot(self._M, w, out=self._r)  # [q; l; u] in one mat-vec
-        if d is not None:
-            d = np.asarray(d, dtype=float)
-            if d.shape != (2,) or not math.isfinite(d[0] + d[1]):
-                self._w(X, x_target, u_prev, d)  # raises, naming the bad input
-            self._r += self._Md @ d
+        if d is None:
+            w = wd = np.array((x - x_target, xd, th, thd, u_prev, x_target, 1.0))
+            np.dot(self._M, w, out=self._r)  # [q; l; u] in one mat-vec
+            u0 = self._Uw0
+        else:  # d's columns in the same mat-vec: wd = [e, u_prev, x_t, 1, d]
+            try:
+                d_cart, d_pole = d.tolist() if type(d) is np.ndarray else d
+                wd = np.array((x - x_target, xd, th, thd, u_prev, x_target, 1.0, d_cart, d_pole))
+                bad = not math.isfinite(d_cart + d_pole)
+            except (TypeError, ValueError):
+                bad = True
+            if bad:
+                self._w(X, x_target, u_prev, np.asarray(d, dtype=float))  # raises, naming the bad input
+            np.dot(self._Mall, wd, out=self._r)
+            w, d, u0 = wd[:_NX], wd[_W_D], self._Uw0all
         q, l, u = self._qlu
         v, y, ok, status, iters = self.qp.solve(q, l, u)
         if ok:
-            u = float(self._Uw0.dot(w) + v[0])
-            if d is not None:
-                u += float(self._Uw0d @ d)
+            u = float(u0.dot(wd) + v[0])
             u_max = self._u_max
             u = u_max if u > u_max else (-u_max if u < -u_max else u)  # only the solver's residual
             self._last, self._plan_age, self._last_plan = (w, v, d), 0, None

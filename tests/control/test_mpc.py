@@ -747,7 +747,7 @@ def test_mpc_without_d_and_with_zero_d_is_the_same_qp():
     a = mpc.solve(X, 1.0, 2.0).u
     mpc.reset()
     b = mpc.solve(X, 1.0, 2.0, np.zeros(2)).u
-    assert a == b
+    assert b == pytest.approx(a, rel=1e-12, abs=1e-12)  # d's columns join the same mat-vec: rounding
     mpc.reset()
     assert mpc.solve(X, 1.0, 2.0, np.array([3.0, 0.0])).u != a  # ... and d does enter
 
