@@ -85,3 +85,29 @@ def test_the_planning_goals_pass_and_miss_on_their_figures():
     assert "20 m (146 steps)" in "\n".join(planning_report(doc(0.001, 3.0, 40.0)))
     assert [g["status"] for g in planning_goals({"missing": "CasADi is not installed"}, goal_row)] == ["n/a"]
     assert planning_goals(None, goal_row) == [] and planning_report(None) == []
+
+
+def test_the_sweeps_goal_passes_and_misses_on_its_figures_and_a_missing_extra_is_said():
+    from tools.bench.report import goal_row
+    from tools.bench.sweeps import LOOP_GOAL, RUNS_FOR_HOURS, sweeps_goals, sweeps_report
+
+    physics = {"hold_loop_s": 0.25, "c_loop_s": 0.2}
+
+    def doc(ratio, sweep):
+        return {"solver": "daqp", "estimator": "kalman", "scenario": "pulse_xd20", "case": "D", "duration_s": 30.0,
+                "loop_s": 0.25 * ratio, "loop_ratio": ratio, "physics": physics, "sweep": sweep}
+
+    sweep = {"runs": 20, "workers": 2, "wall_s": 12.0, "passed": 20, "estimators": ["kalman"],
+             "run_wall_median_s": 0.5, "run_ratio": 2.0, "task_cpu_per_run_s": 0.45, "core_s_per_run": 1.2,
+             "overhead_ratio": 4.8, "core_hours_1e6_loop": 0.45 * RUNS_FOR_HOURS / 3600,
+             "core_hours_1e6_sweep": 1.2 * RUNS_FOR_HOURS / 3600, "core_hours_1e6_physics": 0.25 * RUNS_FOR_HOURS / 3600}
+    ok = sweeps_goals(doc(LOOP_GOAL, sweep), goal_row)
+    assert [g["status"] for g in ok] == ["PASS", "n/a"]  # the limit itself passes; the sweep's cost is reported
+    assert "333 core-hours" in ok[1]["detail"]  # 1.2 core-s a run, 10^6 runs
+    assert [g["status"] for g in sweeps_goals(doc(LOOP_GOAL * 1.01, sweep), goal_row)] == ["MISS", "n/a"]
+    text = "\n".join(sweeps_report(doc(1.1, sweep)))
+    assert "125 core-hours at the workers' CPU per run, 333 with this sweep's overhead (the physics alone 69)" in text
+    missing = doc(1.1, {"missing": "the sweep extra is not installed"})
+    assert sweeps_goals(missing, goal_row)[1]["detail"] == "the sweep extra is not installed"
+    assert "sweep: the sweep extra is not installed" in "\n".join(sweeps_report(missing))
+    assert sweeps_goals(None, goal_row) == [] and sweeps_report(None) == []

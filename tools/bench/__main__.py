@@ -8,6 +8,7 @@ Usage::
     python -m tools.bench --only latency,main   # some sections: latency, methods, estimators, throughput, main, paper, scaling, jobs, rti, peers, planning
     python -m tools.bench --only rti            # the RTI controller's goals: its step, the 24 cases, case A beside the NMPC
     python -m tools.bench --only planning       # a cached plan's gains, a cold 40 m plan, the robust controller's step
+    python -m tools.bench --only sweeps         # the loop with the default estimator, and a sweep's cost per run
     python -m tools.bench --only peers          # optional: other MPC tools side by side (pip install ".[peers]"; skipped without)
     python -m tools.bench --baseline ../old     # also run an older checkout's tools/bench.py, side by side
     python -m tools.bench --profile             # also cProfile the OSQP step at p = 40
@@ -30,7 +31,7 @@ from .report import goals, report
 
 #: The sections; a full run runs every one but ``OPTIONAL`` (only by name: ``--only peers``).
 SECTIONS = ("latency", "methods", "estimators", "throughput", "main", "paper", "scaling", "jobs", "rti", "peers",
-            "planning")
+            "planning", "sweeps")
 #: Sections that need packages of no extra but their own (``peers``: lmpc, tinympc)
 OPTIONAL = ("peers",)
 
@@ -144,6 +145,11 @@ def run(plan: Plan, sections, profile: bool, baseline: Path | None, scaling_png:
 
         stage("planning: a cached plan's gains, a cold 40 m plan, the robust controller's step")
         doc["planning"] = planning.planning(plan.quick)
+    if "sweeps" in sections:
+        from . import sweeps
+
+        stage("sweeps: the loop with the default estimator, a sweep's cost per run on a LocalCluster")
+        doc["sweeps"] = sweeps.sweeps(plan.quick, plan.throughput_repeats)
     if "peers" in sections:
         from . import peers
 

@@ -6,6 +6,7 @@ from .common import NOT_INSTALLED, TOL_U
 from .latency import CONFIGS, MAIN
 from .methods import DaqpModel, DaqpSolve, DoMpc, OsqpBare
 from .planning import planning_goals, planning_report
+from .sweeps import sweeps_goals, sweeps_report
 
 __all__ = ["goals", "report", "fmt_table", "NO_WORSE_NOISE"]
 
@@ -102,6 +103,7 @@ def goals(doc) -> list[dict]:
             f"{min(p['wall_s']):.2f} s vs {p['floor_s']:.2f} s" + ("" if ok else " (run failed)"))
     g.extend(rti_goals(doc.get("rti")))
     g.extend(planning_goals(doc.get("planning"), goal_row))
+    g.extend(sweeps_goals(doc.get("sweeps"), goal_row))
     for k, a in doc.get("jobs", {}).get("auto", {}).items():
         add(f"#14.1 --jobs auto picks the faster of 1 and 2 ({k})", a["auto_jobs"], a["faster"],
             a["auto_jobs"] == a["faster"], f"estimated work {a['work_cpu_s']:.2f} CPU s")
@@ -323,6 +325,7 @@ def report(doc) -> str:
         out.append("")
     out += rti_report(doc.get("rti"))
     out += planning_report(doc.get("planning"))
+    out += sweeps_report(doc.get("sweeps"))
     out += peers_report(doc.get("peers"))
     cmp_rows = doc.get("baseline_comparison")
     if cmp_rows:
