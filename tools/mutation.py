@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import fnmatch
 import json
 import os
 import shutil
@@ -239,13 +240,21 @@ def set_mutmut_scope(pyproject: Path, source: str, tests: tuple[str, ...]) -> No
                          + "\n".join(tail) + "\n")
 
 
-def run_mutmut(work: Path, module: str, source: str, tests: tuple[str, ...], jobs: int, res: Result) -> None:
+def selected(statuses: dict[str, str], patterns) -> dict[str, str]:
+    """The mutants (name -> status) whose names match one of the fnmatch ``patterns``."""
+    return {n: st for n, st in statuses.items() if any(fnmatch.fnmatch(n, pat) for pat in patterns)}
+
+
+def run_mutmut(work: Path, module: str, source: str, tests: tuple[str, ...], jobs: int, res: Result,
+               mutants: tuple[str, ...] = ()) -> None:
+    """mutmut on the module (``mutants``: only the mutants whose names match these fnmatch patterns,
+    e.g. ``gsmpc.sweep.engine.x_run_sweep__mutmut_*``; the score then counts those alone)."""
     set_mutmut_scope(work / "pyproject.toml", source, tests)
     env = clean_env()
     log = work / "mutmut-run.log"
     with open(log, "w") as fh:
-        run = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(jobs)], cwd=work,
-                             env=env, stdout=fh, stderr=subprocess.STDOUT, check=False)
+        run = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(jobs), *mutants],
+                             cwd=work, env=env, stdout=fh, stderr=subprocess.STDOUT, check=False)
     if run.returncode != 0:  # e.g. its forced-fail check broke the test collection: no score at all
         print(log.read_text()[-3000:])
         raise SystemExit(f"{module}: mutmut run failed (exit {run.returncode}, log above)")
@@ -258,10 +267,14 @@ def run_mutmut(work: Path, module: str, source: str, tests: tuple[str, ...], job
     stats = json.loads(stats_file.read_text())
     res.killed, res.total = stats["killed"], stats["total"]
     res.other = {k: v for k, v in stats.items() if k not in ("killed", "survived", "total") and v}
-    out = subprocess.run([sys.executable, "-m", "mutmut", "results"], cwd=work, env=env,
+    out = subprocess.run([sys.executable, "-m", "mutmut", "results", "--all", "true"], cwd=work, env=env,
                          capture_output=True, text=True, check=False).stdout
-    for line in out.splitlines():
-        name, _, status = line.strip().rpartition(": ")
+    statuses = dict(line.strip().rpartition(": ")[::2] for line in out.splitlines() if ": " in line)
+    if mutants:  # the selection's own score: the mutants it names
+        statuses = selected(statuses, mutants)
+        res.killed, res.total = sum(st == "killed" for st in statuses.values()), len(statuses)
+        res.other = {st: sum(v == st for v in statuses.values()) for st in set(statuses.values()) - {"killed", "survived"}}
+    for name, status in statuses.items():
         if status == "survived":
             res.survived.append(name)
             show = subprocess.run([sys.executable, "-m", "mutmut", "show", name], cwd=work, env=env,
@@ -364,7 +377,8 @@ def scratch_prefix(module: str) -> str:
     return f"mutation-{module.replace('/', '-')}-"
 
 
-def run_module(module: str, jobs: int, do_mutmut: bool, do_constants: bool, keep: Path | None) -> Result:
+def run_module(module: str, jobs: int, do_mutmut: bool, do_constants: bool, keep: Path | None,
+               mutants: tuple[str, ...] = ()) -> Result:
     source, tests, _ = MODULES[module]
     res = Result(module)
     t0 = time.perf_counter()
@@ -376,7 +390,7 @@ def run_module(module: str, jobs: int, do_mutmut: bool, do_constants: bool, keep
         if do_constants:
             run_constants(work, source, tests, res)
         if do_mutmut:
-            run_mutmut(work, module, source, tests, jobs, res)
+            run_mutmut(work, module, source, tests, jobs, res, mutants)
         if keep is not None:
             shutil.copytree(work, keep / module, dirs_exist_ok=True)
     res.seconds = time.perf_counter() - t0
@@ -406,6 +420,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-constants", action="store_true")
     ap.add_argument("--out", type=Path, default=Path("mutation-results.json"))
     ap.add_argument("--keep", type=Path, help="keep each module's scratch copy (mutmut's mutants/) here")
+    ap.add_argument("--mutants", action="append", default=[], metavar="PATTERN",
+                    help="only the mutants matching this fnmatch pattern (repeatable), e.g. "
+                         "'gsmpc.sweep.engine.x_run_sweep__mutmut_*'; the score counts them alone")
     a = ap.parse_args(argv)
     if a.list:
         for m, (src, tests, core) in MODULES.items():
@@ -419,7 +436,7 @@ def main(argv=None) -> int:
     results = []
     for m in mods:
         print(f"{m}: running...", flush=True)
-        results.append(run_module(m, a.jobs, not a.constants_only, not a.no_constants, a.keep))
+        results.append(run_module(m, a.jobs, not a.constants_only, not a.no_constants, a.keep, tuple(a.mutants)))
         report(results[-1:])
     report(results)
     doc = {r.module: {"score": r.score, "killed": r.killed, "total": r.total, "survived": r.diffs, "other": r.other,

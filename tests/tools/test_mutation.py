@@ -180,3 +180,11 @@ def test_the_sweeps_mutants_run_from_a_fork_server(tool, tmp_path):
         table = p.read_text().partition("[tool.mutmut]")[2].split("\n[")[0]
         assert table.count("only_mutate") == 1 and table.count("process_isolation") == (want is not None)
     assert tool.isolation("gsmpc/sweep/engine.py") == "forkserver" and tool.isolation("gsmpc/settings.py") is None
+
+
+def test_a_selection_of_mutants_is_scored_on_the_names_it_matches(tool):
+    statuses = {"m.x_run__mutmut_1": "killed", "m.x_run__mutmut_2": "survived", "m.x_run__mutmut_3": "timeout",
+                "m.x_other__mutmut_1": "not checked", "m.x__run_locked__mutmut_1": "killed"}
+    assert tool.selected(statuses, ("m.x_run__*",)) == {k: statuses[k] for k in list(statuses)[:3]}
+    assert set(tool.selected(statuses, ("m.x_run__*", "m.x__run_locked__*"))) == set(statuses) - {"m.x_other__mutmut_1"}
+    assert tool.selected(statuses, ()) == {}
