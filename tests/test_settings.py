@@ -48,6 +48,8 @@ def changed(v):
         return "lqr"
     if v == "momentum":  # the robust controller's adaptation signal
         return "positions"
+    if v == "inline":  # the tracker's planning
+        return "background"
     if v == "gsmpc.control.policy:lqr_policy":
         return "gsmpc.control.policy:lqr_policy.__call__"  # another path to a callable
     raise AssertionError(f"no changed value for {v!r}")

@@ -16,8 +16,9 @@ from ..model.linearize import zoh_series
 from ..model.params import PARAMS, Params
 from .base import Controller, ControllerConfig, Decision
 from .gsmpc import GSMPC
+from .plan_worker import PLANNING_MODES, Pending
 from .riccati import dlqr, tv_riccati
-from .trajectory import Plan, PlanCache, PlanSettings
+from .trajectory import Plan, PlanCache, PlanSettings, plan_key
 
 __all__ = ["TrackingSettings", "Tracking", "TRACKING_FIELDS", "TrackingGains", "tracking_gains", "upright_cost_to_go",
            "TRACKER"]
@@ -38,6 +39,14 @@ class TrackingSettings:
     max_theta_error ... or |theta - theta_ref| exceeds this [rad]
     rest_speed      a new step target is planned only from near rest: |x_dot| below this [m/s] ...
     rest_theta      ... and |theta| below this [rad]; otherwise GSMPC takes the step
+    planning        how a plan that is neither in memory nor on disk is made: "inline" (the step
+                    that needs it waits for IPOPT: a run's result does not depend on the machine,
+                    the study's default) or "background" (it is computed beside the loop while
+                    GSMPC holds the cart where the step target came; the tracker takes over from
+                    there when it is ready: ``gsmpc.control.plan_worker``)
+    plan_latency    with "background": the simulated time [s] a cold plan is taken to need (a
+                    reproducible run; the loop stalls only if the plan is slower); None: its own
+                    wall time, as on a real-time loop
 
     Why these values: q and r are a first choice, not tuned further because they met every goal:
     heavy weights on position and angle, light ones on the rates, r = 1e-3 as the LQR baseline's.
@@ -57,6 +66,17 @@ class TrackingSettings:
     max_theta_error: float = math.radians(60.0)  # [rad]
     rest_speed: float = 0.05  # [m/s]
     rest_theta: float = math.radians(1.0)  # [rad]
+    planning: str = "inline"
+    plan_latency: float | None = None  # [s]
+
+    def __post_init__(self):
+        if self.planning not in PLANNING_MODES:
+            raise ValueError(f"TrackingSettings.planning must be one of {', '.join(map(repr, PLANNING_MODES))}, "
+                             f"got {self.planning!r}")
+        if self.plan_latency is not None and not (isinstance(self.plan_latency, (int, float))
+                                                  and math.isfinite(self.plan_latency) and self.plan_latency >= 0):
+            raise ValueError(f"TrackingSettings.plan_latency must be None (the plan's wall time) or >= 0 [s], "
+                             f"got {self.plan_latency!r}")
 
 
 @dataclass(frozen=True)
@@ -96,7 +116,8 @@ def tracking_gains(plan: Plan, s: TrackingSettings = TrackingSettings(), p: Para
 
 TRACKING_FIELDS: tuple[Field, ...] = (
     CONTROLLER_FIELD,
-    Field("mode", "", "string", "'plan' while the plan is tracked, 'gsmpc' after the hand-over"),
+    Field("mode", "", "string", "'plan' while the plan is tracked, 'gsmpc' after the hand-over, 'wait' while "
+                                "GSMPC holds the start for a plan computed beside the loop"),
     Field("plan_step", "", "integer", "step k of the plan being tracked (-1 after the hand-over)"),
     Field("x_target", "m", "number", "the plan's x_ref(t), or GSMPC's governed target"),
     Field("theta_ref", "rad", "number", "the plan's theta_ref(t) (0 after the hand-over)"),
@@ -146,6 +167,7 @@ class Tracking(Controller):
 
     def reset(self) -> None:
         self.gsmpc.reset()
+        self._pending: Pending | None = None  # a plan being computed beside the loop (left to finish)
         self._target: float | None = None
         self._track: TrackingGains | None = None
         self._x0 = 0.0
@@ -163,21 +185,56 @@ class Tracking(Controller):
             self.plan_times.append((distance, time.perf_counter() - t0, plan.cached))
         return g
 
+    def _known(self, distance: float) -> bool:
+        """The move's plan is in memory or on disk (no planner needed)."""
+        p, ps = self.params, self.settings.plan
+        return distance in self._gains or self.cache.load(plan_key(distance, p, ps), distance, p, ps) is not None
+
     def _new_target(self, X, x_d: float) -> float:
-        """A new step target: plan it if the plant is near rest. Returns the planning time [s]."""
+        """A new step target: plan it if the plant is near rest (beside the loop when asked and the
+        plan is not known). Returns the planning time of this step [s]."""
         self._target = x_d
         self._track = None
+        self._pending = None
         s = self.settings
         if abs(X[1]) > s.rest_speed or abs(X[2]) > s.rest_theta:
             return 0.0
         t0 = time.perf_counter()
-        self._track = self.gains_for(round(float(x_d - X[0]), 9))
+        distance = round(float(x_d - X[0]), 9)
         self._x0, self._k = float(X[0]), 0
+        if s.planning == "background" and not self._known(distance):
+            self._pending = Pending(lambda: self.gains_for(distance), self.Ts, s.plan_latency)
+        else:
+            self._track = self.gains_for(distance)
         return time.perf_counter() - t0
 
+    def _plan_ready(self) -> str | None:
+        """One more period of the pending plan; when it may be used, track it from the start it
+        was asked at (the tracker's first error is where GSMPC held the cart). Returns the
+        event, or None while it is pending."""
+        pend = self._pending
+        pend.tick()
+        if not pend.ready():
+            return None
+        self._pending = None
+        self._track, self._k = pend.result(), 0
+        return f"plan ready after {pend.steps * self.Ts:.2f} s (computed beside the loop in {pend.wall:.2f} s)"
+
     def step(self, X, x_d: float, d=None) -> Decision:
-        plan_time = self._new_target(X, x_d) if x_d != self._target else 0.0
+        new = x_d != self._target
+        plan_time = self._new_target(X, x_d) if new else 0.0
         t0 = time.perf_counter()
+        event = None
+        pend = self._pending
+        if pend is not None:  # a plan computed beside the loop: GSMPC holds the start until it may be used
+            if new:
+                return self._gsmpc(X, self._x0, d, t0, plan_time, "wait",
+                                   f"planning the {self._target - self._x0:g} m move beside the loop")
+            stall = pend.stall
+            event = self._plan_ready()
+            plan_time += pend.stall - stall  # past a fixed latency the loop waited: that is planning time
+            if event is None:
+                return self._gsmpc(X, self._x0, d, t0, plan_time, "wait")
         tr, k = self._track, self._k
         if tr is not None and k < tr.plan.n:
             Xr = tr.plan.X[k]
@@ -195,8 +252,7 @@ class Tracking(Controller):
                                     "x_target": self._x0 + float(Xr[0]), "theta_ref": float(Xr[2]),
                                     "u_ff": u_ff, "theta_i": math.nan, "qp_status": "plan",
                                     "solve_time": time.perf_counter() - t0, "qp_iter": 0, "fallback": False,
-                                    "plan_time": plan_time})
-        event = None
+                                    "plan_time": plan_time}, event)
         if tr is not None:  # hand over
             why = "the plan is spent" if k >= tr.plan.n else f"the state left the plan at step {k}"
             event = f"tracking -> GSMPC ({why})"
@@ -205,10 +261,14 @@ class Tracking(Controller):
             # plan that is the last applied u; at the plan's end the feedforward has ended (the
             # planned input after the move is 0), so it is the last feedback part.
             self.gsmpc.u_prev = self._u_fb if k >= tr.plan.n else self.u_prev
-        dec = self.gsmpc.step(X, x_d, d)
+        return self._gsmpc(X, x_d, d, t0, plan_time, "gsmpc", event)
+
+    def _gsmpc(self, X, target: float, d, t0: float, plan_time: float, mode: str, event: str | None = None) -> Decision:
+        """GSMPC's step toward ``target``, reported in this controller's fields."""
+        dec = self.gsmpc.step(X, target, d)
         self.u_prev = dec.u
         g = dec.diagnostics
-        diag = {"controller": 1 + g["controller"], "mode": "gsmpc", "plan_step": -1, "x_target": g["x_target"],
+        diag = {"controller": 1 + g["controller"], "mode": mode, "plan_step": -1, "x_target": g["x_target"],
                 "theta_ref": 0.0, "u_ff": 0.0, "theta_i": g["theta_i"], "qp_status": g["qp_status"],
                 "solve_time": time.perf_counter() - t0, "qp_iter": g["qp_iter"], "fallback": g["fallback"],
                 "plan_time": plan_time}

@@ -171,6 +171,7 @@ def test_settings_defaults_are_the_documented_ones():
     assert s.max_x_error == 1.0 and s.max_theta_error == pytest.approx(math.radians(60.0), rel=1e-15)
     assert s.rest_speed == 0.05 and s.rest_theta == pytest.approx(math.radians(1.0), rel=1e-15)
     assert s.plan == PlanSettings()
+    assert s.planning == "inline" and s.plan_latency is None  # the study's runs do not depend on the machine
     assert TRACKER == 0  # the plan tracker is controller 0; GSMPC's MPC i is 1 + i
     assert [f.name for f in TRACKING_FIELDS if f.wall_clock] == ["solve_time", "plan_time"]  # wall clock only
 
@@ -461,3 +462,59 @@ def test_the_move_distance_is_rounded_to_a_nanometre(plans):
     ctrl.step(np.array([-3e-10, 0.0, 0.0, 0.0]), 0.5)  # 0.5000000003 m: the same 0.5 m plan
     assert [d for d, _, _ in ctrl.plan_times] == [0.5]
     assert ctrl.gains_for(0.5).plan.distance == pytest.approx(0.5)
+
+
+# --- a cold plan beside the loop ---
+
+def test_a_cold_plan_beside_the_loop_holds_the_start_and_tracks_it_when_ready(tmp_path):
+    """planning = "background" with a fixed latency: GSMPC holds the cart at the start for
+    latency / Ts periods, taking no planning time in its steps; then the plan is tracked from
+    that start, and the move is the inline one's, 0.3 s later. A plan on disk is used at once."""
+    from gsmpc.control.trajectory import PlanCache
+
+    sc = get_scenario("pulse_xd1")
+    inline = run_case(sc, "A", OdePlant(), Tracking(ControllerConfig(kind="tracking"), cache=PlanCache(tmp_path / "a")),
+                      duration=3.0)
+    bg = Tracking(ControllerConfig(kind="tracking"), settings=TrackingSettings(planning="background", plan_latency=0.3),
+                  cache=PlanCache(tmp_path / "b"))
+    res = run_case(sc, "A", OdePlant(), bg, duration=3.0)
+    tr = res.trace
+    wait = tr["mode"] == "wait"
+    assert np.array_equal(np.flatnonzero(wait), np.arange(15))  # 0.3 s / 0.02 s
+    assert np.all(tr["x_target"][wait] == 0.0) and np.all(np.abs(tr["x"][wait]) < 1e-9)  # held where it was
+    assert tr["mode"][15] == "plan" and tr["plan_step"][15] == 0
+    texts = [text for _, text in res.events]
+    assert "planning the 1 m move beside the loop" in texts[0]
+    (ready,) = [text for text in texts if text.startswith("plan ready after 0.30 s")]
+    wall = float(ready.rsplit(" in ", 1)[1].split()[0])
+    assert np.all(tr["plan_time"][1:15] == 0.0)  # the steps that hold plan nothing ...
+    # ... the step the plan is due stalls for what is left of it: its wall time less the loop's
+    # own (15 fast steps; the simulated 0.3 s are not wall time)
+    assert max(0.0, wall - 0.15) <= tr["plan_time"][15] <= wall + 0.01
+    assert np.all(tr["plan_time"][16:] == 0.0)
+    assert res.metrics["settle_time"] == pytest.approx(inline.metrics["settle_time"] + 0.3, abs=0.021)
+    np.testing.assert_allclose(tr["u"][15:60], inline.trace["u"][:45], atol=1e-6)  # the same move, delayed
+    again = run_case(sc, "A", OdePlant(), bg, duration=0.5)  # the plan is on disk now: no wait
+    assert again.trace["mode"][0] == "plan"
+
+
+def test_a_cold_plan_in_real_time_is_ready_after_its_own_wall_time(tmp_path):
+    from gsmpc.control.trajectory import PlanCache
+
+    ctrl = Tracking(ControllerConfig(kind="tracking"), settings=TrackingSettings(planning="background"),
+                    cache=PlanCache(tmp_path))
+    res = run_case(get_scenario("pulse_xd1"), "A", OdePlant(), ctrl, duration=3.0)
+    tr = res.trace
+    first = int(np.argmax(tr["mode"] == "plan"))
+    (ready,) = [text for _, text in res.events if text.startswith("plan ready")]
+    wall = float(ready.rsplit(" in ", 1)[1].split()[0])
+    assert first > 0 and np.all(tr["mode"][:first] == "wait")
+    assert (first - 1) * 0.02 < wall + 0.01 and wall <= first * 0.02 + 0.01  # the first period past it
+    assert res.metrics["settle_time"] == pytest.approx(first * 0.02 + 0.7, abs=0.1)  # the move, once planned
+
+
+def test_planning_settings_are_checked():
+    with pytest.raises(ValueError, match="planning must be one of 'inline', 'background', got 'later'"):
+        TrackingSettings(planning="later")
+    with pytest.raises(ValueError, match="plan_latency must be None"):
+        TrackingSettings(plan_latency=-1.0)
