@@ -34,9 +34,10 @@ from ..model.fields import CONTROLLER_FIELD, Field
 from ..model.params import PARAMS, Params
 from .adaptation import AdaptationSettings, ParameterRLS
 from .base import Controller, ControllerConfig, Decision
+from .plan_worker import Pending
 from .swingup import SwingUp, SwingUpSettings
 from .tracking import TrackingGains, TrackingSettings, tracking_gains
-from .trajectory import PlanCache, PlanError, PlanSettings, plan_move
+from .trajectory import PlanCache, PlanError, PlanSettings, plan_key, plan_move
 
 __all__ = ["RobustSettings", "Robust", "ROBUST_FIELDS", "PLAN_INDEX"]
 
@@ -60,6 +61,11 @@ class RobustSettings:
                     the pole farther in the first periods than the model would), it is tried again
                     with |theta| <= this [rad]: 80 deg, 10 below the study's fall line
     rest_speed, rest_theta  a new target is planned only from near rest (``tracking``'s gates)
+    planning, plan_latency  how a cold plan for a new target is made (``tracking``'s): "inline" (the
+                    step waits for IPOPT, the default) or "background" (beside the loop, while the
+                    catcher holds the start). A re-plan is always inline: joined even 0.06 s later
+                    than it was asked for, from where the old plan takes the cart by then, it was
+                    infeasible on the 20 m move at M x 1.19 and the pole fell (docs/realtime.md)
     adaptation      AdaptationSettings of the estimate of M and eta
     catcher         SwingUpSettings of the catcher (its GSMPC bank; the pump for a fallen pole)
 
@@ -78,8 +84,11 @@ class RobustSettings:
     rest_theta: float = math.radians(1.0)  # [rad]
     adaptation: AdaptationSettings = field(default_factory=AdaptationSettings)
     catcher: SwingUpSettings = field(default_factory=SwingUpSettings)
+    planning: str = "inline"
+    plan_latency: float | None = None  # [s]
 
     def __post_init__(self) -> None:
+        TrackingSettings(planning=self.planning, plan_latency=self.plan_latency)  # the same checks
         for name in ("funnel_level", "replan_tolerance", "r", "rest_speed", "rest_theta"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
@@ -96,7 +105,8 @@ class RobustSettings:
 
 ROBUST_FIELDS: tuple[Field, ...] = (
     CONTROLLER_FIELD,
-    Field("mode", "", "string", "'plan' while a plan is tracked, else the catcher's mode ('catch', 'pump', 'plan')"),
+    Field("mode", "", "string", "'plan' while a plan is tracked, 'wait' while the catcher holds the start for a "
+                                "plan computed beside the loop, else the catcher's mode ('catch', 'pump', 'plan')"),
     Field("plan_step", "", "integer", "step k of the plan being tracked (-1 otherwise)"),
     Field("x_target", "m", "number", "the plan's x_ref(t), or the catcher's target"),
     Field("funnel", "", "number", "V = e' P_k e along the plan, or the catcher's upright funnel"),
@@ -160,22 +170,29 @@ class Robust(Controller):
             self._built(f"catcher M={p.M:.3f} eta={p.eta:.3f}", t0)
         return c
 
-    def gains_for(self, distance: float, p: Params) -> TrackingGains:
-        """A rest-to-rest move for the model p (memory, the disk cache, the planner)."""
+    def gains_for(self, distance: float, p: Params, book: bool = True) -> TrackingGains:
+        """A rest-to-rest move for the model p (memory, the disk cache, the planner); ``book``: its
+        time is this step's planning time (not when it is computed beside the loop)."""
         key = (distance, p)
         g = self._gains.get(key)
         if g is None:
             t0 = time.perf_counter()
             plan = self.cache.get(distance, p, self.settings.plan)
             g = self._gains[key] = tracking_gains(plan, self._tracking, p)
-            self._built(f"plan {distance:g} m", t0)
+            self._built(f"plan {distance:g} m", t0, book)
         return g
 
-    def _built(self, what: str, t0: float) -> None:
-        """Book a build (a plan, its gains, a catcher) as this step's planning time, not its step."""
+    def _known(self, distance: float, p: Params) -> bool:
+        """The move's plan is in memory or on disk (no planner needed)."""
+        ps = self.settings.plan
+        return (distance, p) in self._gains or self.cache.load(plan_key(distance, p, ps), distance, p, ps) is not None
+
+    def _built(self, what: str, t0: float, book: bool = True) -> None:
+        """Record a build (a plan, its gains, a catcher); ``book``: as this step's planning time."""
         dt = time.perf_counter() - t0
         self.plan_times.append((what, dt))
-        self._planning += dt
+        if book:
+            self._planning += dt
 
     def reset(self) -> None:
         self._planning = 0.0
@@ -188,6 +205,7 @@ class Robust(Controller):
         self._track: TrackingGains | None = None
         self._x0, self._k = 0.0, 0
         self._replanned = False
+        self._pending: Pending | None = None  # a new target's plan computed beside the loop
         self._X_prev: tuple[float, float, float, float] | None = None  # the state a period ago ...
         self._X_prev2: tuple[float, float, float, float] | None = None  # ... and two, with its input
         self._u_prev2 = 0.0
@@ -220,6 +238,32 @@ class Robust(Controller):
         self.model = p
         return f"re-planned for M = {p.M:.3f} kg, eta = {p.eta:.3f} kg/s ({plan.duration:.2f} s to go)"
 
+    def _plan_target(self, x: float, x_d: float) -> None:
+        """A new target from rest: its plan for the model, now or beside the loop (mode "wait":
+        the catcher holds x meanwhile)."""
+        distance, model = round(float(x_d - x), 9), self.model
+        self._x0, self._k = x, 0
+        self._replanned = False
+        if self.settings.planning == "inline" or self._known(distance, model):
+            self._track = self.gains_for(distance, model)
+            self.mode = "plan"
+            return
+        self._track, self.mode = None, "wait"
+        self._pending = Pending(lambda: self.gains_for(distance, model, book=False), self.Ts, self.settings.plan_latency)
+
+    def _poll(self) -> str | None:
+        """One more period of the plan computed beside the loop; once it may be used, it is tracked
+        from the start the catcher held (the event's text)."""
+        pend = self._pending
+        pend.tick()
+        stall = pend.stall
+        if not pend.ready():
+            return None
+        self._planning += pend.stall - stall  # past a fixed latency the loop waited for it
+        self._pending = None
+        self._track, self._k, self.mode = pend.result(), 0, "plan"
+        return f"plan ready after {pend.steps * self.Ts:.2f} s (computed beside the loop in {pend.wall:.2f} s)"
+
     def _adapt_catcher(self) -> str | None:
         """Swap in the catcher for the estimate when it is trusted and a grid step away."""
         if self.mode == "plan" or not self.rls.trusted or self.catcher.mode == "plan":
@@ -238,8 +282,9 @@ class Robust(Controller):
         return f"catcher for M = {p.M:.3f} kg, eta = {p.eta:.3f} kg/s"
 
     def _leave_plan(self, why: str) -> str:
-        spent = self._k >= self._track.plan.n
+        spent = self._track is not None and self._k >= self._track.plan.n
         self._track = None
+        self._pending = None  # a plan still computed beside the loop is left to finish, unused
         self.mode = "catch"
         self.catcher.take_over(self._u_fb if spent else self.u_prev, "catch")
         text = f"plan -> catcher ({why})"
@@ -264,13 +309,17 @@ class Robust(Controller):
         self._planning = 0.0  # the builds of this step (``_built``)
         if x_d != self._target:
             self._target = x_d
+            self._pending = None  # a plan still computed beside the loop is for the old target: left
             if abs(xd) <= s.rest_speed and abs(th) <= s.rest_theta and abs(x_d - x) > 1e-9:
-                self._track = self.gains_for(round(float(x_d - x), 9), self.model)
-                self._x0, self._k = x, 0
-                self.mode = "plan"
-                self._replanned = False
-            elif self.mode == "plan":
+                self._plan_target(x, x_d)
+            elif self.mode in ("plan", "wait"):
                 events.append(self._leave_plan("a new target away from rest"))
+        elif self._pending is not None:
+            ev = self._poll()
+            if ev:
+                events.append(ev)
+        if self.mode == "wait":  # the catcher holds the start until the plan may be used
+            return self._catch(X, self._x0, d, t0, events, "wait")
         ev = self._adapt_catcher()
         if ev:
             events.append(ev)
@@ -295,6 +344,10 @@ class Robust(Controller):
                     self.u_prev, self._u_fb = u, u - u_ff
                     return Decision(u, self._diag(PLAN_INDEX, "plan", k, self._x0 + float(Xr[0]), V, math.nan,
                                                   "plan", 0, False, t0), "; ".join(events) or None)
+        return self._catch(X, x_d, d, t0, events)
+
+    def _catch(self, X, x_d: float, d, t0: float, events: list, mode: str | None = None) -> Decision:
+        """The catcher's step toward x_d, reported as this controller's (``mode``: the catcher's own)."""
         before = len(self.catcher.plan_times)
         dec = _CATCH_STEP(self.catcher, X, x_d, d)
         self._planning += sum(dt for _, dt in self.catcher.plan_times[before:])  # its planned swing-up
@@ -302,7 +355,7 @@ class Robust(Controller):
         g = dec.diagnostics
         if dec.event:
             events.append(dec.event)
-        return Decision(dec.u, self._diag(1 + g["controller"], g["mode"], -1, g["x_target"], g["funnel"],
+        return Decision(dec.u, self._diag(1 + g["controller"], mode or g["mode"], -1, g["x_target"], g["funnel"],
                                           g["theta_i"], g["qp_status"], g["qp_iter"], g["fallback"], t0),
                         "; ".join(events) or None)
 

@@ -70,6 +70,28 @@ def test_a_heavier_cart_is_estimated_and_the_move_planned_again(cache, nominal):
     assert tr["M_model"][-1] == pytest.approx(1.05 ** 4)
 
 
+def test_a_cold_plan_beside_the_loop_is_waited_for_at_the_start_and_the_re_plan_stays_inline(tmp_path):
+    """planning = "background", a fixed 0.2 s latency, an empty cache: the catcher holds the start
+    for 10 periods, then the move is the inline one's, 0.2 s later; on the heavier cart the re-plan
+    still comes 3 periods into the move, in the step."""
+    from gsmpc.control.trajectory import PlanCache
+
+    s = RobustSettings(planning="background", plan_latency=0.2)
+    sc = replace(get_scenario("pulse_xd1"), plant=(("M", 1.19),), duration=3.0)
+    ctrl = Robust(ControllerConfig(kind="robust", settings=s), cache=PlanCache(tmp_path))
+    res = run_case(sc, "A", OdePlant(sc.plant_params), ctrl)
+    tr = res.trace
+    wait = tr["mode"] == "wait"
+    assert np.array_equal(np.flatnonzero(wait), np.arange(10))
+    assert np.all(tr["x_target"][wait] == 0.0) and np.all(np.abs(tr["x"][wait]) < 1e-9)
+    assert np.all(tr["plan_time"][1:10] == 0.0)  # the steps that hold plan nothing
+    texts = [t for _, t in res.events]
+    assert texts[0].startswith("plan ready after 0.20 s")
+    assert texts[1].startswith("re-planned for M = 1.216 kg") and res.events[1][0] == pytest.approx(0.2 + 3 * 0.02)
+    assert tr["plan_time"][13] > 0.0  # the re-plan, in its step
+    assert res.passed, res.failures
+
+
 def shoved(settings):
     """The 1 m move with a 40 N shove on the cart 0.1 s in (0.2 s long), on the model's plant."""
     fM = DisturbanceSpec("pulse", (("t_start", 0.1), ("t_peak", 0.2), ("t_end", 0.3), ("peak", 40.0)))
