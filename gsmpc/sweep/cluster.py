@@ -11,8 +11,8 @@ import os
 import time
 from typing import Any
 
-__all__ = ["SCHEDULER_TIMEOUT", "SchedulerError", "check_scheduler", "child_pids", "dashboard_available", "kill_children",
-           "leave_terminal_group", "local_cluster", "is_stopped"]
+__all__ = ["SCHEDULER_TIMEOUT", "START_GRACE", "SchedulerError", "abandon_start", "check_scheduler", "child_pids",
+           "dashboard_available", "kill_children", "leave_terminal_group", "local_cluster", "is_stopped"]
 
 #: ``scheduler=``: the peer must have answered as a Dask scheduler (a connection, Dask's handshake
 #: and an ``identity`` reply) within this time [s], or the sweep fails with ``SchedulerError``
@@ -20,6 +20,11 @@ __all__ = ["SCHEDULER_TIMEOUT", "SchedulerError", "check_scheduler", "child_pids
 #: that answers garbage) or does not answer would otherwise hang the client, or fail deep in
 #: its decoder.
 SCHEDULER_TIMEOUT = 5.0  # [s]
+
+#: How long a second stop signal waits for a LocalCluster that is starting, and then for its close
+#: [s]: a start of two workers takes 1-3 s on a loaded 2-core machine.
+START_GRACE = 5.0  # [s]
+
 
 def dashboard_available() -> bool:
     try:
@@ -48,8 +53,9 @@ def local_cluster(n: int, stop=None, spare: frozenset = frozenset()):
     inside ``helpers_ignore_signals``: the stop signals are blocked in that thread, in the threads
     it creates (Dask's event loop and process watchers) and so in the worker processes they
     spawn; this thread keeps handling signals meanwhile, so a stop works during the start too.
-    A second signal while it starts (the handler raises KeyboardInterrupt) kills the workers
-    started so far (not the children of ``spare``, pids started before)."""
+    A second signal while it starts (the handler raises KeyboardInterrupt) ends the workers
+    started so far and those the start goes on to start (``abandon_start``; not the children of
+    ``spare``, pids started before)."""
     import threading
 
     from distributed import LocalCluster
@@ -76,7 +82,7 @@ def local_cluster(n: int, stop=None, spare: frozenset = frozenset()):
         while t.is_alive():
             t.join(0.1)  # signal handlers run in this thread meanwhile
     except BaseException:
-        kill_children(spare, until=t)
+        abandon_start(t, box, spare)
         raise
     if "error" in box:
         raise box["error"]
@@ -86,6 +92,26 @@ def local_cluster(n: int, stop=None, spare: frozenset = frozenset()):
         kill_children(spare)
         return None
     return cluster
+
+
+def abandon_start(t, box: dict, spare: frozenset = frozenset(), grace: float = START_GRACE) -> None:
+    """After a second stop signal while the cluster starts in thread ``t``: the start cannot be cut
+    short, and a worker killed under it is started again by its nanny. So wait for the start (at
+    most ``grace`` seconds; more signals meanwhile change nothing), close the cluster it made
+    (nannies and workers), then kill what is left of this process's children but ``spare``."""
+    deadline = time.monotonic() + grace
+    while t.is_alive() and time.monotonic() < deadline:
+        try:
+            t.join(0.1)
+        except KeyboardInterrupt:  # a third signal: already stopping
+            pass
+    cluster = box.get("cluster")
+    if cluster is not None:
+        try:
+            cluster.close(timeout=grace)
+        except BaseException:  # noqa: BLE001 - a signal or Dask's own error: what is left is killed below
+            pass
+    kill_children(spare, until=t if t.is_alive() else None, grace=0.0)
 
 
 def child_pids() -> frozenset:

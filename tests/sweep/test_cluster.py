@@ -21,8 +21,9 @@ pytest.importorskip("distributed", reason="the sweep extra is not installed: pip
 from gsmpc.study.pool import STOP_SIGNALS  # noqa: E402
 from gsmpc.study.loop import StopToken  # noqa: E402
 from gsmpc.sweep import cluster  # noqa: E402
-from gsmpc.sweep.cluster import (SCHEDULER_TIMEOUT, SchedulerError, check_scheduler, child_pids,  # noqa: E402
-                                 dashboard_available, is_stopped, kill_children, leave_terminal_group, local_cluster)
+from gsmpc.sweep.cluster import (SCHEDULER_TIMEOUT, START_GRACE, SchedulerError, abandon_start,  # noqa: E402
+                                 check_scheduler, child_pids, dashboard_available, is_stopped, kill_children,
+                                 leave_terminal_group, local_cluster)
 
 
 @pytest.fixture(scope="module")
@@ -310,9 +311,68 @@ def test_a_second_signal_while_it_starts_kills_the_workers_started_so_far():
         signal.signal(signal.SIGUSR1, old)
     try:
         assert child_pids() == before and keep.is_alive()
+        assert not [t for t in threading.enumerate() if t.name == "gsmpc-cluster-start" and t.is_alive()]  # ended ...
+        time.sleep(2.0)
+        assert child_pids() == before  # ... and no nanny started its worker again
     finally:
         keep.kill()
         keep.join(5)
+
+
+def test_a_third_signal_while_the_start_is_abandoned_changes_nothing(monkeypatch):
+    """abandon_start waits for the starting thread through more KeyboardInterrupts, closes the
+    cluster the start made, and kills the children left but the spared."""
+    keep = sleeper()
+    spare = child_pids()
+    extra = sleeper()
+    closed = []
+
+    class Made:
+        def close(self, timeout):
+            closed.append(timeout)
+            raise KeyboardInterrupt  # a signal during the close: what is left is killed all the same
+
+    box = {}
+    t = threading.Thread(target=lambda: (time.sleep(0.5), box.update(cluster=Made())), daemon=True)
+    t.start()
+    calls = []
+    join = t.join
+
+    def interrupted_join(timeout=None):
+        calls.append(timeout)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return join(timeout)
+
+    monkeypatch.setattr(t, "join", interrupted_join)
+    try:
+        abandon_start(t, box, spare, grace=3.0)
+        assert not t.is_alive() and closed == [3.0] and len(calls) >= 3
+        assert not extra.is_alive() and keep.is_alive() and child_pids() == spare
+    finally:
+        for p in (keep, extra):
+            p.kill()
+            p.join(5)
+
+
+def test_an_abandoned_start_that_hangs_is_given_its_grace_only():
+    keep = sleeper()
+    spare = child_pids()
+    go = threading.Event()
+    t = threading.Thread(target=go.wait, daemon=True)
+    t.start()
+    t0 = time.monotonic()
+    try:
+        abandon_start(t, {}, spare, grace=0.5)
+        assert 0.5 <= time.monotonic() - t0 < 2.0 and t.is_alive() and keep.is_alive()
+    finally:
+        go.set()
+        keep.kill()
+        keep.join(5)
+
+
+def test_the_start_grace_is_5_seconds():
+    assert START_GRACE == 5.0
 
 
 def test_from_another_thread_the_cluster_is_started_there():
@@ -441,6 +501,6 @@ def test_nothing_of_dask_is_imported_before_it_is_called():
             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('distributed', 'dask')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
-    assert cluster.__all__ == ["SCHEDULER_TIMEOUT", "SchedulerError", "check_scheduler", "child_pids",
-                               "dashboard_available", "kill_children", "leave_terminal_group", "local_cluster",
-                               "is_stopped"]
+    assert cluster.__all__ == ["SCHEDULER_TIMEOUT", "START_GRACE", "SchedulerError", "abandon_start", "check_scheduler",
+                               "child_pids", "dashboard_available", "kill_children", "leave_terminal_group",
+                               "local_cluster", "is_stopped"]
