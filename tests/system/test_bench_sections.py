@@ -111,3 +111,35 @@ def test_the_sweeps_goal_passes_and_misses_on_its_figures_and_a_missing_extra_is
     assert sweeps_goals(missing, goal_row)[1]["detail"] == "the sweep extra is not installed"
     assert "sweep: the sweep extra is not installed" in "\n".join(sweeps_report(missing))
     assert sweeps_goals(None, goal_row) == [] and sweeps_report(None) == []
+
+
+def test_the_step_with_d_goal_is_the_ratio_to_the_floor_on_the_same_qps():
+    from tools.bench.latency import CONFIGS
+    from tools.bench.report import goals
+
+    label = CONFIGS[0][0]
+
+    def rows(step_us, du):
+        doc = {"methods": {label: {"GSMPC step with d (daqp)": {"median_us": step_us, "max_du": du},
+                                   "DAQP Model update+solve (with d)": {"median_us": 10.0, "max_du": du}}}}
+        return [g for g in goals(doc) if g["goal"].startswith("#22.1 DAQP step with d")]
+
+    (ok,) = rows(15.0, 1e-12)
+    assert ok["status"] == "PASS" and ok["value"] == 1.5 and "floor 10.0 us" in ok["detail"]
+    assert [g["status"] for g in rows(15.1, 1e-12)] == ["MISS"]
+    assert [g["status"] for g in rows(12.0, 1e-3)] == ["MISS"]  # fast but not the same answer
+
+
+def test_the_step_with_d_is_held_to_the_floors_answers_on_the_same_qps():
+    """The "with d" rows replay the recorded states with a constant d: the step is given the
+    recorded u_prev, so that it solves the floor's very QPs, and each is held to the other's u."""
+    from tools.bench import methods
+    from tools.bench.latency import closed_loop
+
+    rec = closed_loop(MPCSettings(horizon=20), 0.4, solver="daqp")
+    step, floor = methods.GsmpcStep(rec, "daqp", methods.D_EST), methods.DaqpModel(rec, methods.D_EST)
+    assert (step.reference, floor.reference) == (floor.name, step.name)
+    out = methods.replay(rec, [step, floor], passes=1, expensive_passes=1, warmup=2)
+    assert out[step.name]["max_du"] < 1e-9 and out[floor.name]["max_du"] < 1e-9
+    plain = methods.replay(rec, [methods.GsmpcStep(rec, "daqp")], passes=1, expensive_passes=1, warmup=2)
+    assert plain["GSMPC step (daqp)"]["max_du"] < 1e-6  # without d: the recorded answers themselves

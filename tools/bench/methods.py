@@ -33,6 +33,7 @@ class Method:
 
     name = ""
     expensive = False  # fewer passes
+    reference: str | None = None  # the method whose answers this one's must match (None: the recorded u)
 
     def __init__(self, rec: Recorded):
         self.rec = rec
@@ -44,30 +45,43 @@ class Method:
         raise NotImplementedError
 
 
-class GsmpcStep(Method):
-    """Controller.step (governor + schedule + vectors + solve + bookkeeping), fresh per pass."""
+#: [N] The estimated input disturbances [d_cart, d_pole] of the "with d" rows: what an
+#: offset-free step predicts with (a step a filter hands over: ``gsmpc.control.estimator``), held
+#: for the whole recorded run so that the step and its floor solve the same QPs.
+D_EST = np.array([0.8, -0.3])
 
-    def __init__(self, rec, solver="osqp"):
+
+class GsmpcStep(Method):
+    """Controller.step (governor + schedule + vectors + solve + bookkeeping), fresh per pass; with
+    ``d``, the step with the estimated input disturbances (an estimator's)."""
+
+    def __init__(self, rec, solver="osqp", d=None):
         super().__init__(rec)
-        self.name = f"GSMPC step ({solver})"
+        self.name = f"GSMPC step ({solver})" if d is None else f"GSMPC step with d ({solver})"
         self.ctrl = Controller(config_of(rec.settings.with_(solver=solver)))
+        self.d = d
+        if d is not None:  # its answers move with d: held against the floor's on the same QPs
+            self.reference = "DAQP Model update+solve (with d)"
 
     def start(self):
         self.ctrl.reset()
 
     def step(self, k):
-        X, xd = self.rec.X[k], self.rec.x_d[k]
+        X, xd, dist = self.rec.X[k], self.rec.x_d[k], self.d
+        if dist is not None:  # the recorded u_prev (the d step's own u differs): the floor's very QP
+            self.ctrl.u_prev = float(self.rec.u_prev[k])
         t0 = ns()
-        d = self.ctrl.step(X, xd)
+        d = self.ctrl.step(X, xd) if dist is None else self.ctrl.step(X, xd, dist)
         t1 = ns()
         return d.u, t1 - t0
 
 
-def _bank(rec):
-    """A fresh controller bank of the recorded settings, and the step's QP vectors per step."""
+def _bank(rec, d=None):
+    """A fresh controller bank of the recorded settings, and the step's QP vectors per step (with
+    the disturbances d, or none)."""
     ctrl = Controller(config_of(rec.settings))
     bank = ctrl.schedule.controllers
-    vecs = [bank[i].qp_vectors(rec.X[k], rec.x_d[k], rec.u_prev[k]) for k, i in enumerate(rec.idx)]
+    vecs = [bank[i].qp_vectors(rec.X[k], rec.x_d[k], rec.u_prev[k], d) for k, i in enumerate(rec.idx)]
     return ctrl, bank, vecs
 
 
@@ -252,9 +266,12 @@ class DaqpModel(Method):
 
     name = "DAQP Model update+solve"
 
-    def __init__(self, rec):
+    def __init__(self, rec, d=None):
         super().__init__(rec)
-        self.ctrl, self.bank, self.vecs = _bank(rec)
+        self.ctrl, self.bank, self.vecs = _bank(rec, d)
+        if d is not None:
+            self.name = "DAQP Model update+solve (with d)"
+            self.reference = "GSMPC step with d (daqp)"
         s = rec.settings
         self.settings = {"primal_tol": min(1e-6, s.eps_abs * 100), "iter_limit": int(s.max_iter)}
 
@@ -333,7 +350,8 @@ def replay(rec: Recorded, methods: list[Method], passes: int, expensive_passes: 
     out = {}
     for m in methods:
         st = stats(t_ns[m.name])
-        st.update(agreement(answers[m.name], rec.u, active))
+        ref = answers.get(m.reference) if m.reference is not None else None
+        st.update(agreement(answers[m.name], rec.u if ref is None else ref, active))
         st["passes"] = passes if not m.expensive else min(passes, expensive_passes)
         if isinstance(m, OsqpBare):
             st["update_us_median"] = float(np.median(m.upd_ns) / 1e3)
@@ -349,9 +367,11 @@ def method_list(rec: Recorded, heavy: bool) -> tuple[list[Method], dict]:
     methods.append(OsqpBare(rec))
     methods.append(OsqpNaive(rec))
     if optional("daqp") is not None:
-        methods += [GsmpcStep(rec, "daqp"), DaqpModel(rec), DaqpSolve(rec)]
+        methods += [GsmpcStep(rec, "daqp"), DaqpModel(rec), DaqpSolve(rec), GsmpcStep(rec, "daqp", D_EST),
+                    DaqpModel(rec, D_EST)]
     else:
-        for name in ("GSMPC step (daqp)", DaqpModel.name, DaqpSolve.name):
+        for name in ("GSMPC step (daqp)", DaqpModel.name, DaqpSolve.name, "GSMPC step with d (daqp)",
+                     "DAQP Model update+solve (with d)"):
             missing[name] = NOT_INSTALLED
     if heavy:
         cp = optional("cvxpy")

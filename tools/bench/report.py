@@ -61,6 +61,12 @@ def goals(doc) -> list[dict]:
                 f"step {dstep:.1f} us, floor ({n}) {v:.1f} us, max|du| {du:.1e} N")
         else:
             add(f"#14.3 DAQP step <= 1.5x DAQP floor [{label}]", None, 1.5, None, NOT_INSTALLED)
+    for label in labels:
+        dstep, dfloor = _med(doc, label, "GSMPC step with d (daqp)"), _med(doc, label, "DAQP Model update+solve (with d)")
+        if dstep and dfloor:
+            du = doc["methods"][label]["GSMPC step with d (daqp)"]["max_du"]
+            add(f"#22.1 DAQP step with d <= 1.5x DAQP floor with d, |du| <= 1e-4 [{label}]", dstep / dfloor, 1.5,
+                dstep / dfloor <= 1.5 and du <= TOL_U, f"step {dstep:.1f} us, floor {dfloor:.1f} us, max|du| {du:.1e} N")
     step = _med(doc, MAIN, "GSMPC step (osqp)")
     cvx = [(n, _med(doc, MAIN, n)) for n in ("cvxpy + OSQP", "cvxpy + CLARABEL")]
     cvx = [(n, v) for n, v in cvx if v]
