@@ -193,6 +193,39 @@ def test_the_outcome_of_a_run():
     assert plots.outcome(r).tolist() == [0, 1, 2, 2]
 
 
+def test_a_swing_up_that_settles_after_a_fall_is_settled_and_a_far_cart_is_its_own_outcome():
+    r = {"fell": np.array([False, False, True, True, False, False]),
+         "settle_time": np.array([1.0, math.nan, 1.0, math.nan, 2.0, 2.0]),
+         "max_x_err": np.array([0.5, 0.5, 4.0, 0.5, math.nan, 3.0])}
+    assert plots.outcome(r).tolist() == [0, 1, 2, 2, 0, 0]  # no bound: the cart's excursion is not judged
+    assert plots.outcome(r, allow_fall=True).tolist() == [0, 1, 0, 2, 0, 0]  # fell, then settled: settled
+    # beyond the bound (or not known: NaN) a settled run is 3; exactly at it, still settled
+    assert plots.outcome(r, cart_bound=3.0).tolist() == [0, 1, 2, 2, 3, 0]
+    assert plots.outcome(r, allow_fall=True, cart_bound=3.0).tolist() == [0, 1, 3, 2, 3, 0]
+    bare = {k: r[k] for k in ("fell", "settle_time")}  # a dataset without the column: no far runs
+    assert plots.outcome(bare, cart_bound=3.0).tolist() == [0, 1, 2, 2, 0, 0]
+    assert plots.outcome(r, cart_bound=3.0).dtype.kind == "i"
+
+
+class _Meta:
+    def __init__(self, meta):
+        self.meta = meta
+
+
+@pytest.mark.parametrize("meta, judged", [
+    ({}, (False, None)),
+    ({"sweep_file": {"sweep": {}}}, (False, None)),
+    ({"sweep_file": {"sweep": {"set": None}}}, (False, None)),
+    ({"sweep_file": {"sweep": {"set": {"allow_fall": True}}}}, (True, None)),
+    ({"sweep_file": {"sweep": {"set": {"cart_bound": 3}}}}, (False, 3.0)),
+    ({"sweep_file": {"sweep": {"set": {"allow_fall": 1, "cart_bound": 2.5, "duration": 4.0}}}}, (True, 2.5)),
+    ({"sweep_file": {"sweep": {"set": {"cart_bound": "far"}}}}, (False, None)),
+])
+def test_a_sweep_is_judged_by_what_its_set_gives_its_scenarios(meta, judged):
+    got = plots.judged_by(_Meta(meta))
+    assert got == judged and type(got[0]) is bool and (got[1] is None or type(got[1]) is float)
+
+
 # -- a heatmap ------------------------------------------------------------------------------------
 
 HEAT_AXES = {"plant.eta": "float64", "plant.M": "float64", "seed": "int64"}
