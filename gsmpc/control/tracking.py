@@ -255,7 +255,7 @@ class Tracking(Controller):
                                     "plan_time": plan_time}, event)
         if tr is not None:  # hand over
             why = "the plan is spent" if k >= tr.plan.n else f"the state left the plan at step {k}"
-            event = f"tracking -> GSMPC ({why})"
+            event = "; ".join(e for e in (event, f"tracking -> GSMPC ({why})") if e)  # a plan ready too late
             self._track = None
             # Bumpless: GSMPC's Δu cost starts from the input the tracker would apply now. Mid-
             # plan that is the last applied u; at the plan's end the feedforward has ended (the
