@@ -2,14 +2,20 @@
 
 A plan takes the plant from rest at x = 0 to rest at x = distance with |u| <= u_max - force
 reserve (and, optionally, |theta| <= theta_limit). It is found in two solves, both by direct
-multiple shooting with an RK4 integrator:
+multiple shooting with an RK4 integrator, as CasADi nlpsol problems built once per shape and kept
+for the process, the distance, start, plant and bounds inputs of the solve (``plan_nlp``):
 
-1. free final time: ``free_intervals`` intervals of length T / N, minimise T. Its optimum T* is
-   the move's minimum time under the bounds (``Plan.t_min``).
+1. free final time: ``free_intervals`` intervals of length T / N, minimise T, from a straight
+   line at about 8 m/s (or the stretched ``guess``), with IPOPT's defaults. Its optimum T* is the
+   move's minimum time under the bounds (``Plan.t_min``). It is a local optimum: at 40 m this
+   start finds 5.148 s, and other IPOPT paths (other options, other starts) find 5.134 s
+   (257 steps instead of 258); the planner keeps the path, so its plans stay what they were.
 2. the controller's grid: n = ceil(T* / Ts) intervals of exactly Ts, zero-order-hold inputs (what
    the controller can apply), minimise the input's rate sum (u_k - u_{k-1})^2 (the plan is
-   tracked better when it is smooth; the slack below one Ts leaves little room). If the
-   rounding is infeasible on the coarser input grid, n grows one step at a time.
+   tracked better when it is smooth; the slack below one Ts leaves little room), from the
+   free-time optimum stretched onto the grid, IPOPT's barrier starting at
+   ``plan_nlp.GRID_MU_INIT``. If the rounding is infeasible on the coarser input grid, n grows
+   one step at a time.
 
 The motion is invariant under a shift of x, so a plan depends on the distance only; it is
 cached under a hash of the distance, the plant parameters, the settings and the planner's code
@@ -45,6 +51,7 @@ import numpy as np
 
 from ..files import atomic_write
 from ..model.params import PARAMS, Params
+from . import plan_nlp
 
 __all__ = ["FORCE_RESERVE", "THETA_LIMIT", "PlanSettings", "Plan", "PlanError", "plan_move", "get_plan",
            "plan_key", "cache_dir", "CODE_VERSION", "CACHE_ENV", "casadi_dynamics", "PlanCache", "rk4", "use_ipopt"]
@@ -67,8 +74,10 @@ CACHE_ENV = "GSMPC_CACHE"
 
 
 def _code_version() -> str:
-    """Hash of this module's source and the CasADi version: a planner change misses the cache."""
+    """Hash of the planner's sources (this module, ``plan_nlp``) and the CasADi version: a planner
+    change misses the cache."""
     h = hashlib.sha256(Path(__file__).read_bytes())
+    h.update(Path(plan_nlp.__file__).read_bytes())
     try:
         from importlib.metadata import version
 
@@ -160,13 +169,7 @@ def casadi_dynamics(p: Params = PARAMS):
 
     X = ca.SX.sym("X", 4)
     u = ca.SX.sym("u")
-    xd, th, thd = X[1], X[2], X[3]
-    s, c = ca.sin(th), ca.cos(th)
-    D = p.M + p.m * s * s
-    N = u - p.eta * xd - p.m * p.l * thd * thd * s + p.m * p.g * s * c
-    xdd = N / D
-    thdd = c / p.l * xdd + p.g * s / p.l
-    return ca.Function("f", [X, u], [ca.vertcat(xd, xdd, thd, thdd)])
+    return ca.Function("f", [X, u], [plan_nlp.eq14(X, u, *plan_nlp.plant_vector(p))])
 
 
 def rk4(f, substeps: int):
@@ -190,67 +193,42 @@ MAX_ITER = 3000
 
 
 def use_ipopt(opti, tol: float, max_iter: int = MAX_ITER) -> None:
-    opti.solver("ipopt", {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
-                          "ipopt.tol": tol, "ipopt.max_iter": max_iter})
+    opti.solver("ipopt", plan_nlp.ipopt_options(tol, max_iter))
 
 
-def _bounds(opti, Xs, Us, distance, s: PlanSettings, p: Params, start=None):
-    u_lim = p.u_max - s.force_reserve
-    opti.subject_to(Xs[:, 0] == (0 if start is None else start))
-    opti.subject_to(Xs[:, -1] == np.array([distance, 0.0, 0.0, 0.0]))
-    opti.subject_to(opti.bounded(-u_lim, Us, u_lim))
-    if s.theta_limit is not None:  # from a given start, on what follows it (the start is as it is)
-        opti.subject_to(opti.bounded(-s.theta_limit, Xs[2, :] if start is None else Xs[2, 1:], s.theta_limit))
-
-
-def _free_time(F, distance: float, s: PlanSettings, p: Params, start=None, guess=None, max_iter=MAX_ITER):
-    import casadi as ca
-
+def _free_time(distance: float, s: PlanSettings, p: Params, start=None, guess=None, max_iter=MAX_ITER):
     N = s.free_intervals
-    opti = ca.Opti()
-    T = opti.variable()
-    Xs, Us = opti.variable(4, N + 1), opti.variable(1, N)
-    for k in range(N):
-        opti.subject_to(Xs[:, k + 1] == F(Xs[:, k], Us[k], T / N))
-    _bounds(opti, Xs, Us, distance, s, p, start)
-    opti.subject_to(opti.bounded(0.05, T, 60.0))
-    opti.minimize(T)
+    S = plan_nlp.free_time(N, s.substeps, s.tol, max_iter, start is not None, s.theta_limit is not None)
     if guess is None:
         T0 = 1.0 + abs(distance) / 8.0  # [s] a guess: about 8 m/s average on long moves
-        opti.set_initial(T, T0)
-        opti.set_initial(Xs[0, :], np.linspace(0.0, distance, N + 1))
-        opti.set_initial(Xs[1, :], distance / T0)
+        X0 = np.zeros((N + 1, 4))
+        X0[:, 0] = np.linspace(0.0, distance, N + 1)
+        X0[:, 1] = distance / T0
+        u0 = np.zeros(N)
     else:  # (t, X, u) of a nearby plan, stretched onto the N intervals
         gt, gX, gu = guess
         T0 = float(gt[-1])
-        tg = np.linspace(0.0, T0, N + 1)
-        opti.set_initial(T, T0)
-        for i in range(4):
-            opti.set_initial(Xs[i, :], np.interp(tg, gt, gX[:, i]))
-        opti.set_initial(Us, np.interp(tg[:-1], gt[:-1], gu))
-    use_ipopt(opti, s.tol, max_iter)
-    sol = opti.solve()
-    return float(sol.value(T)), np.asarray(sol.value(Xs)).T, np.atleast_1d(sol.value(Us))
+        X0, u0 = _stretched(gt, gX, gu, np.linspace(0.0, T0, N + 1))
+    T, X, u, _ = plan_nlp.solve(S, np.concatenate(([T0], X0.ravel(), u0)), distance, start, p,
+                                p.u_max - s.force_reserve, s.theta_limit)
+    return T, X, u
 
 
-def _on_grid(F, distance: float, n: int, guess_t, guess_X, guess_u, s: PlanSettings, p: Params, start=None,
+def _stretched(gt, gX, gu, tg):
+    """The guess (gt, gX, gu) at the times tg: X (len(tg), 4), u (len(tg) - 1,)."""
+    X = np.column_stack([np.interp(tg, gt, gX[:, i]) for i in range(4)])
+    return X, np.interp(tg[:-1], gt[:-1], gu)
+
+
+def _on_grid(distance: float, n: int, guess_t, guess_X, guess_u, s: PlanSettings, p: Params, start=None,
              max_iter=MAX_ITER):
-    import casadi as ca
-
-    opti = ca.Opti()
-    Xs, Us = opti.variable(4, n + 1), opti.variable(1, n)
-    for k in range(n):
-        opti.subject_to(Xs[:, k + 1] == F(Xs[:, k], Us[k], s.Ts))
-    _bounds(opti, Xs, Us, distance, s, p, start)
-    du = Us[1:] - Us[:-1]
-    opti.minimize(s.rate_weight * ca.sumsqr(du) + s.rate_weight * (Us[0] ** 2 + Us[-1] ** 2))
+    S = plan_nlp.grid(n, s.Ts, s.substeps, s.rate_weight, s.tol, max_iter, start is not None,
+                      s.theta_limit is not None)
     tg = np.arange(n + 1) * s.Ts * guess_t[-1] / (n * s.Ts)  # the guess stretched onto the grid
-    for i in range(4):
-        opti.set_initial(Xs[i, :], np.interp(tg, guess_t, guess_X[:, i]))
-    opti.set_initial(Us, np.interp(tg[:-1], guess_t[:-1], guess_u))
-    use_ipopt(opti, s.tol, max_iter)
-    sol = opti.solve()
-    return np.asarray(sol.value(Xs)).T, np.atleast_1d(sol.value(Us))
+    X0, u0 = _stretched(guess_t, guess_X, guess_u, tg)
+    _, X, u, _ = plan_nlp.solve(S, np.concatenate((X0.ravel(), u0)), distance, start, p,
+                                p.u_max - s.force_reserve, s.theta_limit)
+    return X, u
 
 
 #: Grid solves tried beyond ceil(T* / Ts) before giving up (each one Ts longer).
@@ -281,9 +259,8 @@ def plan_move(distance: float, p: Params = PARAMS, settings: PlanSettings = Plan
             raise ValueError(f"a plan's start must be a finite state [0, x_dot, theta, theta_dot], got {start!r}")
     if abs(distance) < 1e-9 and start is None:  # nothing to do: stay at rest
         return Plan(0.0, s.Ts, np.zeros((1, 4)), np.zeros(0), 0.0, time.perf_counter() - t0)
-    F = rk4(casadi_dynamics(p), s.substeps)
     try:
-        T, X1, u1 = _free_time(F, distance, s, p, start, guess, max_iter)
+        T, X1, u1 = _free_time(distance, s, p, start, guess, max_iter)
     except RuntimeError as e:
         raise PlanError(f"free-final-time solve failed for a {distance:g} m move: {e}") from e
     t1 = np.linspace(0.0, T, s.free_intervals + 1)
@@ -291,7 +268,7 @@ def plan_move(distance: float, p: Params = PARAMS, settings: PlanSettings = Plan
     last: Exception | None = None
     for n in range(n0, n0 + GRID_RETRIES + 1):
         try:
-            X, u = _on_grid(F, distance, n, t1, X1, u1, s, p, start, max_iter)
+            X, u = _on_grid(distance, n, t1, X1, u1, s, p, start, max_iter)
             return Plan(distance, s.Ts, X, u, T, time.perf_counter() - t0)
         except RuntimeError as e:
             last = e

@@ -1,0 +1,196 @@
+"""The planner's two NLPs (``gsmpc.control.trajectory``), built once per shape and kept for the process.
+
+Both solves are CasADi ``nlpsol`` problems over MX. Their dynamics are one RK4 step of eq. 14,
+``rk4_step``: Phi(X, u, h, P), the plant's parameters P = (M, m, l, eta, g) an input, mapped over
+the N intervals (``Phi.map(N)``) and called ``substeps`` times in a row (``shoot``). The NLP's
+graph is a handful of MX nodes whatever N, and its derivatives are those of Phi, mapped: the
+loop over the intervals runs inside CasADi, not node by node.
+
+Everything that differs between plans of one shape is an input of the solve, not a constant of
+the NLP: the distance and the start state (the parameter vector, with P), the input and theta
+bounds (``lbg`` / ``ubg``) and the initial guess. So one solver serves every plan with the same
+number of intervals and the same solver settings, for any plant and any distance; ``free_time``
+and ``grid`` keep the solvers built in this process (a build costs some 30 to 70 ms; the Opti
+graph they replace was built again, and its solver with it, on every call).
+
+Phi and its derivatives are compiled to C (CasADi's JIT, ``COMPILE_FLAGS``) the first time a
+process plans (about 4 s): the solves spend most of their time evaluating them, 4 to 7 times
+faster compiled than on CasADi's virtual machine. Without a C compiler they run on the virtual
+machine (one warning line per process): the same plans, slower.
+
+The variables, the constraints and their order are those of the Opti formulation the planner had
+(T first in the free-time solve; the states column by column, then the inputs; the dynamics, the
+start, the end, the input bound, the theta bound, T's bound). The free-time solve has IPOPT's
+default options, so IPOPT takes the same path from the same guess to the same optimum (which
+matters: the free-time problem has more than one local optimum, see ``trajectory``); the grid
+solve starts its barrier at ``GRID_MU_INIT``.
+"""
+
+from __future__ import annotations
+
+import sys
+from functools import lru_cache
+
+import numpy as np
+
+from ..model.params import Params
+
+__all__ = ["COMPILE_FLAGS", "GRID_MU_INIT", "T_BOUNDS", "eq14", "rk4_step", "shoot", "free_time", "grid", "solve",
+           "plant_vector", "Solver", "ipopt_options"]
+
+#: Flags of the C compiler that compiles Phi and its derivatives (None: no compiling, CasADi's
+#: virtual machine). -O1: the 40 m grid solve's Hessian evaluates some 7 times faster than
+#: uncompiled and twice as fast as at -O0; -O2 and -O3 measured no faster (within the noise of a
+#: shared machine). Compiling one RK4 step, not the ``substeps`` steps of an interval at once,
+#: keeps the compile at about 4 s a process: the interval's derivatives compiled at -O1 took 25 s.
+COMPILE_FLAGS: tuple[str, ...] | None = ("-O1",)
+
+#: IPOPT's initial barrier parameter in the grid solve (its default: 0.1). The grid solve starts
+#: from the free-time optimum, close to its own, and spends its first iterations at a barrier far
+#: above what that needs: 1e-3 cut the 40 m solve from 43 to 31 iterations (1 / 20 / -2 m: 13 /
+#: 22 / 17 to 13 / 21 / 18), 1e-2 and 3e-3 less, 3e-4 less again. The plans move by up to 2e-5 N
+#: (the grid's rate cost is tiny: IPOPT's tolerance leaves u that loose).
+GRID_MU_INIT = 1e-3
+
+#: Bounds on the free final time [s]: above a tenth of a 0.5 s move's, below any move's of the study.
+T_BOUNDS = (0.05, 60.0)  # [s]
+
+#: Why the compile failed, once it has in this process (then the virtual machine, warned once).
+_WARNED: list[str] = []
+
+
+def ipopt_options(tol: float, max_iter: int) -> dict:
+    """The planner's IPOPT options: silent, to ``tol``, at most ``max_iter`` iterations."""
+    return {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": tol,
+            "ipopt.max_iter": max_iter}
+
+
+def eq14(X, u, M, m, l, eta, g):  # noqa: E741 - the paper's l
+    """Eq. 14 with f_m = f_M = 0 on CasADi symbols: the state's derivative."""
+    import casadi as ca
+
+    xd, th, thd = X[1], X[2], X[3]
+    s, c = ca.sin(th), ca.cos(th)
+    D = M + m * s * s
+    N = u - eta * xd - m * l * thd * thd * s + m * g * s * c
+    xdd = N / D
+    thdd = c / l * xdd + g * s / l
+    return ca.vertcat(xd, xdd, thd, thdd)
+
+
+def plant_vector(p: Params) -> list[float]:
+    """The P input of ``rk4_step``: the parameters eq. 14 uses."""
+    return [p.M, p.m, p.l, p.eta, p.g]
+
+
+@lru_cache(maxsize=None)
+def rk4_step(flags: tuple[str, ...] | None = None):
+    """Phi(X, u, h, P): one RK4 step of eq. 14 over h with u held, for the plant P; compiled with
+    ``flags`` (None: not compiled)."""
+    import casadi as ca
+
+    X, u, h, P = ca.SX.sym("X", 4), ca.SX.sym("u"), ca.SX.sym("h"), ca.SX.sym("P", 5)
+    k1 = eq14(X, u, *ca.vertsplit(P))
+    k2 = eq14(X + h / 2 * k1, u, *ca.vertsplit(P))
+    k3 = eq14(X + h / 2 * k2, u, *ca.vertsplit(P))
+    k4 = eq14(X + h * k3, u, *ca.vertsplit(P))
+    opts = {} if flags is None else {"jit": True, "compiler": "shell", "jit_options": {"flags": list(flags)}}
+    return ca.Function("rk4", [X, u, h, P], [X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)], opts)
+
+
+def shoot(X, U, h, P, substeps: int):
+    """The ends of n intervals from their starts X (4, n) with inputs U (1, n) over h (scalar or
+    (1, n)): ``substeps`` RK4 steps each, every step one mapped call over the n intervals."""
+    step = _step_or_vm().map(X.shape[1])
+    for _ in range(substeps):
+        X = step(X, U, h / substeps, P)
+    return X
+
+
+class Solver:
+    """One built NLP: ``fn`` (an nlpsol) with the variables' layout. Parameter vector: distance,
+    start (4), P (5)."""
+
+    def __init__(self, fn, n: int, free: bool, from_start: bool, theta: bool):
+        self.fn, self.n, self.free, self.from_start, self.theta = fn, n, free, from_start, theta
+
+    def bounds(self, u_lim: float, theta_limit: float | None) -> tuple[np.ndarray, np.ndarray]:
+        """lbg, ubg: the dynamics, the start and the end are equalities; the input, theta (and T) bounds."""
+        n, zero = self.n, np.zeros(4 * self.n + 8)
+        nth = (n if self.from_start else n + 1) if self.theta else 0
+        lo = [zero, np.full(n, -u_lim), np.full(nth, -(theta_limit or 0.0))]
+        hi = [zero, np.full(n, u_lim), np.full(nth, theta_limit or 0.0)]
+        if self.free:
+            lo.append([T_BOUNDS[0]])
+            hi.append([T_BOUNDS[1]])
+        return np.concatenate(lo), np.concatenate(hi)
+
+    def split(self, w) -> tuple[float | None, np.ndarray, np.ndarray]:
+        """T (None on the grid), X (n+1, 4), u (n,) of a solution vector."""
+        w = np.asarray(w, dtype=float).ravel()
+        o = 1 if self.free else 0
+        X = w[o:o + 4 * (self.n + 1)].reshape(self.n + 1, 4)
+        return (float(w[0]) if self.free else None), X, w[o + 4 * (self.n + 1):]
+
+
+def _build(n: int, h: float | None, substeps: int, rate_weight: float, tol: float, max_iter: int,
+           from_start: bool, theta: bool) -> Solver:
+    """The NLP on n intervals: of length h, minimising the rate sum; or (h None) of length T / n,
+    minimising T."""
+    import casadi as ca
+
+    free = h is None
+    o = 1 if free else 0
+    w = ca.MX.sym("w", o + 5 * n + 4)
+    par = ca.MX.sym("par", 10)
+    X = ca.reshape(w[o:o + 4 * (n + 1)], 4, n + 1)
+    U = ca.reshape(w[o + 4 * (n + 1):], 1, n)
+    step = w[0] / n if free else h
+    g = [ca.vec(shoot(X[:, :-1], U, step, par[5:], substeps) - X[:, 1:]), X[:, 0] - par[1:5],
+         X[:, -1] - ca.vertcat(par[0], 0, 0, 0), U.T]
+    if theta:  # from a given start, on what follows it (the start is as it is)
+        g.append(X[2, 1:].T if from_start else X[2, :].T)
+    if free:
+        g.append(w[0])
+        f = w[0]
+    else:
+        f = rate_weight * ca.sumsqr(U[1:] - U[:-1]) + rate_weight * (U[0] ** 2 + U[-1] ** 2)
+    opts = ipopt_options(tol, max_iter) if free else {**ipopt_options(tol, max_iter), "ipopt.mu_init": GRID_MU_INIT}
+    fn = ca.nlpsol("plan", "ipopt", {"x": w, "p": par, "f": f, "g": ca.vertcat(*g)}, opts)
+    return Solver(fn, n, free, from_start, theta)
+
+
+def _step_or_vm():
+    """``rk4_step`` compiled with COMPILE_FLAGS, or uncompiled when that fails (warned once)."""
+    if COMPILE_FLAGS is not None and not _WARNED:
+        try:
+            return rk4_step(COMPILE_FLAGS)
+        except RuntimeError as e:
+            _WARNED.append(str(e))
+            print(f"gsmpc: warning: the planner's dynamics could not be compiled ({str(e).splitlines()[0][:120]}); "
+                  "planning on CasADi's virtual machine", file=sys.stderr, flush=True)
+    return rk4_step(None)
+
+
+@lru_cache(maxsize=16)
+def free_time(N: int, substeps: int, tol: float, max_iter: int, from_start: bool, theta: bool) -> Solver:
+    """The free-final-time NLP on N intervals (built once per shape in a process)."""
+    return _build(N, None, substeps, 0.0, tol, max_iter, from_start, theta)
+
+
+@lru_cache(maxsize=64)
+def grid(n: int, Ts: float, substeps: int, rate_weight: float, tol: float, max_iter: int, from_start: bool,
+         theta: bool) -> Solver:
+    """The grid NLP on n intervals of Ts (built once per shape in a process)."""
+    return _build(n, Ts, substeps, rate_weight, tol, max_iter, from_start, theta)
+
+
+def solve(S: Solver, w0: np.ndarray, distance: float, start, p: Params, u_lim: float, theta_limit: float | None):
+    """Solve S from w0: (T, X, u, IPOPT's stats); RuntimeError when IPOPT does not succeed."""
+    lbg, ubg = S.bounds(u_lim, theta_limit)
+    par = np.concatenate(([distance], np.zeros(4) if start is None else start, plant_vector(p)))
+    r = S.fn(x0=w0, p=par, lbg=lbg, ubg=ubg)
+    stats = S.fn.stats()
+    if not stats["success"]:
+        raise RuntimeError(f"IPOPT: {stats['return_status']} after {stats['iter_count']} iterations")
+    return (*S.split(r["x"]), stats)
