@@ -28,15 +28,17 @@ solve starts its barrier at ``GRID_MU_INIT``.
 
 from __future__ import annotations
 
+import os
 import sys
-from functools import lru_cache
+import tempfile
+from functools import cache, lru_cache
 
 import numpy as np
 
 from ..model.params import Params
 
-__all__ = ["COMPILE_FLAGS", "GRID_MU_INIT", "T_BOUNDS", "eq14", "rk4_step", "shoot", "free_time", "grid", "solve",
-           "plant_vector", "Solver", "ipopt_options"]
+__all__ = ["COMPILE_FLAGS", "GRID_MU_INIT", "T_BOUNDS", "Solver", "eq14", "free_time", "grid", "ipopt_options",
+           "plant_vector", "rk4_step", "shoot", "solve"]
 
 #: Flags of the C compiler that compiles Phi and its derivatives (None: no compiling, CasADi's
 #: virtual machine). -O1: the 40 m grid solve's Hessian evaluates some 7 times faster than
@@ -83,7 +85,7 @@ def plant_vector(p: Params) -> list[float]:
     return [p.M, p.m, p.l, p.eta, p.g]
 
 
-@lru_cache(maxsize=None)
+@cache
 def rk4_step(flags: tuple[str, ...] | None = None):
     """Phi(X, u, h, P): one RK4 step of eq. 14 over h with u held, for the plant P; compiled with
     ``flags`` (None: not compiled)."""
@@ -94,7 +96,8 @@ def rk4_step(flags: tuple[str, ...] | None = None):
     k2 = eq14(X + h / 2 * k1, u, *ca.vertsplit(P))
     k3 = eq14(X + h / 2 * k2, u, *ca.vertsplit(P))
     k4 = eq14(X + h * k3, u, *ca.vertsplit(P))
-    opts = {} if flags is None else {"jit": True, "compiler": "shell", "jit_options": {"flags": list(flags)}}
+    jit = {"flags": list(flags or ()), "directory": tempfile.gettempdir() + os.sep}  # not the working folder
+    opts = {} if flags is None else {"jit": True, "compiler": "shell", "jit_options": jit}
     return ca.Function("rk4", [X, u, h, P], [X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)], opts)
 
 
@@ -166,8 +169,9 @@ def _step_or_vm():
         try:
             return rk4_step(COMPILE_FLAGS)
         except RuntimeError as e:
-            _WARNED.append(str(e))
-            print(f"gsmpc: warning: the planner's dynamics could not be compiled ({str(e).splitlines()[0][:120]}); "
+            why = [ln for ln in str(e).splitlines() if "failed" in ln.lower()] or str(e).splitlines() or [""]
+            _WARNED.append(why[-1][-160:])
+            print(f"gsmpc: warning: the planner's dynamics could not be compiled ({_WARNED[0]}); "
                   "planning on CasADi's virtual machine", file=sys.stderr, flush=True)
     return rk4_step(None)
 

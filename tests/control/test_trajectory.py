@@ -36,10 +36,10 @@ CHECK_DT = 0.001  # [s]
 STATE_TOL = 1e-3
 
 
-def rk4_rollout(u, Ts, dt=CHECK_DT, p=PARAMS):
-    """Integrate eq. 14 (gsmpc.model.dynamics.f) from rest with u held over each Ts."""
+def rk4_rollout(u, Ts, dt=CHECK_DT, p=PARAMS, X0=None):
+    """Integrate eq. 14 (gsmpc.model.dynamics.f) from X0 (default rest) with u held over each Ts."""
     n_sub = round(Ts / dt)
-    X = np.zeros(4)
+    X = np.zeros(4) if X0 is None else np.asarray(X0, dtype=float)
     out = [X.copy()]
     fine = [X.copy()]
     for uk in u:
@@ -104,6 +104,82 @@ def test_theta_limit_is_met_and_costs_time(plans):
 
 
 FAST = tj.PlanSettings(free_intervals=30)  # coarse, for the cache tests
+
+
+def close(a: tj.Plan, b: tj.Plan, u_tol: float = 1e-9) -> bool:
+    """The same plan: length, T*, inputs and states (u to ``u_tol`` N, X 1e-9)."""
+    return (a.n == b.n and abs(a.t_min - b.t_min) <= 1e-9 and np.abs(a.u - b.u).max() <= u_tol
+            and np.abs(a.X - b.X).max() <= 1e-9)
+
+
+def fresh_builds(monkeypatch) -> None:
+    """From here on, every solve on a solver built for it (plan_nlp's in-process cache bypassed)."""
+    monkeypatch.setattr(tj.plan_nlp, "free_time", tj.plan_nlp.free_time.__wrapped__)
+    monkeypatch.setattr(tj.plan_nlp, "grid", tj.plan_nlp.grid.__wrapped__)
+
+
+def test_a_kept_solver_plans_as_a_fresh_build(plans, monkeypatch):
+    """The solvers kept in the process (built for the 1 m fixture, used for 0.8 m since) plan 1 m
+    as solvers built for it do: nothing of an earlier solve leaks into the next."""
+    s = tj.PlanSettings()
+    tj.plan_move(0.8, PARAMS, s)
+    hits = tj.plan_nlp.free_time.cache_info().hits
+    kept = tj.plan_move(1.0, PARAMS, s)
+    assert tj.plan_nlp.free_time.cache_info().hits == hits + 1  # it was the kept solver
+    fresh_builds(monkeypatch)
+    assert close(kept, tj.plan_move(1.0, PARAMS, s))
+    assert close(kept, plans[1.0])
+
+
+def test_one_solver_plans_another_plant_as_its_own(plans, monkeypatch):
+    """The plant is an input of the kept solvers: another plant's plan through them is the plan a
+    fresh build gives it, follows its model and not the default one, and meets its input bound."""
+    s, other = tj.PlanSettings(), PARAMS.replace(M=1.2, eta=12.0, u_max=80.0)
+    kept = tj.plan_move(1.0, other, s)
+    fresh_builds(monkeypatch)
+    assert close(kept, tj.plan_move(1.0, other, s))
+    assert np.abs(kept.u).max() <= 80.0 - s.force_reserve + 1e-6
+    assert np.abs(rk4_rollout(kept.u, kept.Ts, p=other)[0] - kept.X).max() <= STATE_TOL
+    assert np.abs(rk4_rollout(kept.u, kept.Ts)[0] - kept.X).max() > 10 * STATE_TOL
+    assert kept.t_min > plans[1.0].t_min  # less force, more mass: slower
+
+
+def test_the_virtual_machine_plans_as_the_compiled_code(plans, monkeypatch):
+    fresh_builds(monkeypatch)
+    monkeypatch.setattr(tj.plan_nlp, "COMPILE_FLAGS", None)
+    assert close(tj.plan_move(1.0, PARAMS, tj.PlanSettings()), plans[1.0], u_tol=1e-6)
+
+
+def test_a_failed_compile_warns_once_and_plans_on_the_virtual_machine(monkeypatch, capsys):
+    fresh_builds(monkeypatch)
+    monkeypatch.setattr(tj.plan_nlp, "COMPILE_FLAGS", ("-no-such-compiler-flag",))
+    monkeypatch.setattr(tj.plan_nlp, "_WARNED", [])
+    a = tj.plan_move(0.5, PARAMS, FAST)
+    b = tj.plan_move(0.5, PARAMS, FAST)
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("gsmpc:")]
+    assert len(lines) == 1 and "could not be compiled" in lines[0] and "virtual machine" in lines[0], lines
+    monkeypatch.setattr(tj.plan_nlp, "COMPILE_FLAGS", ("-O1",))
+    monkeypatch.setattr(tj.plan_nlp, "_WARNED", [])
+    assert close(a, b) and close(a, tj.plan_move(0.5, PARAMS, FAST), u_tol=1e-6)
+
+
+def test_a_guess_from_a_nearby_plan_finds_the_same_optimum(plans):
+    near = tj.plan_move(0.9, PARAMS, tj.PlanSettings())
+    warm = tj.plan_move(1.0, PARAMS, tj.PlanSettings(), guess=(near.t, near.X, near.u))
+    assert warm.n == plans[1.0].n and abs(warm.t_min - plans[1.0].t_min) <= 1e-9
+    assert np.abs(warm.u - plans[1.0].u).max() <= 1e-5 and np.abs(warm.X - plans[1.0].X).max() <= 1e-6
+
+
+def test_a_plan_from_a_moving_start_and_an_infeasible_one():
+    """A re-plan mid-move starts where the plant is and ends at rest at the distance; a start the
+    theta bound cannot be met from raises PlanError (the robust controller then widens the bound)."""
+    start = np.array([0.0, 1.5, 0.2, -0.5])
+    plan = tj.plan_move(1.0, PARAMS, tj.PlanSettings(), start=start, max_iter=200)
+    assert np.abs(plan.X[0] - start).max() <= 1e-9
+    X, _ = rk4_rollout(plan.u, plan.Ts, X0=start)
+    assert np.abs(X - plan.X).max() <= STATE_TOL and np.abs(X[-1] - [1.0, 0, 0, 0]).max() <= STATE_TOL
+    with pytest.raises(tj.PlanError):  # 75 deg and falling on: 55 deg one period later is out of reach
+        tj.plan_move(1.0, PARAMS, tj.PlanSettings(), start=np.array([0.0, 0.0, 1.3, 3.0]), max_iter=50)
 
 
 def test_cache_hits_on_a_repeat_and_misses_on_each_key(tmp_path, monkeypatch):
