@@ -103,7 +103,7 @@ class PlanSettings:
     force_reserve   u is planned within u_max - force_reserve [N]
     theta_limit     |theta| <= this on the plan [rad]; None: unbounded
     free_intervals  intervals of the free-final-time solve: 100 puts T* within 1 % of the
-                    600-interval figure at 1/20/40 m and solves in about a second
+                    600-interval figure at 1/20/40 m and solves in 0.1 to 0.2 s
     substeps        RK4 steps per interval in both solves: 4 steps of 5 ms at Ts = 0.02 s
                     integrate the plan to about 1e-7 of a fine RK4
     rate_weight     weight of sum (u_k - u_{k-1})^2 in the grid solve [1/N^2] (its only cost)
