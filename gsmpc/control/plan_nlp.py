@@ -10,8 +10,9 @@ Everything that differs between plans of one shape is an input of the solve, not
 the NLP: the distance and the start state (the parameter vector, with P), the input and theta
 bounds (``lbg`` / ``ubg``) and the initial guess. So one solver serves every plan with the same
 number of intervals and the same solver settings, for any plant and any distance; ``free_time``
-and ``grid`` keep the solvers built in this process (a build costs some 30 to 70 ms; the Opti
-graph they replace was built again, and its solver with it, on every call).
+and ``grid`` keep the solvers built in this process (a build costs tens of ms: 50 to 100 ms at
+146 to 258 intervals on a loaded 2-core machine; the Opti graph they replace was built again, and
+its solver with it, on every call).
 
 Phi and its derivatives are compiled to C (CasADi's JIT, ``COMPILE_FLAGS``) the first time a
 process plans (about 4 s): the solves spend most of their time evaluating them, 4 to 7 times
@@ -38,7 +39,7 @@ import numpy as np
 from ..model.params import Params
 
 __all__ = ["COMPILE_FLAGS", "GRID_MU_INIT", "T_BOUNDS", "Solver", "eq14", "free_time", "grid", "ipopt_options",
-           "plant_vector", "rk4_step", "shoot", "solve"]
+           "plant_vector", "rk4_step", "rk4_update", "shoot", "solve"]
 
 #: Flags of the C compiler that compiles Phi and its derivatives (None: no compiling, CasADi's
 #: virtual machine). -O1: the 40 m grid solve's Hessian evaluates some 7 times faster than
@@ -85,6 +86,15 @@ def plant_vector(p: Params) -> list[float]:
     return [p.M, p.m, p.l, p.eta, p.g]
 
 
+def rk4_update(f, X, u, h):
+    """X after one RK4 step of dX/dt = f(X, u) over h, u held (the planner's one formula)."""
+    k1 = f(X, u)
+    k2 = f(X + h / 2 * k1, u)
+    k3 = f(X + h / 2 * k2, u)
+    k4 = f(X + h * k3, u)
+    return X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
 @cache
 def rk4_step(flags: tuple[str, ...] | None = None):
     """Phi(X, u, h, P): one RK4 step of eq. 14 over h with u held, for the plant P; compiled with
@@ -92,13 +102,10 @@ def rk4_step(flags: tuple[str, ...] | None = None):
     import casadi as ca
 
     X, u, h, P = ca.SX.sym("X", 4), ca.SX.sym("u"), ca.SX.sym("h"), ca.SX.sym("P", 5)
-    k1 = eq14(X, u, *ca.vertsplit(P))
-    k2 = eq14(X + h / 2 * k1, u, *ca.vertsplit(P))
-    k3 = eq14(X + h / 2 * k2, u, *ca.vertsplit(P))
-    k4 = eq14(X + h * k3, u, *ca.vertsplit(P))
+    Xn = rk4_update(lambda X, u: eq14(X, u, *ca.vertsplit(P)), X, u, h)
     jit = {"flags": list(flags or ()), "directory": tempfile.gettempdir() + os.sep}  # not the working folder
     opts = {} if flags is None else {"jit": True, "compiler": "shell", "jit_options": jit}
-    return ca.Function("rk4", [X, u, h, P], [X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)], opts)
+    return ca.Function("rk4", [X, u, h, P], [Xn], opts)
 
 
 def shoot(X, U, h, P, substeps: int):

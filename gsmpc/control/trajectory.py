@@ -180,11 +180,7 @@ def rk4(f, substeps: int):
     h = ca.MX.sym("h")
     Xk, dt = X, h / substeps
     for _ in range(substeps):
-        k1 = f(Xk, u)
-        k2 = f(Xk + dt / 2 * k1, u)
-        k3 = f(Xk + dt / 2 * k2, u)
-        k4 = f(Xk + dt * k3, u)
-        Xk = Xk + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        Xk = plan_nlp.rk4_update(f, Xk, u, dt)
     return ca.Function("F", [X, u, h], [Xk])
 
 
