@@ -15,9 +15,11 @@ and ``grid`` keep the solvers built in this process (a build costs tens of ms: 5
 its solver with it, on every call).
 
 Phi and its derivatives are compiled to C (CasADi's JIT, ``COMPILE_FLAGS``) the first time a
-process plans (about 4 s): the solves spend most of their time evaluating them, 4 to 7 times
-faster compiled than on CasADi's virtual machine. Without a C compiler they run on the virtual
-machine (one warning line per process): the same plans, slower.
+process plans (4 to 6 s on a loaded 2-core machine): the solves spend most of their time
+evaluating them, and the 40 m plan takes 0.5 s compiled against 3.5 to 4.3 s on CasADi's virtual
+machine (no faster than the Opti graph: it is the evaluation, not the graph's build, that costs).
+Without a C compiler they run on the virtual machine (one warning line per process): the same
+plans, slower.
 
 The variables, the constraints and their order are those of the Opti formulation the planner had
 (T first in the free-time solve; the states column by column, then the inputs; the dynamics, the
@@ -45,17 +47,18 @@ __all__ = ["COMPILE_FLAGS", "GRID_MU_INIT", "T_BOUNDS", "Solver", "eq14", "free_
 #: virtual machine). -O1: the 40 m grid solve's Hessian evaluates some 7 times faster than
 #: uncompiled and twice as fast as at -O0; -O2 and -O3 measured no faster (within the noise of a
 #: shared machine). Compiling one RK4 step, not the ``substeps`` steps of an interval at once,
-#: keeps the compile at about 4 s a process: the interval's derivatives compiled at -O1 took 25 s.
+#: keeps the compile at 4 to 6 s a process: the interval's derivatives compiled at -O1 took 25 s.
 COMPILE_FLAGS: tuple[str, ...] | None = ("-O1",)
 
 #: IPOPT's initial barrier parameter in the grid solve (its default: 0.1). The grid solve starts
 #: from the free-time optimum, close to its own, and spends its first iterations at a barrier far
 #: above what that needs: 1e-3 cut the 40 m solve from 43 to 31 iterations (1 / 20 / -2 m: 13 /
-#: 22 / 17 to 13 / 21 / 18), 1e-2 and 3e-3 less, 3e-4 less again. The plans move by up to 2e-5 N
-#: (the grid's rate cost is tiny: IPOPT's tolerance leaves u that loose).
+#: 22 / 17 to 13 / 21 / 18); 1e-2, 3e-3 and 3e-4 gave 34, 33 and 37. The plans move by up to
+#: 2e-5 N (the grid's rate cost is tiny: IPOPT's tolerance leaves u that loose).
 GRID_MU_INIT = 1e-3
 
-#: Bounds on the free final time [s]: above a tenth of a 0.5 s move's, below any move's of the study.
+#: Bounds on the free final time [s], as the planner has had them: they keep T positive and
+#: finite in the solve and are active at no optimum of the study (T* 0.6 to 5.2 s).
 T_BOUNDS = (0.05, 60.0)  # [s]
 
 #: Why the compile failed, once it has in this process (then the virtual machine, warned once).
