@@ -48,8 +48,8 @@ import numpy as np
 from ..model.params import Params
 
 __all__ = ["COMPILER", "COMPILE_FLAGS", "GRID_MU_INIT", "LIBRARY_ENV", "T_BOUNDS", "Solver", "eq14", "free_time",
-           "grid", "ipopt_options", "library", "library_dir", "library_file", "plant_vector", "rk4_step", "rk4_update", "shoot",
-           "solve"]
+           "grid", "ipopt_options", "library", "library_dir", "library_file", "plant_vector", "rk4_step", "rk4_update",
+           "shoot", "solve"]
 
 #: Flags of the C compiler that compiles Phi and its derivatives (None: no compiling, CasADi's
 #: virtual machine). -O1: the 40 m grid solve's Hessian evaluates some 7 times faster than
