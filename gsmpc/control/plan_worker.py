@@ -48,7 +48,7 @@ class Pending:
             raise ValueError(f"a plan's latency must be None (its wall time) or >= 0 [s], got {latency!r}")
         self.Ts, self.latency = float(Ts), latency
         self.steps = 0  # control steps since the request
-        self.stall = 0.0  # [s] wall time the loop waited for a plan past its fixed latency
+        self.stall = 0.0  # [s] wall time the loop waited for the plan past its fixed latency
         self.wall: float | None = None  # [s] the build's wall time, once done
         self._value: Any = None
         self._error: BaseException | None = None
@@ -83,7 +83,7 @@ class Pending:
             if not self.done:
                 t0 = time.perf_counter()
                 self._done.wait()
-                self.stall += time.perf_counter() - t0
+                self.stall = time.perf_counter() - t0  # once: the plan is done from here on
             return True
         if not self.done:
             ahead = sim - (time.perf_counter() - self._t0)  # the simulation ahead of the wall clock [s]

@@ -57,6 +57,18 @@ def test_in_real_time_the_plan_is_ready_at_the_first_step_past_its_wall_time():
     assert p.stall == 0.0  # keeping pace with the planner is the simulation's, not a stall
 
 
+def test_in_real_time_the_loop_waits_only_as_far_as_it_is_ahead_of_the_wall_clock():
+    go = threading.Event()
+    p = Pending(lambda: go.wait(5), TS)
+    assert p.wall is None  # not done
+    p.tick()  # 0.02 s simulated, a few microseconds of wall time
+    t0 = time.perf_counter()
+    assert not p.ready()
+    waited = time.perf_counter() - t0
+    assert 0.01 < waited < 0.1 and p.wall is None  # about the 0.02 s it was ahead, not the plan's time
+    go.set()
+
+
 def test_in_real_time_a_loop_slower_than_the_wall_clock_never_waits():
     go = threading.Event()
     p = Pending(lambda: go.wait(5), TS)
@@ -75,7 +87,7 @@ def test_the_builds_error_reaches_the_loop_and_a_result_is_not_read_early():
         raise PlanError("IPOPT failed")
 
     p = Pending(fail, TS, latency=0.0)
-    with pytest.raises(RuntimeError, match="still being computed"):
+    with pytest.raises(RuntimeError, match="^the plan is still being computed$"):
         p.result()
     go.set()
     assert p.ready()
