@@ -77,6 +77,8 @@ ALSO: dict[str, tuple[str, ...]] = {
     # registered controller (gsmpc and single among them) through the base's checks
     "control/base": ("tests/control/test_gsmpc.py",),
     "control/gsmpc": ("tests/control/test_base.py",),
+    # the planner's NLPs through whole plans (the kept solvers, another plant, the uncompiled path)
+    "control/plan_nlp": ("tests/control/test_trajectory.py",),
     # dlqr in the LQR's gain and in the MPC's prestabilising gain and terminal cost
     "control/riccati": ("tests/control/test_lqr.py", "tests/control/test_mpc.py"),
     # make_plant with other parameters; what every plant must do (both plants, parametrized)

@@ -43,6 +43,7 @@ import math
 import os
 import stat
 import sys
+import threading
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -255,6 +256,16 @@ def plan_move(distance: float, p: Params = PARAMS, settings: PlanSettings = Plan
             raise ValueError(f"a plan's start must be a finite state [0, x_dot, theta, theta_dot], got {start!r}")
     if abs(distance) < 1e-9 and start is None:  # nothing to do: stay at rest
         return Plan(0.0, s.Ts, np.zeros((1, 4)), np.zeros(0), 0.0, time.perf_counter() - t0)
+    with SOLVE_LOCK:  # the kept solvers and the compiled step are not for two threads at once
+        return _solve(distance, s, p, start, guess, max_iter, t0)
+
+
+#: One plan at a time in a process: a plan computed beside the loop (``gsmpc.control.plan_worker``)
+#: and one in the loop's own thread share ``plan_nlp``'s solvers, whose work memory is their own.
+SOLVE_LOCK = threading.Lock()
+
+
+def _solve(distance: float, s: PlanSettings, p: Params, start, guess, max_iter: int, t0: float) -> Plan:
     try:
         T, X1, u1 = _free_time(distance, s, p, start, guess, max_iter)
     except RuntimeError as e:

@@ -163,42 +163,6 @@ def test_a_failed_compile_warns_once_and_plans_on_the_virtual_machine(monkeypatc
     assert close(a, b) and close(a, tj.plan_move(0.5, PARAMS, FAST), u_tol=1e-6)
 
 
-def test_the_compiled_library_is_built_once_checked_and_healed(plans, tmp_path, monkeypatch):
-    """The library of compiled derivatives: built when absent, read back (not built) when there,
-    built again over garbage, and removed when its functions disagree with Phi's derivatives.
-    The build here copies the library the fixture's plans used (gcc's work is not under test)."""
-    nlp = tj.plan_nlp
-    plain, flags = nlp.rk4_step(None), nlp.COMPILE_FLAGS
-    real = nlp.library_file(plain, flags)
-    assert real.is_file() and json.loads(real.with_suffix(".json").read_text())
-    built = []
-
-    def build(plain_, flags_, so):
-        built.append(so)
-        so.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy(real.with_suffix(".json"), so.with_suffix(".json"))
-        shutil.copy(real, so)
-
-    monkeypatch.setattr(nlp, "_compile", build)
-    monkeypatch.setenv(nlp.LIBRARY_ENV, str(tmp_path / "a"))
-    got = nlp.library(plain, flags, {})
-    assert len(built) == 1 and "adj1_rk4" in got and any(k.startswith("fwd") for k in got)
-    assert any(k.startswith("fwd") for k in got["adj1_rk4"].cache())  # the Hessian's, from the library
-    nlp.library(plain, flags, {})
-    assert len(built) == 1  # read back
-    monkeypatch.setenv(nlp.LIBRARY_ENV, str(tmp_path / "b"))  # a folder of its own: a loaded library stays loaded
-    so = nlp.library_file(plain, flags)
-    so.parent.mkdir()
-    so.write_bytes(b"not a library")
-    nlp.library(plain, flags, {})
-    assert len(built) == 2 and so.read_bytes() == real.read_bytes()
-    monkeypatch.setenv(nlp.LIBRARY_ENV, str(tmp_path / "c"))
-    monkeypatch.setattr(nlp, "_agrees", lambda ext, f: False)
-    with pytest.raises(RuntimeError, match="does not agree"):
-        nlp.library(plain, flags, {})
-    assert not nlp.library_file(plain, flags).exists()  # the next process builds it again
-
-
 def test_a_guess_from_a_nearby_plan_finds_the_same_optimum(plans):
     near = tj.plan_move(0.9, PARAMS, tj.PlanSettings())
     warm = tj.plan_move(1.0, PARAMS, tj.PlanSettings(), guess=(near.t, near.X, near.u))
@@ -512,3 +476,32 @@ def test_the_cli_heals_a_truncated_entry(golden, tmp_path):
     assert [p.name for p in folder.iterdir()] == [f"{key}.npz"]  # that key, overwritten, nothing else
     later = tj.PlanCache(folder)
     assert later.load(key, 1.0, PARAMS, tj.PlanSettings()) is not None, later.last_miss
+
+
+def test_plans_from_two_threads_are_solved_one_at_a_time_and_are_the_same(monkeypatch):
+    """A plan beside the loop (a thread) and one in the loop's thread share the kept solvers: the
+    planner solves one at a time, and each thread gets the plan it would get alone."""
+    import threading
+
+    inside, most = [0], [0]
+    real = tj._solve
+
+    def counted(*args):
+        inside[0] += 1
+        most[0] = max(most[0], inside[0])
+        try:
+            return real(*args)
+        finally:
+            inside[0] -= 1
+
+    monkeypatch.setattr(tj, "_solve", counted)
+    alone = {d: tj.plan_move(d, PARAMS, FAST) for d in (0.6, 0.7)}
+    got = {}
+    threads = [threading.Thread(target=lambda d=d: got.update({d: tj.plan_move(d, PARAMS, FAST)})) for d in (0.6, 0.7)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert most[0] == 1 and set(got) == {0.6, 0.7}
+    for d in got:
+        assert got[d].n == alone[d].n and np.array_equal(got[d].u, alone[d].u) and np.array_equal(got[d].X, alone[d].X)
