@@ -119,3 +119,34 @@ def test_a_filter_region_is_open_and_may_be_unbounded_on_either_side():
 def test_filter_function_refuses_what_it_cannot_write(args, message):
     with pytest.raises(ValueError, match=message):
         filter_function(*args)
+
+
+def test_the_generated_functions_are_named_and_an_offset_of_one_is_kept():
+    assert affine_function(np.ones((1, 1))).__name__ == "affine"
+    assert correction_function(np.ones((2, 1)), [0]).__name__ == "correct"
+    assert filter_function(np.ones((3, 1)), np.zeros(3), np.ones((3, 1)), [0], 2, (-1.0, 1.0)).__name__ == "filter"
+    assert affine_function([[2.0]], [1.0])(3.0) == (7.0,)  # an offset of exactly 1 is written out
+    assert affine_function([[1.0]], [-0.5])(2.0) == (1.5,)
+
+
+def test_a_filter_region_may_be_on_the_first_entry():
+    f = filter_function(np.eye(2), np.zeros(2), np.zeros((2, 1)), [1], 0, (0.0, 1.0))
+    assert f(0.5, 3.0, 9.0) == (0.5, 3.0) and f(1.5, 3.0, 9.0) is None
+
+
+@pytest.mark.parametrize("args, message", [
+    ((np.zeros(7), np.zeros(6), np.zeros((6, 4)), [0, 1, 2, 3], 2, (0, 1)),
+     "^filter_function needs an m x n matrix and an m x k gain, got \\(7,\\) and \\(6, 4\\)$"),
+    ((np.zeros((6, 7)), np.zeros(6), np.full((6, 4), math.nan), [0, 1, 2, 3], 2, (0, 1)),
+     "^filter_function: the matrix, the offset and the gain must be finite$"),
+])
+def test_filter_function_says_exactly_what_is_wrong(args, message):
+    with pytest.raises(ValueError, match=message):
+        filter_function(*args)
+
+
+def test_the_other_maps_say_exactly_what_is_wrong():
+    with pytest.raises(ValueError, match="^affine_function: the matrix and the offset must be finite$"):
+        affine_function(np.array([[math.inf]]))
+    with pytest.raises(ValueError, match="^correction_function: the gain must be finite$"):
+        correction_function(np.full((2, 1), math.nan), [0])
