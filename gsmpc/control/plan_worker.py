@@ -14,7 +14,9 @@ plan's latency:
   being computed and the simulation has run ahead of the wall clock, ``ready()`` waits for the
   wall clock to catch up (at most until the plan is done): the simulation keeps pace with the
   planner, as a real loop would, and the catcher holds for as many control periods as the plan
-  took. In a loop paced by the wall clock (the interactive viewer) it never waits.
+  took. That wait (``paced``) is the simulated clock's, not the controller's: a controller leaves
+  it out of its step time. In a loop paced by the wall clock (the interactive viewer) it never
+  waits.
 - ``latency=L`` [s] (a fixed latency, reproducible): ready at the first step L after the request.
   If the plan is not done by then, ``ready()`` blocks for it, and that wait is a stall of the
   loop: ``stall`` adds it up, and the controller books it as planning time.
@@ -49,6 +51,7 @@ class Pending:
         self.Ts, self.latency = float(Ts), latency
         self.steps = 0  # control steps since the request
         self.stall = 0.0  # [s] wall time the loop waited for the plan past its fixed latency
+        self.paced = 0.0  # [s] wall time ready() waited for the wall clock (real time, a simulated loop)
         self.wall: float | None = None  # [s] the build's wall time, once done
         self._value: Any = None
         self._error: BaseException | None = None
@@ -86,8 +89,12 @@ class Pending:
                 self.stall = time.perf_counter() - t0  # once: the plan is done from here on
             return True
         if not self.done:
-            ahead = sim - (time.perf_counter() - self._t0)  # the simulation ahead of the wall clock [s]
-            if ahead <= 0 or not self._done.wait(ahead):
+            now = time.perf_counter()
+            ahead = sim - (now - self._t0)  # the simulation ahead of the wall clock [s]
+            if ahead > 0:
+                self._done.wait(ahead)
+                self.paced += time.perf_counter() - now
+            if not self.done:
                 return False
         return self.wall <= sim + _EPS
 

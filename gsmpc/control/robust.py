@@ -196,6 +196,7 @@ class Robust(Controller):
 
     def reset(self) -> None:
         self._planning = 0.0
+        self._paced = 0.0
         self.rls.reset()
         self.model = self.params
         self.catcher = self.catcher_for(self.model)
@@ -258,8 +259,12 @@ class Robust(Controller):
         pend.tick()
         stall = pend.stall
         if not pend.ready():
+            self._paced += pend.paced
+            pend.paced = 0.0
             return None
         self._planning += pend.stall - stall  # past a fixed latency the loop waited for it
+        self._paced += pend.paced  # the simulated clock's pace, left out of the step's time
+        pend.paced = 0.0
         self._pending = None
         self._track, self._k, self.mode = pend.result(), 0, "plan"
         return f"plan ready after {pend.steps * self.Ts:.2f} s (computed beside the loop in {pend.wall:.2f} s)"
@@ -307,6 +312,7 @@ class Robust(Controller):
         s = self.settings
         events = []
         self._planning = 0.0  # the builds of this step (``_built``)
+        self._paced = 0.0  # the wait for the wall clock of a plan beside the loop (``_poll``)
         if x_d != self._target:
             self._target = x_d
             self._pending = None  # a plan still computed beside the loop is for the old target: left
@@ -364,7 +370,7 @@ class Robust(Controller):
         M, eta, dh = self.rls.raw()
         return {"controller": index, "mode": mode, "plan_step": k, "x_target": x_target, "funnel": V,
                 "M_hat": M, "eta_hat": eta, "d_hat": dh, "M_model": self.model.M, "eta_model": self.model.eta,
-                "theta_i": theta_i, "qp_status": status, "solve_time": time.perf_counter() - t0 - planning,
+                "theta_i": theta_i, "qp_status": status, "solve_time": time.perf_counter() - t0 - planning - self._paced,
                 "qp_iter": iters, "fallback": fallback, "plan_time": planning}
 
     def info(self) -> dict:

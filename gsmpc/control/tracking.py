@@ -223,18 +223,16 @@ class Tracking(Controller):
     def step(self, X, x_d: float, d=None) -> Decision:
         new = x_d != self._target
         plan_time = self._new_target(X, x_d) if new else 0.0
-        t0 = time.perf_counter()
         event = None
         pend = self._pending
-        if pend is not None:  # a plan computed beside the loop: GSMPC holds the start until it may be used
-            if new:
-                return self._gsmpc(X, self._x0, d, t0, plan_time, "wait",
-                                   f"planning the {self._target - self._x0:g} m move beside the loop")
+        if pend is not None and not new:  # before the step's clock: the simulated clock's pace is not its time
             stall = pend.stall
             event = self._plan_ready()
             plan_time += pend.stall - stall  # past a fixed latency the loop waited: that is planning time
-            if event is None:
-                return self._gsmpc(X, self._x0, d, t0, plan_time, "wait")
+        t0 = time.perf_counter()
+        if self._pending is not None:  # a plan computed beside the loop: GSMPC holds the start until it may be used
+            why = f"planning the {self._target - self._x0:g} m move beside the loop" if new else None
+            return self._gsmpc(X, self._x0, d, t0, plan_time, "wait", why)
         tr, k = self._track, self._k
         if tr is not None and k < tr.plan.n:
             Xr = tr.plan.X[k]

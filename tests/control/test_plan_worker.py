@@ -66,6 +66,7 @@ def test_in_real_time_the_loop_waits_only_as_far_as_it_is_ahead_of_the_wall_cloc
     assert not p.ready()
     waited = time.perf_counter() - t0
     assert 0.01 < waited < 0.1 and p.wall is None  # about the 0.02 s it was ahead, not the plan's time
+    assert p.paced == pytest.approx(waited, abs=0.005) and p.stall == 0.0  # the simulated clock's, booked apart
     go.set()
 
 

@@ -509,6 +509,9 @@ def test_a_cold_plan_in_real_time_is_ready_after_its_own_wall_time(tmp_path):
     (ready,) = [text for _, text in res.events if text.startswith("plan ready")]
     wall = float(ready.rsplit(" in ", 1)[1].split()[0])
     assert first > 0 and np.all(tr["mode"][:first] == "wait")
+    # the loop kept its period: the steps that waited took microseconds (keeping the simulated clock
+    # at the wall clock's pace is the simulation's, not the controller's time)
+    assert np.all(tr["solve_time"][:first] + tr["plan_time"][:first] < 0.02)
     assert (first - 1) * 0.02 < wall + 0.01 and wall <= first * 0.02 + 0.01  # the first period past it
     assert res.metrics["settle_time"] == pytest.approx(first * 0.02 + 0.7, abs=0.1)  # the move, once planned
 

@@ -143,3 +143,20 @@ def test_the_step_with_d_is_held_to_the_floors_answers_on_the_same_qps():
     assert out[step.name]["max_du"] < 1e-9 and out[floor.name]["max_du"] < 1e-9
     plain = methods.replay(rec, [methods.GsmpcStep(rec, "daqp")], passes=1, expensive_passes=1, warmup=2)
     assert plain["GSMPC step (daqp)"]["max_du"] < 1e-6  # without d: the recorded answers themselves
+
+
+def test_the_beside_the_loop_goal_is_every_step_shorter_than_the_period():
+    from tools.bench.planning import planning_goals, planning_report
+    from tools.bench.report import goal_row
+
+    def doc(longest_ms):
+        side = {"max_step_ms": longest_ms, "p99_step_ms": 0.3, "max_step_waiting_ms": longest_ms,
+                "move_starts_s": 0.5, "settle_time": 5.6, "Ts_ms": 20.0}
+        return {"gains": {}, "cold_40": {"seconds": 0.4, "steps": 258}, "robust": {},
+                "beside": {"scenario": "pulse_xd40", "case": "A", "background": side,
+                           "inline": {**side, "max_step_ms": 2000.0, "move_starts_s": 0.0, "settle_time": 5.14}}}
+
+    rows = [g for g in planning_goals(doc(19.9), goal_row) if "beside the loop" in g["goal"]]
+    assert [g["status"] for g in rows] == ["PASS"] and "inline the longest step was 2.00 s" in rows[0]["detail"]
+    assert [g["status"] for g in planning_goals(doc(20.0), goal_row) if "beside" in g["goal"]] == ["MISS"]
+    assert "background: longest step 19.9 ms (p99 0.30 ms), the move from 0.50 s" in "\n".join(planning_report(doc(19.9)))
