@@ -147,8 +147,6 @@ def drag(body: str, start: float, stop: float, dx: float) -> Perturb:
 
 
 def _grow(trace: Trace) -> None:
-    for name, col in trace.cols.items():
-        trace.cols[name] = np.concatenate([col, np.zeros(_CHUNK, dtype=col.dtype)])
     trace.step_time = np.concatenate([trace.step_time, np.zeros(_CHUNK)])
 
 

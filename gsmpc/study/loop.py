@@ -59,31 +59,34 @@ class StopToken:
 
 
 class Trace:
-    """Per-control-step records of one run, preallocated; ``n`` rows are filled so far.
+    """Per-control-step records of one run; ``n`` rows so far.
+
+    The rows are kept as the loop made them and turned into one array per field by ``arrays()``,
+    at the end of a run: appending a row is one list append (writing its fields into column
+    arrays cost some 3 us a step, more than the estimator). A field a row lacks is 0 there.
 
     ``step_time`` [s] is the wall time of each controller step (not a row field: it is measured
-    by the loop, for every controller alike). ``diverged`` is the time [s] at which the plant's
-    state left physics (``DIVERGED_STATE``), None while it has not."""
+    by the loop, for every controller alike; preallocated for ``capacity`` steps). ``diverged``
+    is the time [s] at which the plant's state left physics (``DIVERGED_STATE``), None while it
+    has not."""
 
     _dtypes = {"number": float, "integer": np.int64, "boolean": bool, "string": object}
 
     def __init__(self, capacity: int, fields: tuple[Field, ...]):
         self.n = 0
         self.fields = fields
-        self.cols = {f.name: np.zeros(capacity, dtype=self._dtypes[f.kind]) for f in fields}
+        self.rows: list[dict] = []
         self.step_time = np.zeros(capacity)
         self.stopped = False
         self.diverged: float | None = None
 
     def append(self, row: dict) -> None:
-        k = self.n
-        cols = self.cols
-        for name, value in row.items():
-            cols[name][k] = value
-        self.n = k + 1
+        self.rows.append(row)
+        self.n += 1
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {name: col[: self.n] for name, col in self.cols.items()}
+        rows, n, dtypes = self.rows, self.n, self._dtypes
+        return {f.name: np.fromiter((r.get(f.name, 0) for r in rows), dtypes[f.kind], n) for f in self.fields}
 
 
 def hold_steps(Ts: float, dt: float) -> int:

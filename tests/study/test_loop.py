@@ -88,3 +88,23 @@ def test_run_case_needs_two_control_periods():
     sc = replace(SCENARIOS["pulse_xd1"], duration=1.0)
     with pytest.raises(ValueError, match="shorter than two control periods"):
         gs.run_case(sc, "A", gs.MujocoPlant(), gs.Controller(), duration=0.02)
+
+
+def test_a_trace_keeps_its_rows_and_makes_one_typed_column_per_field():
+    from gsmpc.model.fields import Field
+    from gsmpc.study.loop import Trace
+
+    fields = (Field("t", "s", "number", ""), Field("k", "", "integer", ""), Field("ok", "", "boolean", ""),
+              Field("status", "", "string", ""))
+    tr = Trace(2, fields)
+    assert tr.arrays()["t"].shape == (0,) and tr.n == 0
+    tr.append({"t": 0.5, "k": 3, "ok": True, "status": "solved"})
+    tr.append({"t": np.float64(1.5), "k": 4.0})  # a row without some fields: 0 there
+    tr.append({"t": 2, "k": np.int64(5), "ok": False, "status": "fallback"})  # beyond the capacity: kept
+    a = tr.arrays()
+    assert tr.n == 3 and list(a) == ["t", "k", "ok", "status"]
+    assert a["t"].dtype == np.float64 and a["t"].tolist() == [0.5, 1.5, 2.0]
+    assert a["k"].dtype == np.int64 and a["k"].tolist() == [3, 4, 5]
+    assert a["ok"].dtype == bool and a["ok"].tolist() == [True, False, False]
+    assert a["status"].dtype == object and a["status"].tolist() == ["solved", 0, "fallback"]
+    assert len(tr.step_time) == 2  # preallocated for the capacity (the loop's own steps)
