@@ -175,6 +175,29 @@ def test_a_region_of_attraction_shows_each_runs_outcome(roa, saved):
     assert fig["legend_style"] == [(8, 3, (0.5, -0.08), [to_rgba(v) for v in list(plots.OUTCOME_COLOURS.values())[:3]])]
 
 
+def test_a_swing_up_regions_outcomes_are_judged_by_its_sweeps_set(tmp_path, drawn):
+    """A sweep whose set allows falls and bounds the cart: a run that fell and then settled is
+    settled, one that settled with the cart beyond the bound is its own outcome, and each panel
+    says how far the cart went."""
+    rows = roa_rows({(0, 0): "f", (2, 1): "u"})
+    rows[0]["settle_time"] = 1.0  # fell, then settled: a swing-up
+    rows[2]["max_x_err"] = 2.5  # (1, 0): settled 2.5 m from the target, beyond the bound
+    root = make(tmp_path, "swing", ROA_AXES, {"gsmpc": rows})
+    dataset.write_meta(root, {"name": "swing", "axes": ROA_AXES, "controllers": ["gsmpc"],
+                              "sweep_file": {"sweep": {"set": {"allow_fall": True, "cart_bound": 1.0}}}})
+    plots.region_of_attraction(Results(root))
+    (fig,) = drawn
+    g = fig["panels"][0]
+    (z, _), = g["images"]
+    assert z.tolist() == [[0.0, 3.0, 0.0], [0.0, 0.0, 1.0]]  # Z[theta_dot, theta]
+    assert g["title"] == "gsmpc: settled 4/6\nmax |x - x_d| 2.50 m"
+    assert fig["legends"] == [list(plots.OUTCOME_COLOURS)]  # the fourth outcome shown
+    unbounded = make(tmp_path / "u", "swing", ROA_AXES, {"gsmpc": rows})
+    plots.region_of_attraction(Results(unbounded))
+    assert drawn[1]["panels"][0]["images"][0][0].tolist() == [[2.0, 0.0, 0.0], [0.0, 0.0, 1.0]]  # judged as a study
+    assert drawn[1]["panels"][0]["title"] == "gsmpc: settled 4/6"
+
+
 def test_a_controller_that_never_settles_has_no_outline(tmp_path, drawn):
     root = make(tmp_path, "r", ROA_AXES, {"gsmpc": roa_rows({}), "lqr": roa_rows({k: "f" for k in
                                                                                [(i, j) for i in range(3)
