@@ -70,6 +70,18 @@ def test_in_real_time_the_loop_waits_only_as_far_as_it_is_ahead_of_the_wall_cloc
     go.set()
 
 
+def test_the_waits_for_the_wall_clock_add_up():
+    go = threading.Event()
+    p = Pending(lambda: go.wait(5), TS)
+    t0 = time.perf_counter()
+    for _ in range(3):  # three periods, each waited for
+        p.tick()
+        assert not p.ready()
+    total = time.perf_counter() - t0
+    assert 0.05 < p.paced <= total and p.paced == pytest.approx(3 * TS, abs=0.015)
+    go.set()
+
+
 def test_in_real_time_a_loop_slower_than_the_wall_clock_never_waits():
     go = threading.Event()
     p = Pending(lambda: go.wait(5), TS)
