@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterator
 
 __all__ = ["WriteError", "temp_path", "atomic_write", "commit", "discard", "fsync_dir", "os_cause",
-           "stage_dir", "swap_in", "remove_stage"]
+           "stage_dir", "swap_in", "remove_stage", "user_cache_dir"]
 
 
 class WriteError(OSError):
@@ -167,3 +167,13 @@ def swap_in(staged: Path, final_dir: Path) -> Path:
 
 def remove_stage(staged: Path) -> None:
     _rmtree(Path(staged))
+
+
+def user_cache_dir(env: str, name: str) -> Path:
+    """A folder of gsmpc's in the user's cache: $ENV, else $XDG_CACHE_HOME/gsmpc/NAME, else
+    ~/.cache/gsmpc/NAME."""
+    folder = os.environ.get(env)
+    if folder:
+        return Path(folder)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "gsmpc" / name

@@ -45,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..files import user_cache_dir
 from ..model.params import Params
 
 __all__ = ["COMPILER", "COMPILE_FLAGS", "GRID_MU_INIT", "LIBRARY_ENV", "T_BOUNDS", "Solver", "eq14", "free_time",
@@ -147,11 +148,7 @@ def _remade(f, opts: dict):
 
 def library_dir() -> Path:
     """$GSMPC_COMPILED, else $XDG_CACHE_HOME/gsmpc/compiled, else ~/.cache/gsmpc/compiled."""
-    env = os.environ.get(LIBRARY_ENV)
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "gsmpc" / "compiled"
+    return user_cache_dir(LIBRARY_ENV, "compiled")
 
 
 def library(plain, flags: tuple[str, ...], jit: dict) -> dict:

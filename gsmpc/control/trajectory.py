@@ -50,7 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..files import atomic_write
+from ..files import atomic_write, user_cache_dir
 from ..model.params import PARAMS, Params
 from . import plan_nlp
 
@@ -302,11 +302,7 @@ def plan_key(distance: float, p: Params = PARAMS, settings: PlanSettings = PlanS
 
 def cache_dir() -> Path:
     """$GSMPC_CACHE, else $XDG_CACHE_HOME/gsmpc/plans, else ~/.cache/gsmpc/plans."""
-    env = os.environ.get(CACHE_ENV)
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "gsmpc" / "plans"
+    return user_cache_dir(CACHE_ENV, "plans")
 
 
 #: Largest cache entry read [bytes]: a 60 s plan at Ts = 1 ms is about 2.4 MB; anything far
