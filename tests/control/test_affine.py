@@ -150,3 +150,16 @@ def test_the_other_maps_say_exactly_what_is_wrong():
         affine_function(np.array([[math.inf]]))
     with pytest.raises(ValueError, match="^correction_function: the gain must be finite$"):
         correction_function(np.full((2, 1), math.nan), [0])
+
+
+def test_an_offset_as_a_column_is_taken_as_a_vector():
+    A = np.array([[1.0, 2.0], [0.0, 3.0]])
+    b = np.array([[0.5], [-1.0]])  # 2 x 1
+    assert affine_function(A, b)(1.0, 1.0) == (3.5, 2.0)
+    f = filter_function(A, b, np.zeros((2, 1)), [0], 1, (-10.0, 10.0))
+    assert f(1.0, 1.0, 0.0) == (3.5, 2.0)
+
+
+def test_a_vector_for_the_matrix_is_refused_even_of_the_gains_length():
+    with pytest.raises(ValueError, match="^filter_function needs an m x n matrix and an m x k gain, got \\(6,\\) and \\(6, 4\\)$"):
+        filter_function(np.zeros(6), np.zeros(6), np.zeros((6, 4)), [0, 1, 2, 3], 2, (0, 1))
