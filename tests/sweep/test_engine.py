@@ -631,6 +631,31 @@ def test_a_stop_while_the_scheduler_is_checked_touches_nothing(tmp_path):
     assert [p.name for p in (tmp_path / "out").iterdir()] == [".p.parquet.lock"]  # only the lock
 
 
+@pytest.mark.parametrize("workers, cpus, n", [(None, 3, 3), (None, None, 1), (2, 3, 2)])
+def test_a_stop_while_the_local_cluster_starts_touches_nothing(tmp_path, monkeypatch, workers, cpus, n):
+    """Without a scheduler the sweep starts a LocalCluster of ``workers`` (else one per CPU, else
+    one) with its stop token and the children there before it (spared by a second signal); a
+    start that the stop ended returns a stopped result with the stop's reason, and only the lock
+    is on disk."""
+    spec = spec_of({"key": "seed", "values": [0]})
+    before = frozenset({-7})
+    calls = []
+
+    def started(size, stop, spare):
+        calls.append((size, stop, spare))
+        stop.set("test")
+        return None  # what local_cluster returns when the stop came while it started
+
+    monkeypatch.setattr(engine, "local_cluster", started)
+    monkeypatch.setattr(engine, "child_pids", lambda: before)
+    monkeypatch.setattr(engine.os, "cpu_count", lambda: cpus)
+    stop = StopToken()
+    res = run_sweep(spec, tmp_path / "out", workers=workers, stop=stop)
+    assert calls == [(n, stop, before)]
+    assert (res.stopped, res.stop_reason, res.written, res.complete) == (True, "test", 0, False) and res.wall > 0
+    assert [p.name for p in (tmp_path / "out").iterdir()] == [".p.parquet.lock"]  # only the lock
+
+
 def interrupt_at(n, calls):
     """An on_batch that raises KeyboardInterrupt at its n-th call (a second signal while the
     sweep waits)."""
