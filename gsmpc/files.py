@@ -166,7 +166,12 @@ def swap_in(staged: Path, final_dir: Path) -> Path:
 
 
 def remove_stage(staged: Path) -> None:
-    _rmtree(Path(staged))
+    """Remove a staging folder of ``stage_dir`` and what is in it. Anything else is refused: a
+    wrong path here (".", the output folder) would delete what it holds."""
+    staged = Path(staged)
+    if not (staged.name.startswith(".") and staged.name.endswith(".tmp") and staged.name.count(".") >= 3):
+        raise ValueError(f"remove_stage: {staged} is not a staging folder of stage_dir (.NAME.<pid>-<token>.tmp)")
+    _rmtree(staged)
 
 
 def user_cache_dir(env: str, name: str) -> Path:
