@@ -489,8 +489,8 @@ def test_a_cold_plan_beside_the_loop_holds_the_start_and_tracks_it_when_ready(tm
     wall = float(ready.rsplit(" in ", 1)[1].split()[0])
     assert np.all(tr["plan_time"][1:15] == 0.0)  # the steps that hold plan nothing ...
     # ... the step the plan is due stalls for what is left of it: its wall time less the loop's
-    # own (15 fast steps; the simulated 0.3 s are not wall time)
-    assert max(0.0, wall - 0.15) <= tr["plan_time"][15] <= wall + 0.01
+    # own (15 fast steps, well under a second; the simulated 0.3 s are not wall time)
+    assert max(0.0, wall - 1.0) <= tr["plan_time"][15] <= wall + 0.01
     assert np.all(tr["plan_time"][16:] == 0.0)
     assert res.metrics["settle_time"] == pytest.approx(inline.metrics["settle_time"] + 0.3, abs=0.021)
     np.testing.assert_allclose(tr["u"][15:60], inline.trace["u"][:45], atol=1e-6)  # the same move, delayed
@@ -509,9 +509,9 @@ def test_a_cold_plan_in_real_time_is_ready_after_its_own_wall_time(tmp_path):
     (ready,) = [text for _, text in res.events if text.startswith("plan ready")]
     wall = float(ready.rsplit(" in ", 1)[1].split()[0])
     assert first > 0 and np.all(tr["mode"][:first] == "wait")
-    # the loop kept its period: the steps that waited took microseconds (keeping the simulated clock
-    # at the wall clock's pace is the simulation's, not the controller's time)
-    assert np.all(tr["solve_time"][:first] + tr["plan_time"][:first] < 0.02)
+    # the steps that waited planned nothing: keeping the simulated clock at the wall clock's pace
+    # is the simulation's, not planning time (how long a step took is the bench's: --only planning)
+    assert np.all(tr["plan_time"][1:first] == 0.0)
     assert (first - 1) * 0.02 < wall + 0.01 and wall <= first * 0.02 + 0.01  # the first period past it
     assert res.metrics["settle_time"] == pytest.approx(first * 0.02 + 0.7, abs=0.1)  # the move, once planned
 

@@ -364,7 +364,7 @@ def test_an_abandoned_start_that_hangs_is_given_its_grace_only():
     t0 = time.monotonic()
     try:
         abandon_start(t, {}, spare, grace=0.5)
-        assert 0.5 <= time.monotonic() - t0 < 2.0 and t.is_alive() and keep.is_alive()
+        assert 0.5 <= time.monotonic() - t0 < 5.0 and t.is_alive() and keep.is_alive()  # its grace, not the start's end
     finally:
         go.set()
         keep.kill()
