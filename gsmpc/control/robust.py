@@ -37,7 +37,7 @@ from .base import Controller, ControllerConfig, Decision
 from .plan_worker import Pending
 from .swingup import SwingUp, SwingUpSettings
 from .tracking import TrackingGains, TrackingSettings, tracking_gains
-from .trajectory import PlanCache, PlanError, PlanSettings, plan_key, plan_move
+from .trajectory import PlanCache, PlanError, PlanSettings, plan_move
 
 __all__ = ["RobustSettings", "Robust", "ROBUST_FIELDS", "PLAN_INDEX"]
 
@@ -184,8 +184,7 @@ class Robust(Controller):
 
     def _known(self, distance: float, p: Params) -> bool:
         """The move's plan is in memory or on disk (no planner needed)."""
-        ps = self.settings.plan
-        return (distance, p) in self._gains or self.cache.load(plan_key(distance, p, ps), distance, p, ps) is not None
+        return (distance, p) in self._gains or self.cache.holds(distance, p, self.settings.plan)
 
     def _built(self, what: str, t0: float, book: bool = True) -> None:
         """Record a build (a plan, its gains, a catcher); ``book``: as this step's planning time."""

@@ -18,7 +18,7 @@ from .base import Controller, ControllerConfig, Decision
 from .gsmpc import GSMPC
 from .plan_worker import PLANNING_MODES, Pending
 from .riccati import dlqr, tv_riccati
-from .trajectory import Plan, PlanCache, PlanSettings, plan_key
+from .trajectory import Plan, PlanCache, PlanSettings
 
 __all__ = ["TrackingSettings", "Tracking", "TRACKING_FIELDS", "TrackingGains", "tracking_gains", "upright_cost_to_go",
            "TRACKER"]
@@ -187,8 +187,7 @@ class Tracking(Controller):
 
     def _known(self, distance: float) -> bool:
         """The move's plan is in memory or on disk (no planner needed)."""
-        p, ps = self.params, self.settings.plan
-        return distance in self._gains or self.cache.load(plan_key(distance, p, ps), distance, p, ps) is not None
+        return distance in self._gains or self.cache.holds(distance, self.params, self.settings.plan)
 
     def _new_target(self, X, x_d: float) -> float:
         """A new step target: plan it if the plant is near rest (beside the loop when asked and the

@@ -481,6 +481,10 @@ class PlanCache:
             return None
         return path
 
+    def holds(self, distance: float, p: Params = PARAMS, settings: PlanSettings = PlanSettings()) -> bool:
+        """A sound entry of this move is on disk: ``get`` would not plan."""
+        return self.load(plan_key(distance, p, settings), distance, p, settings) is not None
+
     def get(self, distance: float, p: Params = PARAMS, settings: PlanSettings = PlanSettings()) -> Plan:
         key = plan_key(distance, p, settings)
         plan = self.load(key, distance, p, settings)

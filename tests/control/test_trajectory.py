@@ -184,8 +184,11 @@ def test_a_plan_from_a_moving_start_and_an_infeasible_one():
 
 def test_cache_hits_on_a_repeat_and_misses_on_each_key(tmp_path, monkeypatch):
     cache = tj.PlanCache(tmp_path)
+    assert not cache.holds(0.5, PARAMS, FAST)
     first = cache.get(0.5, PARAMS, FAST)
     assert (cache.hits, cache.misses) == (0, 1) and not first.cached
+    assert cache.holds(0.5, PARAMS, FAST) and not cache.holds(0.6, PARAMS, FAST)
+    assert not cache.holds(0.5, PARAMS.replace(m=1.1), FAST)
     assert list(tmp_path.glob("*.npz")) == [cache.path(first.key)]
     assert not list(tmp_path.glob("*.part"))  # nothing half-written left behind
     again = cache.get(0.5, PARAMS, FAST)
