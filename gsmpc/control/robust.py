@@ -256,14 +256,12 @@ class Robust(Controller):
         from the start the catcher held (the event's text)."""
         pend = self._pending
         pend.tick()
-        stall = pend.stall
-        if not pend.ready():
-            self._paced += pend.paced
-            pend.paced = 0.0
+        paced = pend.paced
+        ready = pend.ready()
+        self._paced += pend.paced - paced  # this step's wait for the wall clock, left out of its time
+        if not ready:
             return None
-        self._planning += pend.stall - stall  # past a fixed latency the loop waited for it
-        self._paced += pend.paced  # the simulated clock's pace, left out of the step's time
-        pend.paced = 0.0
+        self._planning += pend.stall  # past a fixed latency the loop waited for it (0 otherwise)
         self._pending = None
         self._track, self._k, self.mode = pend.result(), 0, "plan"
         return f"plan ready after {pend.steps * self.Ts:.2f} s (computed beside the loop in {pend.wall:.2f} s)"

@@ -225,9 +225,8 @@ class Tracking(Controller):
         event = None
         pend = self._pending
         if pend is not None and not new:  # before the step's clock: the simulated clock's pace is not its time
-            stall = pend.stall
             event = self._plan_ready()
-            plan_time += pend.stall - stall  # past a fixed latency the loop waited: that is planning time
+            plan_time += pend.stall  # past a fixed latency the loop waited (0 until then): planning time
         t0 = time.perf_counter()
         if self._pending is not None:  # a plan computed beside the loop: GSMPC holds the start until it may be used
             why = f"planning the {self._target - self._x0:g} m move beside the loop" if new else None
