@@ -248,18 +248,20 @@ def selected(statuses: dict[str, str], patterns) -> dict[str, str]:
 
 
 def run_mutmut(work: Path, module: str, source: str, tests: tuple[str, ...], jobs: int, res: Result,
-               mutants: tuple[str, ...] = ()) -> None:
+               mutants: tuple[str, ...] = (), log: Path | None = None) -> None:
     """mutmut on the module (``mutants``: only the mutants whose names match these fnmatch patterns,
-    e.g. ``gsmpc.sweep.engine.x_run_sweep__mutmut_*``; the score then counts those alone)."""
+    e.g. ``gsmpc.sweep.engine.x_run_sweep__mutmut_*``; the score then counts those alone). mutmut's
+    output goes to ``log``, outside the scratch copy, so that it outlives a run that loses the copy."""
     set_mutmut_scope(work / "pyproject.toml", source, tests)
     env = clean_env()
-    log = work / "mutmut-run.log"
+    log = log or work / "mutmut-run.log"
     with open(log, "w") as fh:
         run = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(jobs), *mutants],
                              cwd=work, env=env, stdout=fh, stderr=subprocess.STDOUT, check=False)
     if run.returncode != 0:  # e.g. its forced-fail check broke the test collection: no score at all
         print(log.read_text()[-3000:])
-        raise SystemExit(f"{module}: mutmut run failed (exit {run.returncode}, log above)")
+        lost = "" if (work / "pyproject.toml").exists() else "; the scratch copy was deleted during the run"
+        raise SystemExit(f"{module}: mutmut run failed (exit {run.returncode}{lost}; log above, whole in {log})")
     subprocess.run([sys.executable, "-m", "mutmut", "export-cicd-stats"], cwd=work, env=env,
                    capture_output=True, check=False)
     stats_file = work / "mutants" / "mutmut-cicd-stats.json"
@@ -380,7 +382,7 @@ def scratch_prefix(module: str) -> str:
 
 
 def run_module(module: str, jobs: int, do_mutmut: bool, do_constants: bool, keep: Path | None,
-               mutants: tuple[str, ...] = ()) -> Result:
+               mutants: tuple[str, ...] = (), log: Path | None = None) -> Result:
     source, tests, _ = MODULES[module]
     res = Result(module)
     t0 = time.perf_counter()
@@ -392,7 +394,7 @@ def run_module(module: str, jobs: int, do_mutmut: bool, do_constants: bool, keep
         if do_constants:
             run_constants(work, source, tests, res)
         if do_mutmut:
-            run_mutmut(work, module, source, tests, jobs, res, mutants)
+            run_mutmut(work, module, source, tests, jobs, res, mutants, log)
         if keep is not None:
             shutil.copytree(work, keep / module, dirs_exist_ok=True)
     res.seconds = time.perf_counter() - t0
@@ -438,7 +440,10 @@ def main(argv=None) -> int:
     results = []
     for m in mods:
         print(f"{m}: running...", flush=True)
-        results.append(run_module(m, a.jobs, not a.constants_only, not a.no_constants, a.keep, tuple(a.mutants)))
+        log = a.out.with_name(f"{a.out.stem}-{m.replace('/', '-')}.log")  # beside the results, outliving the scratch
+        print(f"{m}: mutmut's output goes to {log}", flush=True)
+        results.append(run_module(m, a.jobs, not a.constants_only, not a.no_constants, a.keep, tuple(a.mutants),
+                                  log.resolve()))
         report(results[-1:])
     report(results)
     doc = {r.module: {"score": r.score, "killed": r.killed, "total": r.total, "survived": r.diffs, "other": r.other,

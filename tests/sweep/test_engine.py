@@ -650,9 +650,12 @@ def test_a_stop_while_the_local_cluster_starts_touches_nothing(tmp_path, monkeyp
     monkeypatch.setattr(engine, "child_pids", lambda: before)
     monkeypatch.setattr(engine.os, "cpu_count", lambda: cpus)
     stop = StopToken()
+    t0 = time.perf_counter()
     res = run_sweep(spec, tmp_path / "out", workers=workers, stop=stop)
+    elapsed = time.perf_counter() - t0
     assert calls == [(n, stop, before)]
-    assert (res.stopped, res.stop_reason, res.written, res.complete) == (True, "test", 0, False) and res.wall > 0
+    assert (res.stopped, res.stop_reason, res.written, res.complete) == (True, "test", 0, False)
+    assert 0 < res.wall <= elapsed  # the time it took, measured from its start
     assert [p.name for p in (tmp_path / "out").iterdir()] == [".p.parquet.lock"]  # only the lock
 
 
