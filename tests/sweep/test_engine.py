@@ -659,6 +659,30 @@ def test_a_stop_while_the_local_cluster_starts_touches_nothing(tmp_path, monkeyp
     assert [p.name for p in (tmp_path / "out").iterdir()] == [".p.parquet.lock"]  # only the lock
 
 
+@pytest.mark.parametrize("when", ["before", "cluster", "scheduler"])
+def test_a_stop_without_a_reason_stops_it_all_the_same(tmp_path, monkeypatch, when):
+    """``stop`` is anything with ``is_set()``, a plain threading.Event too: its stop has no reason
+    (None), whether it came before the sweep, while its LocalCluster started or while the
+    scheduler was checked."""
+    import threading
+
+    spec = spec_of({"key": "seed", "values": [0]})
+    stop = threading.Event()
+    if when == "before":
+        stop.set()
+
+    def stopped_meanwhile(*args):
+        stop.set()
+        return None if when == "cluster" else False
+
+    monkeypatch.setattr(engine, "local_cluster", stopped_meanwhile)
+    monkeypatch.setattr(engine, "check_scheduler", stopped_meanwhile)
+    scheduler = "tcp://127.0.0.1:1" if when == "scheduler" else None
+    res = run_sweep(spec, tmp_path / "out", scheduler=scheduler, stop=stop)
+    assert (res.stopped, res.stop_reason, res.written) == (True, None, 0)
+    assert not (tmp_path / "out" / "p.parquet").exists()
+
+
 def interrupt_at(n, calls):
     """An on_batch that raises KeyboardInterrupt at its n-th call (a second signal while the
     sweep waits)."""
