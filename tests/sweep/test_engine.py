@@ -490,6 +490,22 @@ def test_the_callbacks_see_the_start_and_every_batch(cluster, tmp_path):
     assert res.batches == 3 and res.written == ROWS
 
 
+def test_the_result_adds_up_its_batches_and_times_the_whole_run(cluster, tmp_path, monkeypatch):
+    """busy is the sum of every batch's time in the closed loop, which the rows carry run by run
+    (``wall_time``); run_wall and wall lie within the call; an existing cluster's dashboard is its
+    client's link, whether or not this process could serve one."""
+    monkeypatch.setattr(engine, "dashboard_available", lambda: False)
+    spec = load_sweep(make_spec(tmp_path / "spec"))
+    t0 = time.perf_counter()
+    res = run_sweep(spec, tmp_path / "out", scheduler=cluster, batch=5)
+    elapsed = time.perf_counter() - t0
+    assert res.batches == 3 and res.written == ROWS
+    walls = [r["wall_time"] for r in rows_by_key(res.path).values()]
+    assert min(walls) > 0 and res.busy == pytest.approx(sum(walls), rel=1e-12)
+    assert res.busy <= res.task_wall and 0 < res.run_wall <= res.wall <= elapsed
+    assert res.dashboard.endswith("/status")
+
+
 def test_the_rows_are_written_every_flush_seconds_or_at_the_end(cluster, tmp_path):
     spec = load_sweep(make_spec(tmp_path / "spec"))
     every = run_sweep(spec, tmp_path / "every", scheduler=cluster, batch=4, flush_seconds=0)
@@ -599,6 +615,27 @@ def test_a_fresh_run_stopped_before_a_row_keeps_the_previous_dataset(finished, c
     res = run_sweep(spec, out, scheduler=cluster, stop=stop, on_start=lambda info: stop.set("test"))
     assert res.stopped and res.written == 0 and not res.complete
     assert snapshot(out) == before and stages(out) == []
+
+
+def test_a_resume_says_incomplete_while_it_runs(finished, cluster, tmp_path):
+    """Until a resume ends, its ``_sweep.json`` says the dataset lacks rows, with this run's
+    scheduler and workers; a stop without a reason (a threading.Event) ends it, its reason None."""
+    import threading
+
+    out = copy_of(finished, tmp_path)
+    root = dataset.dataset_path(out, "ds")
+    sorted(root.glob("controller=gsmpc/part-*.parquet"))[0].unlink()
+    spec = load_sweep(make_spec(tmp_path / "spec"))
+    stop, seen = threading.Event(), []
+
+    def on_start(info):
+        seen.append(dataset.read_meta(root))
+        stop.set()
+
+    res = run_sweep(spec, out, scheduler=cluster, resume=True, stop=stop, on_start=on_start)
+    assert seen == [json.loads(json.dumps(engine._meta(spec, cluster, 0, complete=False)))]
+    assert (seen[0]["scheduler"], seen[0]["workers"], seen[0]["complete"]) == (cluster, 0, False)
+    assert res.stopped and res.stop_reason is None
 
 
 def test_a_stopped_resume_keeps_its_rows_and_says_incomplete(finished, cluster, tmp_path):
@@ -954,7 +991,10 @@ def test_resume_refuses_a_dataset_with_a_row_twice(finished, tmp_path):
 
 # -- the command's default: a LocalCluster of its own ---------------------------------------------
 
-def test_a_local_cluster_is_started_and_stopped_with_the_sweep(tmp_path):
+@pytest.mark.parametrize("dashboard", [None, False])  # None: as this machine has it
+def test_a_local_cluster_is_started_and_stopped_with_the_sweep(tmp_path, monkeypatch, dashboard):
+    if dashboard is not None:  # a LocalCluster that cannot serve its dashboard has no link
+        monkeypatch.setattr(engine, "dashboard_available", lambda: dashboard)
     spec = load_sweep(make_spec(tmp_path / "spec", SPEC.replace("num = 6", "num = 2")))
     before = child_pids()
     starts = []
