@@ -27,18 +27,24 @@ from pathlib import Path
 
 LINGER = 5.0  # [s] after the run exits, the processes of its session must be gone by then
 
-SWEEP = """
+def sweep_file(name: str, points: int) -> str:
+    """A sweep of 1 s runs of two controllers over ``points`` values of eta: long enough that a
+    signal lands in the middle of it, with finished rows to keep."""
+    return f"""
 [sweep]
-name = "matrix"
+name = "{name}"
 scenario = "pulse_xd1"
 case = "A"
 controllers = ["gsmpc", "single"]
-set = { duration = 1.0 }
+set = {{ duration = 1.0 }}
 
 [[sweep.axis]]
 key = "plant.eta"
-grid = { start = 5.0, stop = 15.0, num = 200 }
+grid = {{ start = 5.0, stop = 15.0, num = {points} }}
 """
+
+
+SWEEP = sweep_file("matrix", 200)
 
 
 def session_members(sid: int) -> list[int]:

@@ -26,17 +26,12 @@ from mcap.reader import make_reader
 
 from rerun_util import verify
 
+# The signal table's tool and these tests read a run's processes alike (a session started with
+# ``start_new_session=True`` holds everything the command starts).
+from tools.signal_matrix import LINGER, session_members, sweep_file, wait_for
+
 #: The tests that read /proc (the processes of a run).
 linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-
-
-def wait_for(pred, timeout):
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        if pred():
-            return True
-        time.sleep(0.05)
-    return False
 
 
 def start(out, jobs, *extra):
@@ -167,25 +162,6 @@ def _state(pid):
 ROOT = Path(__file__).resolve().parents[2]
 
 
-LINGER = 5.0  # [s] after the run exits, no process of its session may be left
-
-
-def session_members(sid):
-    """The live (not zombie) processes of the session ``sid`` (a command started with
-    ``start_new_session=True`` leads its own session: everything it starts belongs to it)."""
-    out = []
-    for p in os.listdir("/proc"):
-        if p.isdigit():
-            try:
-                with open(f"/proc/{p}/stat") as fh:
-                    fields = fh.read().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[3]) == sid and fields[0] != "Z":
-                out.append(int(p))
-    return out
-
-
 def finish(proc, timeout=120):
     """The exit code and stderr; then, 5 s after the exit, the processes of its session left
     (killed, so that a failing test leaves nothing behind)."""
@@ -267,18 +243,7 @@ def test_under_timeout(tmp_path, preserve):
 
 # -- python -m gsmpc.sweep ----------------------------------------------------------------------
 
-SWEEP = """
-[sweep]
-name = "small"
-scenario = "pulse_xd1"
-case = "A"
-controllers = ["gsmpc", "single"]
-set = { duration = 1.0 }
-
-[[sweep.axis]]
-key = "plant.eta"
-grid = { start = 5.0, stop = 15.0, num = 100 }
-"""
+SWEEP = sweep_file("small", 100)
 
 
 def start_sweep(tmp_path, *extra):
