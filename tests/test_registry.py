@@ -31,7 +31,7 @@ def test_load_imports_the_target_and_keeps_it():
 
     reg = _reg()
     assert reg.load("b") is collections.OrderedDict and reg.load("a") is json.dumps
-    assert reg.load("a") is reg.load("a")
+    assert reg.load("a") is json.dumps and reg.load("b") is collections.OrderedDict  # kept: the same again
     assert reg.name_of("Fraction") == "c" and reg.name_of("Nothing") is None
     assert reg.check("c") == "c"
 

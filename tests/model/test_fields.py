@@ -22,8 +22,10 @@ def test_record_fields_joins_state_diagnostics_and_extras():
 
 @pytest.mark.parametrize("diag", [(), (Field("cost", "", "number", "c"), CONTROLLER_FIELD)])
 def test_the_controller_column_must_come_first(diag):
-    with pytest.raises(ValueError, match="CONTROLLER_FIELD"):
+    with pytest.raises(ValueError) as e:
         record_fields(diag)
+    assert str(e.value) == ("a controller's diagnostics must start with CONTROLLER_FIELD (the contract's "
+                            "'controller' column)")
 
 
 def test_names_must_not_clash():
