@@ -506,18 +506,25 @@ def test_the_result_adds_up_its_batches_and_times_the_whole_run(cluster, tmp_pat
     assert res.dashboard.endswith("/status")
 
 
-def test_an_existing_cluster_is_waited_for_its_workers_and_counted(tmp_path):
+def test_an_existing_cluster_is_waited_for_its_workers_and_counted(finished, tmp_path):
     """With a scheduler and ``workers``, the sweep waits for that many workers; the workers it
-    counts size the batches and are recorded."""
+    counts size the batches and are recorded. Two workers in one process run their cases in two
+    threads at once: each on its own plant and controller, so the rows are those of one worker."""
     from distributed import LocalCluster
 
     spec = load_sweep(make_spec(tmp_path / "spec"))
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None,
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=":0",
                       silence_logs=logging.ERROR) as two:
         res = run_sweep(spec, tmp_path / "out", scheduler=two.scheduler_address, workers=2)
     assert (res.workers, res.written, res.complete) == (2, ROWS, True)
     assert res.batches == len(plan(spec, workers=2)) != len(plan(spec, workers=1))
     assert dataset.read_meta(res.path)["workers"] == 2
+    got, want = rows_by_key(res.path), rows_by_key(dataset.dataset_path(finished, "ds"))
+    assert set(got) == set(want)
+    for k, r in got.items():
+        for m in dataset.METRICS:
+            if m not in WALL_CLOCK:
+                assert same(r[m], want[k][m]), (k, m)
 
 
 def test_the_rows_are_written_every_flush_seconds_or_at_the_end(cluster, tmp_path):
