@@ -445,8 +445,8 @@ def _run_locked(spec: SweepSpec, root: Path, res: SweepResult, scheduler, worker
                 event.set()  # every batch ends after its current run; those not started return at once
             try:
                 finished, rest = wait(list(pending), timeout=0.5, return_when="FIRST_COMPLETED")
-            except TimeoutError:
-                continue
+            except TimeoutError:  # none ended meanwhile: the grace below still counts
+                finished, rest = (), pending
             pending = set(rest)
             for f in finished:
                 if f.status == "finished":

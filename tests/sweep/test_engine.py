@@ -741,6 +741,44 @@ def test_a_stop_without_a_reason_stops_it_all_the_same(tmp_path, monkeypatch, wh
     assert not (tmp_path / "out" / "p.parquet").exists()
 
 
+def test_a_stop_waits_for_a_stuck_batch_no_longer_than_the_grace(tmp_path, monkeypatch):
+    """After a stop the sweep waits ``STOP_GRACE`` for the running batches, also when none of them
+    ever ends (a stuck worker): it returns while the run is still held, with what it has."""
+    import threading
+
+    from distributed import LocalCluster
+
+    held, release, ended = threading.Event(), threading.Event(), threading.Event()
+    original = engine.run_one
+
+    def stuck(run, batch, *args):  # the worker runs in this process: it calls the module's run_one
+        held.set()
+        release.wait(60)
+        ended.set()
+        return original(run, batch, *args)
+
+    monkeypatch.setattr(engine, "run_one", stuck)
+    monkeypatch.setattr(engine, "STOP_GRACE", 0.2)
+    spec = load_sweep(make_spec(tmp_path / "spec"))
+    stop = StopToken()
+
+    def stop_once_held():
+        if held.wait(30):  # the first run is under way, and will not end
+            stop.set("test")
+
+    threading.Thread(target=stop_once_held, daemon=True).start()
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0",
+                      silence_logs=logging.ERROR) as one:
+        try:
+            res = run_sweep(spec, tmp_path / "out", scheduler=one.scheduler_address, stop=stop)
+            returned_while_held = not ended.is_set()
+        finally:
+            release.set()
+    assert returned_while_held
+    assert (res.stopped, res.stop_reason, res.written, res.complete) == (True, "test", 0, False)
+    assert not (tmp_path / "out" / "ds.parquet").exists() and stages(tmp_path / "out") == []
+
+
 def interrupt_at(n, calls):
     """An on_batch that raises KeyboardInterrupt at its n-th call (a second signal while the
     sweep waits)."""
