@@ -3,6 +3,7 @@
 import threading
 
 from gsmpc.control.base import ControllerConfig
+from gsmpc.control.estimator import EstimatorSettings
 from gsmpc.model.params import PARAMS
 from gsmpc.plant.sensors import SensorSettings
 from gsmpc.study.workshop import PLANT_CACHE, Workshop
@@ -42,3 +43,23 @@ def test_the_plants_kept_are_the_most_recently_used():
     assert [p for _, p in ws.plants] == [a, c] and ws.builds == 3
     assert ws.plant("ode", b) is not None and ws.builds == 4  # built again
     assert Workshop().max_plants == PLANT_CACHE
+
+
+def test_each_object_is_built_as_asked_and_kept_by_all_it_was_asked_with():
+    ws = Workshop()
+    a, b = PARAMS.replace(eta=5.0), PARAMS.replace(eta=15.0)
+    assert ws.plant("ode", a).params == a and ws.plant("ode", b).params == b
+    assert ws.plant("mujoco", a).params == a and ws.plant("mujoco", a) is not ws.plant("ode", a)
+    lqr, single = ControllerConfig(kind="lqr"), ControllerConfig(kind="single")
+    assert ws.controller(lqr).config == lqr and ws.controller(single).config == single
+    encoders = SensorSettings(measure=("x", "theta"))
+    tuned = EstimatorSettings(q_velocity=2e-3)
+    kalman = ws.estimator("kalman", encoders, lqr)
+    assert ws.estimator("kalman", encoders, lqr, tuned).settings == tuned and kalman.settings == EstimatorSettings()
+    assert ws.estimator("ekf", encoders, lqr) is not kalman and ws.estimator("kalman", encoders, single) is not kalman
+    assert ws.estimator("kalman", encoders, lqr) is kalman
+
+
+def test_a_process_keeps_its_last_32_plants():
+    """The documented value of PLANT_CACHE (its reason stands beside it)."""
+    assert PLANT_CACHE == 32
