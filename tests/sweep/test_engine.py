@@ -739,6 +739,10 @@ def test_a_stop_without_a_reason_stops_it_all_the_same(tmp_path, monkeypatch, wh
     res = run_sweep(spec, tmp_path / "out", scheduler=scheduler, stop=stop)
     assert (res.stopped, res.stop_reason, res.written) == (True, None, 0)
     assert not (tmp_path / "out" / "p.parquet").exists()
+    if when == "before":  # nothing was done: every count and time is 0
+        assert (res.total, res.skipped, res.workers, res.batches, res.parts, res.dashboard, res.complete) == (
+            spec.runs, 0, 0, 0, [], None, False)
+        assert (res.wall, res.run_wall, res.busy, res.task_wall, res.task_cpu) == (0.0,) * 5
 
 
 def test_a_stop_waits_for_a_stuck_batch_no_longer_than_the_grace(tmp_path, monkeypatch):
