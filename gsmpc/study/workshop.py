@@ -29,8 +29,9 @@ __all__ = ["Workshop", "WORKSHOP", "PLANT_CACHE"]
 PLANT_CACHE = 32
 
 
-class _Shelf:
-    """One thread's plants (least recently used first), controllers and estimators."""
+class _Shelf(threading.local):
+    """One thread's plants (least recently used first), controllers and estimators: each thread
+    that touches a shelf sees its own, made on its first use there."""
 
     def __init__(self) -> None:
         self.plants: OrderedDict[tuple[str, Params], Any] = OrderedDict()
@@ -46,29 +47,23 @@ class Workshop:
     def __init__(self, max_plants: int = PLANT_CACHE) -> None:
         self.max_plants = max_plants
         self.builds = 0
-        self._local = threading.local()
+        self._shelf = _Shelf()
         self._count = threading.Lock()
-
-    def _shelf(self) -> _Shelf:
-        shelf = getattr(self._local, "shelf", None)
-        if shelf is None:
-            shelf = self._local.shelf = _Shelf()
-        return shelf
 
     @property
     def plants(self) -> OrderedDict:
         """This thread's plants, by (plant name, parameters), least recently used first."""
-        return self._shelf().plants
+        return self._shelf.plants
 
     @property
     def controllers(self) -> dict:
         """This thread's controllers, by their config."""
-        return self._shelf().controllers
+        return self._shelf.controllers
 
     @property
     def estimators(self) -> dict:
         """This thread's estimators, by (name, sensor, controller config, settings)."""
-        return self._shelf().estimators
+        return self._shelf.estimators
 
     def _built(self) -> None:
         with self._count:
