@@ -107,14 +107,20 @@ def stages(out: Path) -> list:
     return sorted(p.name for p in out.iterdir() if p.name.endswith((".tmp", ".old")))
 
 
-@pytest.fixture(scope="module")
-def cluster():
-    """The file's Dask cluster: a LocalCluster of one single-threaded worker in this process; its
-    address, for run_sweep's ``scheduler``."""
+def in_process_cluster(workers: int):
+    """A LocalCluster of single-threaded workers in this process (threads of it): a test's
+    functions reach them as they are, patched ones too."""
     from distributed import LocalCluster
 
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None,
-                      silence_logs=logging.ERROR) as c:
+    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=False, dashboard_address=":0",
+                        silence_logs=logging.ERROR)
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """The file's Dask cluster: one worker in this process; its address, for run_sweep's
+    ``scheduler``."""
+    with in_process_cluster(1) as c:
         yield c.scheduler_address
 
 
@@ -510,11 +516,8 @@ def test_an_existing_cluster_is_waited_for_its_workers_and_counted(finished, tmp
     """With a scheduler and ``workers``, the sweep waits for that many workers; the workers it
     counts size the batches and are recorded. Two workers in one process run their cases in two
     threads at once: each on its own plant and controller, so the rows are those of one worker."""
-    from distributed import LocalCluster
-
     spec = load_sweep(make_spec(tmp_path / "spec"))
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=":0",
-                      silence_logs=logging.ERROR) as two:
+    with in_process_cluster(2) as two:
         res = run_sweep(spec, tmp_path / "out", scheduler=two.scheduler_address, workers=2)
     assert (res.workers, res.written, res.complete) == (2, ROWS, True)
     assert res.batches == len(plan(spec, workers=2)) != len(plan(spec, workers=1))
@@ -750,8 +753,6 @@ def test_a_stop_waits_for_a_stuck_batch_no_longer_than_the_grace(tmp_path, monke
     ever ends (a stuck worker): it returns while the run is still held, with what it has."""
     import threading
 
-    from distributed import LocalCluster
-
     held, release, ended = threading.Event(), threading.Event(), threading.Event()
     original = engine.run_one
 
@@ -771,8 +772,7 @@ def test_a_stop_waits_for_a_stuck_batch_no_longer_than_the_grace(tmp_path, monke
             stop.set("test")
 
     threading.Thread(target=stop_once_held, daemon=True).start()
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0",
-                      silence_logs=logging.ERROR) as one:
+    with in_process_cluster(1) as one:
         try:
             res = run_sweep(spec, tmp_path / "out", scheduler=one.scheduler_address, stop=stop)
             returned_while_held = not ended.is_set()
